@@ -1,0 +1,389 @@
+//! Controller configuration: gains, period, geometry and limits, all SI, with a
+//! `validate()` that names every bad value.
+
+use nalgebra::Vector3;
+
+/// Which control laws the controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// The paper's laws with the errata fixed and nothing added: `τ = τ1 + P τ2`, the
+    /// insertion twist of eq. 18–19 from Algorithm 2's tip velocity, held for a period.
+    Paper,
+    /// Ours (default). The approach is the paper's; in insertion the controller computes
+    /// the pose it wants one period ahead — tip on the path at `s + α·Ts` (following the
+    /// polyline through its vertices) plus the offset shrunk by `1 + β·Ts`, tool axis
+    /// exactly through R — and commands the twist whose exponential is that increment.
+    /// What holding a velocity for a period leaves (RCM drift of second order, overshoot
+    /// at vertices) is gone; what remains is f32 round-off.
+    #[default]
+    Precise,
+}
+
+/// The field a [`ConfigError`] is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Field {
+    /// [`Config::lambda_per_s`].
+    Lambda,
+    /// [`Config::gamma`].
+    Gamma,
+    /// [`Config::beta_per_s`].
+    Beta,
+    /// [`Config::v_tissue_m_s`].
+    VTissue,
+    /// [`Config::period_s`].
+    Period,
+    /// [`Config::tool_length_m`].
+    ToolLength,
+    /// [`Config::incision_point_world_m`].
+    IncisionPoint,
+    /// [`Config::phase_switch_tolerance_m`].
+    PhaseSwitchTolerance,
+    /// [`Config::max_linear_speed_m_s`].
+    MaxLinearSpeed,
+    /// [`Config::max_angular_speed_rad_s`].
+    MaxAngularSpeed,
+    /// [`Config::min_lever_arm_m`].
+    MinLeverArm,
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ConfigError {
+    /// The value is NaN or infinite.
+    NonFinite {
+        /// Which field.
+        field: Field,
+    },
+    /// The value must be strictly positive.
+    NotPositive {
+        /// Which field.
+        field: Field,
+    },
+    /// The value must not be negative.
+    Negative {
+        /// Which field.
+        field: Field,
+    },
+    /// β must lie in (−2/Ts, 0): outside, the sampled path-distance loop diverges
+    /// (erratum 10).
+    BetaOutOfRange {
+        /// The β given, 1/s.
+        beta_per_s: f32,
+        /// The bound −2/Ts, 1/s.
+        min_per_s: f32,
+    },
+    /// A rate times the period must stay below 2 or the sampled loop diverges:
+    /// `λ·Ts < 2` and `λγ·Ts < 2`.
+    GainTooLarge {
+        /// Which field.
+        field: Field,
+        /// The largest value accepted for this period.
+        max: f32,
+    },
+    /// The tolerance must be below the tool length.
+    ToleranceTooLarge {
+        /// Which field.
+        field: Field,
+    },
+}
+
+/// Controller configuration. Units in every name; world frame = robot base.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Config {
+    /// Control laws.
+    pub method: Method,
+    /// λ, alignment gain, 1/s (paper: 0.3).
+    pub lambda_per_s: f32,
+    /// γ, approach gain, dimensionless; the approach rate is λγ (paper: 0.3).
+    pub gamma: f32,
+    /// β, path-distance gain, 1/s, in (−2/Ts, 0) (paper: −10).
+    pub beta_per_s: f32,
+    /// Tip speed along the tissue, m/s (paper: 0.001).
+    pub v_tissue_m_s: f32,
+    /// Control period Ts, s (paper: 0.1).
+    pub period_s: f32,
+    /// Tool length from E to the tip T along +y of E, m.
+    pub tool_length_m: f32,
+    /// Incision point R, world frame, m.
+    pub incision_point_world_m: Vector3<f32>,
+    /// Approach ends when ‖TR‖ is below this; insertion ends within this of the path's
+    /// end, m (paper: 1e-4).
+    pub phase_switch_tolerance_m: f32,
+    /// Commanded ‖v_ee‖ is scaled down to this, m/s.
+    pub max_linear_speed_m_s: f32,
+    /// Commanded ‖ω_ee‖ is scaled down to this, rad/s.
+    pub max_angular_speed_rad_s: f32,
+    /// While ‖TR‖ is below this the tool is not rotated (erratum 9), m.
+    pub min_lever_arm_m: f32,
+}
+
+impl Default for Config {
+    /// The paper's scenario (Section 3.2): λ = γ = 0.3, β = −10 s⁻¹, 1 mm/s, Ts = 0.1 s,
+    /// a 0.2 m tool, R = (0.45, 0.05, 0.10) m, the precise method.
+    fn default() -> Self {
+        Self {
+            method: Method::Precise,
+            lambda_per_s: 0.3,
+            gamma: 0.3,
+            beta_per_s: -10.0,
+            v_tissue_m_s: 0.001,
+            period_s: 0.1,
+            tool_length_m: 0.2,
+            incision_point_world_m: Vector3::new(0.45, 0.05, 0.10),
+            phase_switch_tolerance_m: 1e-4,
+            max_linear_speed_m_s: 0.05,
+            max_angular_speed_rad_s: 0.5,
+            min_lever_arm_m: 1e-4,
+        }
+    }
+}
+
+impl Config {
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// The first [`ConfigError`] found, in field order.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let scalars = [
+            (Field::Lambda, self.lambda_per_s),
+            (Field::Gamma, self.gamma),
+            (Field::Beta, self.beta_per_s),
+            (Field::VTissue, self.v_tissue_m_s),
+            (Field::Period, self.period_s),
+            (Field::ToolLength, self.tool_length_m),
+            (Field::PhaseSwitchTolerance, self.phase_switch_tolerance_m),
+            (Field::MaxLinearSpeed, self.max_linear_speed_m_s),
+            (Field::MaxAngularSpeed, self.max_angular_speed_rad_s),
+            (Field::MinLeverArm, self.min_lever_arm_m),
+        ];
+        for (field, value) in scalars {
+            if !value.is_finite() {
+                return Err(ConfigError::NonFinite { field });
+            }
+        }
+        if !self.incision_point_world_m.iter().all(|c| c.is_finite()) {
+            return Err(ConfigError::NonFinite {
+                field: Field::IncisionPoint,
+            });
+        }
+        for (field, value) in scalars {
+            match field {
+                Field::Beta => {}
+                Field::MinLeverArm if value < 0.0 => return Err(ConfigError::Negative { field }),
+                Field::MinLeverArm => {}
+                _ if value <= 0.0 => return Err(ConfigError::NotPositive { field }),
+                _ => {}
+            }
+        }
+        let limit = 2.0 / self.period_s;
+        if !(self.beta_per_s < 0.0 && self.beta_per_s > -limit) {
+            return Err(ConfigError::BetaOutOfRange {
+                beta_per_s: self.beta_per_s,
+                min_per_s: -limit,
+            });
+        }
+        if self.lambda_per_s >= limit {
+            return Err(ConfigError::GainTooLarge {
+                field: Field::Lambda,
+                max: limit,
+            });
+        }
+        if self.lambda_per_s * self.gamma >= limit {
+            return Err(ConfigError::GainTooLarge {
+                field: Field::Gamma,
+                max: limit / self.lambda_per_s,
+            });
+        }
+        for field in [Field::PhaseSwitchTolerance, Field::MinLeverArm] {
+            let value = if field == Field::MinLeverArm {
+                self.min_lever_arm_m
+            } else {
+                self.phase_switch_tolerance_m
+            };
+            if value >= self.tool_length_m {
+                return Err(ConfigError::ToleranceTooLarge { field });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(f: impl FnOnce(&mut Config)) -> Result<(), ConfigError> {
+        let mut c = Config::default();
+        f(&mut c);
+        c.validate()
+    }
+
+    #[test]
+    fn default_is_valid() {
+        assert_eq!(Config::default().validate(), Ok(()));
+    }
+
+    #[test]
+    fn every_error() {
+        use ConfigError as E;
+        use Field as F;
+        assert_eq!(
+            with(|c| c.lambda_per_s = f32::NAN),
+            Err(E::NonFinite { field: F::Lambda })
+        );
+        assert_eq!(
+            with(|c| c.gamma = f32::INFINITY),
+            Err(E::NonFinite { field: F::Gamma })
+        );
+        assert_eq!(
+            with(|c| c.beta_per_s = f32::NEG_INFINITY),
+            Err(E::NonFinite { field: F::Beta })
+        );
+        assert_eq!(
+            with(|c| c.v_tissue_m_s = f32::NAN),
+            Err(E::NonFinite { field: F::VTissue })
+        );
+        assert_eq!(
+            with(|c| c.period_s = f32::NAN),
+            Err(E::NonFinite { field: F::Period })
+        );
+        assert_eq!(
+            with(|c| c.tool_length_m = f32::NAN),
+            Err(E::NonFinite {
+                field: F::ToolLength
+            })
+        );
+        assert_eq!(
+            with(|c| c.incision_point_world_m.y = f32::NAN),
+            Err(E::NonFinite {
+                field: F::IncisionPoint
+            })
+        );
+        assert_eq!(
+            with(|c| c.phase_switch_tolerance_m = f32::NAN),
+            Err(E::NonFinite {
+                field: F::PhaseSwitchTolerance
+            })
+        );
+        assert_eq!(
+            with(|c| c.max_linear_speed_m_s = f32::NAN),
+            Err(E::NonFinite {
+                field: F::MaxLinearSpeed
+            })
+        );
+        assert_eq!(
+            with(|c| c.max_angular_speed_rad_s = f32::NAN),
+            Err(E::NonFinite {
+                field: F::MaxAngularSpeed
+            })
+        );
+        assert_eq!(
+            with(|c| c.min_lever_arm_m = f32::NAN),
+            Err(E::NonFinite {
+                field: F::MinLeverArm
+            })
+        );
+
+        assert_eq!(
+            with(|c| c.lambda_per_s = 0.0),
+            Err(E::NotPositive { field: F::Lambda })
+        );
+        assert_eq!(
+            with(|c| c.gamma = -0.3),
+            Err(E::NotPositive { field: F::Gamma })
+        );
+        assert_eq!(
+            with(|c| c.v_tissue_m_s = 0.0),
+            Err(E::NotPositive { field: F::VTissue })
+        );
+        assert_eq!(
+            with(|c| c.period_s = 0.0),
+            Err(E::NotPositive { field: F::Period })
+        );
+        assert_eq!(
+            with(|c| c.tool_length_m = -0.2),
+            Err(E::NotPositive {
+                field: F::ToolLength
+            })
+        );
+        assert_eq!(
+            with(|c| c.phase_switch_tolerance_m = 0.0),
+            Err(E::NotPositive {
+                field: F::PhaseSwitchTolerance
+            })
+        );
+        assert_eq!(
+            with(|c| c.max_linear_speed_m_s = 0.0),
+            Err(E::NotPositive {
+                field: F::MaxLinearSpeed
+            })
+        );
+        assert_eq!(
+            with(|c| c.max_angular_speed_rad_s = -1.0),
+            Err(E::NotPositive {
+                field: F::MaxAngularSpeed
+            })
+        );
+        assert_eq!(
+            with(|c| c.min_lever_arm_m = -1e-6),
+            Err(E::Negative {
+                field: F::MinLeverArm
+            })
+        );
+        assert_eq!(with(|c| c.min_lever_arm_m = 0.0), Ok(()));
+
+        // Erratum 10: β in (−2/Ts, 0).
+        assert_eq!(
+            with(|c| c.beta_per_s = 0.0),
+            Err(E::BetaOutOfRange {
+                beta_per_s: 0.0,
+                min_per_s: -20.0
+            })
+        );
+        assert_eq!(
+            with(|c| c.beta_per_s = 1.0),
+            Err(E::BetaOutOfRange {
+                beta_per_s: 1.0,
+                min_per_s: -20.0
+            })
+        );
+        assert_eq!(
+            with(|c| c.beta_per_s = -21.0),
+            Err(E::BetaOutOfRange {
+                beta_per_s: -21.0,
+                min_per_s: -20.0
+            })
+        );
+        assert_eq!(with(|c| c.beta_per_s = -19.9), Ok(()));
+
+        assert_eq!(
+            with(|c| c.lambda_per_s = 20.0),
+            Err(E::GainTooLarge {
+                field: F::Lambda,
+                max: 20.0
+            })
+        );
+        assert_eq!(
+            with(|c| {
+                c.lambda_per_s = 10.0;
+                c.gamma = 2.0
+            }),
+            Err(E::GainTooLarge {
+                field: F::Gamma,
+                max: 2.0
+            })
+        );
+        assert_eq!(
+            with(|c| c.phase_switch_tolerance_m = 0.5),
+            Err(E::ToleranceTooLarge {
+                field: F::PhaseSwitchTolerance
+            })
+        );
+        assert_eq!(
+            with(|c| c.min_lever_arm_m = 0.2),
+            Err(E::ToleranceTooLarge {
+                field: F::MinLeverArm
+            })
+        );
+    }
+}

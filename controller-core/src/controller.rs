@@ -1,0 +1,448 @@
+//! Algorithm 1 as a state machine: Approach → Insertion → Done.
+//!
+//! Each call to [`Controller::step`] takes one measured end-effector pose and the time
+//! it was taken, and returns the twist to hold until the next period. The controller
+//! owns no clock and does no I/O: the same inputs give the same output bits.
+//!
+//! Frames. World = robot base. E = end-effector (tool axis +y, tip `T = E + L·y`).
+//! The *insertion frame* has its origin at R and the orientation of E at the instant
+//! insertion begins (`y_r` = tool axis, `x_r` = tool x axis, `z_r = x_r × y_r`); the
+//! path is given in it, so a path is independent of where the approach ends.
+//! Positions are taken relative to R before anything else, which keeps f32 round-off
+//! near 1e-8 m.
+//!
+//! On an error the controller's state is unchanged and the caller must command
+//! [`Twist::ZERO`]: no error path produces motion.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::config::{Config, ConfigError, Method};
+use crate::following::{tip_command, tip_target};
+use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
+use crate::path::{Path, WINDOW_AHEAD};
+use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
+
+/// The tool must point towards R: `yᵀu_er` at least this (cos 84°), or the alignment
+/// law is singular and the step is refused.
+pub const MIN_AXIS_COSINE: f32 = 0.1;
+/// E closer to R than this (m) is a geometry the controller refuses.
+pub const MIN_END_EFFECTOR_DISTANCE_M: f32 = 1e-3;
+
+/// Phase of Algorithm 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Align the tool with R and bring the tip to R.
+    Approach,
+    /// Follow the path while keeping the RCM.
+    Insertion,
+    /// End of the path reached: zero twist from now on.
+    Done,
+}
+
+/// What the controller saw and did this period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    /// e1 = y × u_er, dimensionless (E frame).
+    pub e1: Vector3<f32>,
+    /// Task-2 error, m: ᵉTR (E frame) in approach, `d = T − S` (insertion frame) in
+    /// insertion.
+    pub e2_m: Vector3<f32>,
+    /// Distance from R to the measured tool axis, m (= ‖ER‖·‖e1‖).
+    pub rcm_error_m: f32,
+    /// ‖d‖ to the path in insertion, 0 in approach, m.
+    pub path_error_m: f32,
+    /// Arc length s of the projection on the path, m.
+    pub arc_length_m: f32,
+    /// Whether the twist was scaled down to the velocity limits.
+    pub saturated: bool,
+}
+
+/// One period's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// The twist to hold for one period (E frame).
+    pub twist_ee: Twist,
+    /// The phase this twist belongs to.
+    pub phase: Phase,
+    /// Errors and state.
+    pub telemetry: Telemetry,
+}
+
+/// Why a step was refused. The caller commands zero motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepError {
+    /// The time did not increase since the previous accepted step.
+    TimeNotIncreasing {
+        /// Previous accepted time, µs.
+        previous_us: u64,
+        /// Time given, µs.
+        given_us: u64,
+    },
+    /// The tool points away from R (`yᵀu_er` below [`MIN_AXIS_COSINE`]).
+    ToolPointsAway {
+        /// The cosine seen.
+        axis_cosine: f32,
+    },
+    /// E is within [`MIN_END_EFFECTOR_DISTANCE_M`] of R.
+    EndEffectorAtIncision,
+    /// A computed value was not finite (cannot happen from a validated pose; kept as a
+    /// last line of defence).
+    NonFiniteTwist,
+    /// The precise target needs the tool to turn by half a turn or more.
+    TargetUnreachable,
+}
+
+/// Why a controller could not be made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControllerError {
+    /// The configuration is invalid.
+    Config(ConfigError),
+    /// At `v_tissue·Ts` the tip would pass more path segments per period than the
+    /// projection window sees.
+    StepTooLongForPath {
+        /// `v_tissue·Ts`, m.
+        step_m: f32,
+        /// The longest step this path allows, m.
+        max_m: f32,
+    },
+}
+
+impl From<ConfigError> for ControllerError {
+    fn from(e: ConfigError) -> Self {
+        Self::Config(e)
+    }
+}
+
+/// The RCM path-following controller for a path of at most `N` points.
+#[derive(Debug, Clone)]
+pub struct Controller<const N: usize> {
+    config: Config,
+    path: Path<N>,
+    phase: Phase,
+    /// world ← insertion frame, fixed when insertion begins.
+    insertion_frame: Matrix3<f32>,
+    segment_hint: usize,
+    last_t_us: Option<u64>,
+}
+
+impl<const N: usize> Controller<N> {
+    /// A controller in the approach phase. `path` is in the insertion frame.
+    ///
+    /// # Errors
+    /// [`ControllerError`] for an invalid configuration, or a path whose segments are
+    /// too short for the tissue speed and period.
+    pub fn new(config: Config, path: Path<N>) -> Result<Self, ControllerError> {
+        config.validate()?;
+        let step_m = config.v_tissue_m_s * config.period_s;
+        let max_m = path.shortest_inner_segment_m() * (WINDOW_AHEAD / 2) as f32;
+        if step_m > max_m {
+            return Err(ControllerError::StepTooLongForPath { step_m, max_m });
+        }
+        Ok(Self {
+            config,
+            path,
+            phase: Phase::Approach,
+            insertion_frame: Matrix3::identity(),
+            segment_hint: 0,
+            last_t_us: None,
+        })
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The path (insertion frame).
+    #[must_use]
+    pub fn path(&self) -> &Path<N> {
+        &self.path
+    }
+
+    /// The current phase.
+    #[must_use]
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// world ← insertion frame (identity until insertion begins).
+    #[must_use]
+    pub fn insertion_frame(&self) -> Matrix3<f32> {
+        self.insertion_frame
+    }
+
+    /// One control period: the measured pose at time `t_us` (µs, strictly increasing).
+    ///
+    /// # Errors
+    /// [`StepError`]; the state is then unchanged and the caller must hold still.
+    pub fn step(&mut self, pose: &Pose, t_us: u64) -> Result<Output, StepError> {
+        if let Some(previous_us) = self.last_t_us
+            && t_us <= previous_us
+        {
+            return Err(StepError::TimeNotIncreasing {
+                previous_us,
+                given_us: t_us,
+            });
+        }
+        let c = &self.config;
+        let rot = pose.rotation_world_ee();
+        let y_world = rot.column(1).into_owned();
+        // E relative to R, world frame: small numbers, little round-off.
+        let e_rel = pose.position_world_m - c.incision_point_world_m;
+        let er = rot.transpose() * -e_rel;
+        let dist = er.norm();
+        if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
+            return Err(StepError::EndEffectorAtIncision);
+        }
+        let u = er / dist;
+        let axis_cosine = TOOL_AXIS_EE.dot(&u);
+        if !(axis_cosine >= MIN_AXIS_COSINE) {
+            return Err(StepError::ToolPointsAway { axis_cosine });
+        }
+        let e1 = alignment_error(&u);
+        let tr = er - TOOL_AXIS_EE * c.tool_length_m;
+        let mut telemetry = Telemetry {
+            e1,
+            e2_m: tr,
+            rcm_error_m: dist * e1.norm(),
+            path_error_m: 0.0,
+            arc_length_m: 0.0,
+            saturated: false,
+        };
+
+        let mut phase = self.phase;
+        let mut frame = self.insertion_frame;
+        let mut hint = self.segment_hint;
+        if phase == Phase::Approach && tr.norm() < c.phase_switch_tolerance_m {
+            phase = Phase::Insertion;
+            frame = rot;
+            hint = 0;
+        }
+        let twist = match phase {
+            Phase::Approach => {
+                let t2 = approach_twist(&er, &tr, c.lambda_per_s, c.gamma);
+                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2))
+            }
+            Phase::Done => Twist::ZERO,
+            Phase::Insertion => {
+                let tip_rel_world = e_rel + y_world * c.tool_length_m;
+                let tip = frame.transpose() * tip_rel_world;
+                let proj = if self.phase == Phase::Approach {
+                    self.path.project_global(&tip)
+                } else {
+                    self.path.project_near(&tip, hint)
+                };
+                hint = proj.segment;
+                telemetry.e2_m = proj.offset;
+                telemetry.path_error_m = proj.offset.norm();
+                telemetry.arc_length_m = proj.arc_length_m;
+                if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
+                    phase = Phase::Done;
+                    Twist::ZERO
+                } else {
+                    let cmd = tip_command(&proj, c.beta_per_s, c.v_tissue_m_s);
+                    match c.method {
+                        Method::Paper => {
+                            let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
+                            let t2 =
+                                insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
+                            alignment_twist(&u, c.lambda_per_s)
+                                .add(&NullSpace::new(&er).project(&t2))
+                        }
+                        Method::Precise => {
+                            let target = frame
+                                * tip_target(&self.path, &proj, &cmd, c.beta_per_s, c.period_s);
+                            precise_insertion_twist(c, &rot, &e_rel, &y_world, &target)?
+                        }
+                    }
+                }
+            }
+        };
+        let (twist, saturated) = twist.saturated(c.max_linear_speed_m_s, c.max_angular_speed_rad_s);
+        if !twist.is_finite() {
+            return Err(StepError::NonFiniteTwist);
+        }
+        telemetry.saturated = saturated;
+        self.phase = phase;
+        self.insertion_frame = frame;
+        self.segment_hint = hint;
+        self.last_t_us = Some(t_us);
+        Ok(Output {
+            twist_ee: twist,
+            phase,
+            telemetry,
+        })
+    }
+}
+
+/// The twist that moves the tool in one period to the pose with its tip at
+/// `target_rel_world` (relative to R, world frame, m) and its axis through R, rotating
+/// the axis by the smallest rotation (no spin about the axis).
+///
+/// Within `min_lever_arm_m` of R the axis direction is kept (erratum 9) and the target
+/// is moved onto the line through R along it.
+fn precise_insertion_twist(
+    c: &Config,
+    rot: &Matrix3<f32>,
+    e_rel_world: &Vector3<f32>,
+    y_world: &Vector3<f32>,
+    target_rel_world: &Vector3<f32>,
+) -> Result<Twist, StepError> {
+    let depth = target_rel_world.dot(y_world);
+    let reach = target_rel_world.norm();
+    let (tip_next, y_next) = if reach >= c.min_lever_arm_m && reach > 0.0 {
+        let sign = if depth >= 0.0 { 1.0 } else { -1.0 };
+        (*target_rel_world, target_rel_world * (sign / reach))
+    } else {
+        (y_world * depth, *y_world)
+    };
+    let e_next_rel = tip_next - y_next * c.tool_length_m;
+    let y_next_ee = rot.transpose() * y_next;
+    let phi =
+        rotation_vector_between(&TOOL_AXIS_EE, &y_next_ee).ok_or(StepError::TargetUnreachable)?;
+    let translation_ee = rot.transpose() * (e_next_rel - e_rel_world);
+    Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generators::PaperPath;
+    use nalgebra::UnitQuaternion;
+
+    fn aligned_pose(c: &Config, tip_depth_m: f32) -> Pose {
+        // Tool axis along world −z, tip `tip_depth_m` past R.
+        let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -core::f32::consts::FRAC_PI_2);
+        let y = q * Vector3::y();
+        let e = c.incision_point_world_m + y * (tip_depth_m - c.tool_length_m);
+        Pose {
+            position_world_m: e,
+            orientation_world: q,
+        }
+    }
+
+    fn controller(method: Method) -> Controller<512> {
+        let c = Config {
+            method,
+            ..Config::default()
+        };
+        Controller::new(c, PaperPath::default().build().unwrap()).unwrap()
+    }
+
+    /// A 2 mm straight path: short enough for the projection window to see its end.
+    fn short_controller(method: Method) -> Controller<8> {
+        let c = Config {
+            method,
+            ..Config::default()
+        };
+        let pts = [
+            Vector3::zeros(),
+            Vector3::new(0.0, 0.001, 0.0),
+            Vector3::new(0.0, 0.002, 0.0),
+        ];
+        Controller::new(c, Path::from_points(&pts).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn refuses_bad_geometry_and_time_without_changing_state() {
+        let mut ctl = controller(Method::Precise);
+        let c = *ctl.config();
+        let pose = aligned_pose(&c, -0.05);
+        ctl.step(&pose, 100).unwrap();
+        assert_eq!(
+            ctl.step(&pose, 100),
+            Err(StepError::TimeNotIncreasing {
+                previous_us: 100,
+                given_us: 100
+            })
+        );
+        let away = Pose {
+            orientation_world: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.0)
+                * pose.orientation_world,
+            ..pose
+        };
+        assert!(matches!(
+            ctl.step(&away, 200),
+            Err(StepError::ToolPointsAway { .. })
+        ));
+        let at_r = Pose {
+            position_world_m: c.incision_point_world_m,
+            ..pose
+        };
+        assert_eq!(ctl.step(&at_r, 300), Err(StepError::EndEffectorAtIncision));
+        assert_eq!(ctl.phase(), Phase::Approach);
+        assert!(ctl.step(&pose, 400).is_ok());
+    }
+
+    #[test]
+    fn switches_to_insertion_at_tolerance_and_stops_at_the_end() {
+        for method in [Method::Paper, Method::Precise] {
+            let mut ctl = short_controller(method);
+            let c = *ctl.config();
+            let out = ctl.step(&aligned_pose(&c, -2e-4), 1).unwrap();
+            assert_eq!(out.phase, Phase::Approach);
+            let out = ctl.step(&aligned_pose(&c, -5e-5), 2).unwrap();
+            assert_eq!(out.phase, Phase::Insertion);
+            // Moves the tip inwards along the axis, without rotating.
+            let v_tip = out
+                .twist_ee
+                .point_velocity_ee(&(TOOL_AXIS_EE * c.tool_length_m));
+            assert!(
+                v_tip.y > 0.0 && out.twist_ee.w_ee.norm() < 1e-6,
+                "{method:?} {:?}",
+                out.twist_ee
+            );
+            // Fake a tip at the path's end: Done and zero twist, then zero forever.
+            let end = ctl.path().end();
+            let q = ctl.insertion_frame();
+            let y = q.column(1).into_owned();
+            let mut pose = aligned_pose(&c, 0.0);
+            pose.position_world_m = c.incision_point_world_m + q * end - y * c.tool_length_m;
+            let out = ctl.step(&pose, 3).unwrap();
+            assert_eq!((out.phase, out.twist_ee), (Phase::Done, Twist::ZERO));
+            assert_eq!(
+                ctl.step(&aligned_pose(&c, -0.05), 4).unwrap().twist_ee,
+                Twist::ZERO
+            );
+        }
+    }
+
+    #[test]
+    fn refuses_a_step_too_long_for_the_window() {
+        let c = Config {
+            v_tissue_m_s: 0.05,
+            ..Config::default()
+        };
+        let err = Controller::<512>::new(c, PaperPath::default().build().unwrap()).unwrap_err();
+        assert!(
+            matches!(err, ControllerError::StepTooLongForPath { .. }),
+            "{err:?}"
+        );
+        let bad = Config {
+            beta_per_s: 1.0,
+            ..Config::default()
+        };
+        assert!(matches!(
+            Controller::<512>::new(bad, PaperPath::default().build().unwrap()),
+            Err(ControllerError::Config(_))
+        ));
+    }
+
+    #[test]
+    fn deterministic() {
+        let run = || {
+            let mut ctl = controller(Method::Precise);
+            let c = *ctl.config();
+            let mut bits = std::vec::Vec::new();
+            for k in 0..50u64 {
+                let o = ctl
+                    .step(&aligned_pose(&c, -0.06 + k as f32 * 1e-3), k + 1)
+                    .unwrap();
+                bits.extend(o.twist_ee.to_vector6().iter().map(|x| x.to_bits()));
+            }
+            bits
+        };
+        assert_eq!(run(), run());
+    }
+}

@@ -1,0 +1,438 @@
+//! The geometric path Γ: a validated polyline whose capacity is in its type.
+//!
+//! Points are in the *insertion frame*: origin at the incision point R, axes fixed at
+//! the instant insertion begins (see [`crate::controller`]). Keeping coordinates
+//! relative to R keeps them small, which lowers f32 round-off (about 1e-9 m at 2 cm
+//! instead of 3e-8 m at 0.5 m).
+//!
+//! The path is checked once, when it is built ([`Path::from_points`]); every later
+//! operation relies on those invariants (at least one segment, every segment longer than
+//! [`MIN_SEGMENT_LENGTH_M`], every number finite) and still never indexes unchecked.
+//!
+//! Projection (Algorithm 2's `nearest_point`, erratum 17) finds the nearest *segment*
+//! by clamped point-to-segment distance, searched in a window of
+//! [`WINDOW_BEHIND`]..=[`WINDOW_AHEAD`] segments around the previous one, so its cost
+//! does not depend on the length of the path, and it cannot jump to a neighbouring
+//! turn of a helix.
+
+use heapless::Vec;
+use nalgebra::Vector3;
+
+/// Segments shorter than this (m) are rejected as zero-length.
+pub const MIN_SEGMENT_LENGTH_M: f32 = 1e-6;
+/// Segments searched before the previous one.
+pub const WINDOW_BEHIND: usize = 4;
+/// Segments searched after the previous one: the tip may advance at most this many
+/// segments per period (8 × 0.5 mm = 4 mm per period with the default sampling).
+pub const WINDOW_AHEAD: usize = 8;
+
+/// Why a list of points is not a valid path. Indices are those of the input points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathError {
+    /// Fewer than two points.
+    TooFewPoints {
+        /// Number of points given.
+        len: usize,
+    },
+    /// More points than the path type holds.
+    CapacityExceeded {
+        /// Number of points given.
+        len: usize,
+        /// Capacity of the path type.
+        capacity: usize,
+    },
+    /// Point `index` has a NaN or infinite coordinate.
+    NonFinitePoint {
+        /// Index of the offending point.
+        index: usize,
+    },
+    /// Points `index` and `index + 1` are closer than [`MIN_SEGMENT_LENGTH_M`].
+    ZeroLengthSegment {
+        /// Index of the segment's first point.
+        index: usize,
+    },
+}
+
+/// One segment `M_k → M_{k+1}` with its precomputed tangent and arc length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    start: Vector3<f32>,
+    /// K_s of eq. 22: unit vector from `M_k` to `M_{k+1}`.
+    unit: Vector3<f32>,
+    length_m: f32,
+    /// Arc length of `M_k` from the first point, m.
+    s_start_m: f32,
+}
+
+/// A polyline of at most `N` points (`N − 1` segments), in the insertion frame, m.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path<const N: usize> {
+    segments: Vec<Segment, N>,
+    end: Vector3<f32>,
+    length_m: f32,
+}
+
+/// The projection of a point on the path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// Index of the nearest segment.
+    pub segment: usize,
+    /// The projected point S, m.
+    pub point: Vector3<f32>,
+    /// `d = X − S` (eq. 20), m.
+    pub offset: Vector3<f32>,
+    /// Unit tangent K_s of the nearest segment (eq. 22).
+    pub tangent: Vector3<f32>,
+    /// Arc length s of S from the first point, m.
+    pub arc_length_m: f32,
+    /// Curvature vector C (eq. 26, corrected: `C = K × (K⁺ − K⁻)/(2Δs)`), 1/m;
+    /// `C × K = dK/ds` and `‖C‖` = 1/radius.
+    pub curvature_per_m: Vector3<f32>,
+}
+
+impl<const N: usize> Path<N> {
+    /// Builds and checks a path from its points (insertion frame, m).
+    ///
+    /// # Errors
+    /// [`PathError`] naming the first bad point or segment.
+    pub fn from_points(points: &[Vector3<f32>]) -> Result<Self, PathError> {
+        if points.len() < 2 {
+            return Err(PathError::TooFewPoints { len: points.len() });
+        }
+        if points.len() > N {
+            return Err(PathError::CapacityExceeded {
+                len: points.len(),
+                capacity: N,
+            });
+        }
+        if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(PathError::NonFinitePoint { index });
+        }
+        let mut segments = Vec::new();
+        let mut s = 0.0_f32;
+        for (index, pair) in points.windows(2).enumerate() {
+            let [a, b] = pair else { continue };
+            let delta = b - a;
+            let length_m = delta.norm();
+            if !(length_m >= MIN_SEGMENT_LENGTH_M) {
+                return Err(PathError::ZeroLengthSegment { index });
+            }
+            let seg = Segment {
+                start: *a,
+                unit: delta / length_m,
+                length_m,
+                s_start_m: s,
+            };
+            // Cannot fail: N ≥ points.len() > number of segments.
+            segments
+                .push(seg)
+                .map_err(|_| PathError::CapacityExceeded {
+                    len: points.len(),
+                    capacity: N,
+                })?;
+            s += length_m;
+        }
+        let end = points
+            .last()
+            .copied()
+            .ok_or(PathError::TooFewPoints { len: 0 })?;
+        Ok(Self {
+            segments,
+            end,
+            length_m: s,
+        })
+    }
+
+    /// Total arc length, m.
+    #[must_use]
+    pub fn length_m(&self) -> f32 {
+        self.length_m
+    }
+
+    /// Length of the shortest segment but the last (a shorter last segment is only
+    /// ever reached at the end), m. It bounds how far the tip may move per period for
+    /// the projection window to keep up.
+    #[must_use]
+    pub fn shortest_inner_segment_m(&self) -> f32 {
+        let inner = self.segments.len().saturating_sub(1).max(1);
+        self.segments
+            .iter()
+            .take(inner)
+            .map(|s| s.length_m)
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Number of points.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.segments.len() + 1
+    }
+
+    /// Always false: a valid path has at least two points.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The points of the path, in order.
+    pub fn points(&self) -> impl Iterator<Item = Vector3<f32>> + '_ {
+        self.segments
+            .iter()
+            .map(|s| s.start)
+            .chain(core::iter::once(self.end))
+    }
+
+    /// First point.
+    #[must_use]
+    pub fn start(&self) -> Vector3<f32> {
+        self.segments.first().map_or(self.end, |s| s.start)
+    }
+
+    /// Last point.
+    #[must_use]
+    pub fn end(&self) -> Vector3<f32> {
+        self.end
+    }
+
+    fn last_index(&self) -> usize {
+        self.segments.len().saturating_sub(1)
+    }
+
+    /// Projection searched in the window around segment `hint` (constant cost).
+    #[must_use]
+    pub fn project_near(&self, x: &Vector3<f32>, hint: usize) -> Projection {
+        let hint = hint.min(self.last_index());
+        let lo = hint.saturating_sub(WINDOW_BEHIND);
+        let hi = hint.saturating_add(WINDOW_AHEAD);
+        self.project_range(x, lo, hi)
+    }
+
+    /// Projection on the nearest segment of the whole path (cost ∝ length; use once to
+    /// initialise, then [`Path::project_near`]).
+    #[must_use]
+    pub fn project_global(&self, x: &Vector3<f32>) -> Projection {
+        self.project_range(x, 0, self.last_index())
+    }
+
+    fn project_range(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> Projection {
+        let mut best: Option<(f32, usize, f32)> = None;
+        for (k, seg) in self
+            .segments
+            .iter()
+            .enumerate()
+            .skip(lo)
+            .take(hi.saturating_sub(lo).saturating_add(1))
+        {
+            let along = (x - seg.start).dot(&seg.unit).clamp(0.0, seg.length_m);
+            let dist2 = (x - (seg.start + seg.unit * along)).norm_squared();
+            if best.is_none_or(|(d, _, _)| dist2 < d) {
+                best = Some((dist2, k, along));
+            }
+        }
+        let (_, k, along) = best.unwrap_or((0.0, 0, 0.0));
+        self.projection_at(x, k, along)
+    }
+
+    fn projection_at(&self, x: &Vector3<f32>, k: usize, along: f32) -> Projection {
+        let Some(seg) = self.segments.get(k) else {
+            return Projection {
+                segment: 0,
+                point: self.end,
+                offset: x - self.end,
+                tangent: Vector3::y(),
+                arc_length_m: self.length_m,
+                curvature_per_m: Vector3::zeros(),
+            };
+        };
+        let point = seg.start + seg.unit * along;
+        Projection {
+            segment: k,
+            point,
+            offset: x - point,
+            tangent: seg.unit,
+            arc_length_m: seg.s_start_m + along,
+            curvature_per_m: self.curvature(k),
+        }
+    }
+
+    /// Curvature vector at segment `k` (eq. 26 with erratum 12's sign):
+    /// `C = K × (K⁺ − K⁻) / Δ`, K⁺ the next segment's tangent, K⁻ the previous one's
+    /// (erratum 11), Δ the distance between their midpoints (`2Δs` for uniform
+    /// sampling). At either end the missing neighbour is the segment itself.
+    #[must_use]
+    pub fn curvature(&self, k: usize) -> Vector3<f32> {
+        let Some(seg) = self.segments.get(k) else {
+            return Vector3::zeros();
+        };
+        let prev = k
+            .checked_sub(1)
+            .and_then(|i| self.segments.get(i))
+            .unwrap_or(seg);
+        let next = self.segments.get(k.saturating_add(1)).unwrap_or(seg);
+        let span = 0.5 * prev.length_m + seg.length_m + 0.5 * next.length_m;
+        seg.unit.cross(&(next.unit - prev.unit)) / span
+    }
+
+    /// The point at arc length `s_m` (clamped to the path), found by walking from
+    /// segment `hint` at most [`WINDOW_AHEAD`] segments either way (constant cost).
+    /// Returns the point and its segment.
+    #[must_use]
+    pub fn point_at(&self, s_m: f32, hint: usize) -> (Vector3<f32>, usize) {
+        let s = s_m.clamp(0.0, self.length_m);
+        let mut k = hint.min(self.last_index());
+        for _ in 0..WINDOW_AHEAD {
+            let Some(seg) = self.segments.get(k) else {
+                break;
+            };
+            if s < seg.s_start_m && k > 0 {
+                k -= 1;
+            } else if s > seg.s_start_m + seg.length_m && k < self.last_index() {
+                k += 1;
+            } else {
+                break;
+            }
+        }
+        match self.segments.get(k) {
+            Some(_) if k == self.last_index() && s >= self.length_m => (self.end, k),
+            Some(seg) => (
+                seg.start + seg.unit * (s - seg.s_start_m).clamp(0.0, seg.length_m),
+                k,
+            ),
+            None => (self.end, k),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(x: f32, y: f32, z: f32) -> Vector3<f32> {
+        Vector3::new(x, y, z)
+    }
+
+    #[test]
+    fn validation_errors_name_the_bad_point() {
+        type P = Path<4>;
+        assert_eq!(P::from_points(&[]), Err(PathError::TooFewPoints { len: 0 }));
+        assert_eq!(
+            P::from_points(&[v(0.0, 0.0, 0.0)]),
+            Err(PathError::TooFewPoints { len: 1 })
+        );
+        let five = [
+            v(0.0, 0.0, 0.0),
+            v(1.0, 0.0, 0.0),
+            v(2.0, 0.0, 0.0),
+            v(3.0, 0.0, 0.0),
+            v(4.0, 0.0, 0.0),
+        ];
+        assert_eq!(
+            P::from_points(&five),
+            Err(PathError::CapacityExceeded {
+                len: 5,
+                capacity: 4
+            })
+        );
+        assert_eq!(
+            P::from_points(&[v(0.0, 0.0, 0.0), v(1.0, f32::NAN, 0.0), v(2.0, 0.0, 0.0)]),
+            Err(PathError::NonFinitePoint { index: 1 })
+        );
+        assert_eq!(
+            P::from_points(&[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(1.0, 0.0, 1e-7)]),
+            Err(PathError::ZeroLengthSegment { index: 1 })
+        );
+        assert!(P::from_points(&five[..4]).is_ok());
+    }
+
+    #[test]
+    fn projection_on_nearest_segment() {
+        let p = Path::<8>::from_points(&[
+            v(0.0, 0.0, 0.0),
+            v(1.0, 0.0, 0.0),
+            v(1.0, 1.0, 0.0),
+            v(2.0, 1.0, 0.0),
+        ])
+        .unwrap();
+        assert!((p.length_m() - 3.0).abs() < 1e-6);
+        let pr = p.project_global(&v(0.4, -0.2, 0.1));
+        assert_eq!(pr.segment, 0);
+        assert!((pr.point - v(0.4, 0.0, 0.0)).norm() < 1e-6);
+        assert!((pr.offset - v(0.0, -0.2, 0.1)).norm() < 1e-6);
+        assert!((pr.arc_length_m - 0.4).abs() < 1e-6);
+        let pr = p.project_near(&v(1.3, 0.6, 0.0), 0);
+        assert_eq!(pr.segment, 1);
+        assert!((pr.arc_length_m - 1.6).abs() < 1e-6);
+        // Before the start and past the end: clamped.
+        let pr = p.project_global(&v(-0.5, 0.0, 0.0));
+        assert_eq!(pr.arc_length_m, 0.0);
+        assert!((pr.offset - v(-0.5, 0.0, 0.0)).norm() < 1e-6);
+        let pr = p.project_global(&v(2.5, 1.0, 0.0));
+        assert_eq!(pr.arc_length_m, 3.0);
+        // The window does not see far segments.
+        let far = p.project_near(&v(2.0, 1.0, 0.0), 0);
+        assert_eq!(far.segment, 2);
+    }
+
+    #[test]
+    fn point_at_walks_and_clamps() {
+        let p = Path::<8>::from_points(&[
+            v(0.0, 0.0, 0.0),
+            v(1.0, 0.0, 0.0),
+            v(1.0, 1.0, 0.0),
+            v(2.0, 1.0, 0.0),
+        ])
+        .unwrap();
+        assert_eq!(p.point_at(1.5, 0), (v(1.0, 0.5, 0.0), 1));
+        assert_eq!(p.point_at(0.25, 2), (v(0.25, 0.0, 0.0), 0));
+        assert_eq!(p.point_at(9.0, 0).0, v(2.0, 1.0, 0.0));
+        assert_eq!(p.point_at(-1.0, 1).0, v(0.0, 0.0, 0.0));
+    }
+
+    fn circle(radius: f32, n: usize) -> std::vec::Vec<Vector3<f32>> {
+        (0..n)
+            .map(|i| {
+                let a = i as f32 * 0.05;
+                v(radius * a.cos(), radius * a.sin(), 0.0)
+            })
+            .collect()
+    }
+
+    /// Erratum 12: `C = +K × (K⁺ − K⁻)/(2Δs)` has ‖C‖ = 1/r on a circle and
+    /// `C × K = dK/ds`, which points to the centre; the printed `−K × …` points away.
+    #[test]
+    fn erratum_12_curvature_sign_and_magnitude() {
+        let r = 0.005;
+        let p = Path::<64>::from_points(&circle(r, 40)).unwrap();
+        for k in [0usize, 10, 37] {
+            let c = p.curvature(k);
+            let mid = p.point_at((k as f32 + 0.5) * p.length_m() / 39.0, k).0;
+            let tangent = p.project_near(&mid, k).tangent;
+            let to_centre = -mid.normalize();
+            if k == 0 {
+                // One-sided at the ends: half the turn, so half the curvature.
+                assert!((c.norm() * r - 0.5).abs() < 1e-2, "{}", c.norm() * r);
+                continue;
+            }
+            // Chord sampling: ‖C‖ = cos(θ/2)/r with θ = 0.05 rad turned per vertex.
+            assert!(
+                (c.norm() * r - (0.025f32).cos()).abs() < 1e-3,
+                "{}",
+                c.norm() * r
+            );
+            assert!(
+                c.normalize().dot(&v(0.0, 0.0, 1.0)) > 0.999,
+                "binormal of a counter-clockwise circle"
+            );
+            let dk_ds = c.cross(&tangent);
+            assert!(
+                dk_ds.normalize().dot(&to_centre) > 0.999,
+                "C × K = dK/ds points to the centre"
+            );
+            let printed = -c;
+            assert!(
+                printed.cross(&tangent).dot(&to_centre) < 0.0,
+                "the printed sign points away"
+            );
+        }
+    }
+}
