@@ -87,6 +87,51 @@ pub enum ConfigError {
     },
 }
 
+impl Field {
+    /// The field's name in [`Config`].
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lambda => "lambda_per_s",
+            Self::Gamma => "gamma",
+            Self::Beta => "beta_per_s",
+            Self::VTissue => "v_tissue_m_s",
+            Self::Period => "period_s",
+            Self::ToolLength => "tool_length_m",
+            Self::IncisionPoint => "incision_point_world_m",
+            Self::PhaseSwitchTolerance => "phase_switch_tolerance_m",
+            Self::MaxLinearSpeed => "max_linear_speed_m_s",
+            Self::MaxAngularSpeed => "max_angular_speed_rad_s",
+            Self::MinLeverArm => "min_lever_arm_m",
+        }
+    }
+}
+
+impl core::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NonFinite { field } => write!(f, "{} is NaN or infinite", field.name()),
+            Self::NotPositive { field } => write!(f, "{} must be > 0", field.name()),
+            Self::Negative { field } => write!(f, "{} must be >= 0", field.name()),
+            Self::BetaOutOfRange {
+                beta_per_s,
+                min_per_s,
+            } => {
+                write!(
+                    f,
+                    "beta_per_s = {beta_per_s} must lie in ({min_per_s}, 0) (-2/Ts < beta < 0)"
+                )
+            }
+            Self::GainTooLarge { field, max } => {
+                write!(f, "{} must be below {max} for this period", field.name())
+            }
+            Self::ToleranceTooLarge { field } => {
+                write!(f, "{} must be below tool_length_m", field.name())
+            }
+        }
+    }
+}
+
 /// Controller configuration. Units in every name; world frame = robot base.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Config {
@@ -131,8 +176,8 @@ impl Default for Config {
             tool_length_m: 0.2,
             incision_point_world_m: Vector3::new(0.45, 0.05, 0.10),
             phase_switch_tolerance_m: 1e-4,
-            max_linear_speed_m_s: 0.05,
-            max_angular_speed_rad_s: 0.5,
+            max_linear_speed_m_s: 0.1,
+            max_angular_speed_rad_s: 1.0,
             min_lever_arm_m: 1e-4,
         }
     }

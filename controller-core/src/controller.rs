@@ -17,7 +17,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ConfigError, Method};
-use crate::following::{tip_command, tip_target};
+use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
 use crate::path::{Path, WINDOW_AHEAD};
 use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
@@ -110,6 +110,46 @@ pub enum ControllerError {
 impl From<ConfigError> for ControllerError {
     fn from(e: ConfigError) -> Self {
         Self::Config(e)
+    }
+}
+
+impl core::fmt::Display for StepError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::TimeNotIncreasing {
+                previous_us,
+                given_us,
+            } => {
+                write!(f, "time {given_us} us does not follow {previous_us} us")
+            }
+            Self::ToolPointsAway { axis_cosine } => {
+                write!(
+                    f,
+                    "tool points away from the incision point (cos = {axis_cosine} < {MIN_AXIS_COSINE})"
+                )
+            }
+            Self::EndEffectorAtIncision => {
+                write!(
+                    f,
+                    "end-effector within {MIN_END_EFFECTOR_DISTANCE_M} m of the incision point"
+                )
+            }
+            Self::NonFiniteTwist => f.write_str("computed twist is not finite"),
+            Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
+        }
+    }
+}
+
+impl core::fmt::Display for ControllerError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Config(e) => write!(f, "invalid configuration: {e}"),
+            Self::StepTooLongForPath { step_m, max_m } => write!(
+                f,
+                "v_tissue * Ts = {step_m} m per period is more than this path's window allows ({max_m} m): \
+                 sample the path more coarsely or lower the speed"
+            ),
+        }
     }
 }
 
@@ -251,9 +291,21 @@ impl<const N: usize> Controller<N> {
                                 .add(&NullSpace::new(&er).project(&t2))
                         }
                         Method::Precise => {
-                            let target = frame
-                                * tip_target(&self.path, &proj, &cmd, c.beta_per_s, c.period_s);
-                            precise_insertion_twist(c, &rot, &e_rel, &y_world, &target)?
+                            // A shorter step is a shorter arc (and a smaller correction),
+                            // never a shortened chord that would cut a vertex.
+                            let step_ee = |scale: f32| {
+                                let step = tip_increment(
+                                    &self.path,
+                                    &proj,
+                                    &cmd,
+                                    c.beta_per_s,
+                                    c.period_s * scale,
+                                );
+                                rot.transpose() * (frame * step)
+                            };
+                            let (twist, slowed) = precise_insertion_twist(c, &tr, step_ee)?;
+                            telemetry.saturated = slowed;
+                            twist
                         }
                     }
                 }
@@ -263,7 +315,7 @@ impl<const N: usize> Controller<N> {
         if !twist.is_finite() {
             return Err(StepError::NonFiniteTwist);
         }
-        telemetry.saturated = saturated;
+        telemetry.saturated |= saturated;
         self.phase = phase;
         self.insertion_frame = frame;
         self.segment_hint = hint;
@@ -276,32 +328,66 @@ impl<const N: usize> Controller<N> {
     }
 }
 
-/// The twist that moves the tool in one period to the pose with its tip at
-/// `target_rel_world` (relative to R, world frame, m) and its axis through R, rotating
-/// the axis by the smallest rotation (no spin about the axis).
+/// The precise insertion twist: the twist whose exponential, held for one period,
+/// moves the tip by `step_ee` (E frame, m) with the tool axis exactly through R after
+/// the move, turning the axis by the smallest rotation (no spin about it).
 ///
-/// Within `min_lever_arm_m` of R the axis direction is kept (erratum 9) and the target
-/// is moved onto the line through R along it.
+/// Everything is computed as *increments in the E frame*. The tip relative to R is
+/// `p = −TR`; after the step it is `p' = p + step`; the new axis is `y' = ±p'/‖p'‖` and
+/// E moves by `Δp = step − L (y' − y)`. The lateral components of `y' − y` are small
+/// numbers formed without cancellation and its axial one uses
+/// `1 − cos θ = ‖p'⊥‖² / (‖p'‖(‖p'‖ + |p'_y|))`, so the increment is exact to the
+/// f32 rounding of the increment itself, not of the 0.2 m vectors around it (which
+/// would leave ~1e-8 m per period, and a small β·Ts integrates that).
+///
+/// Within `min_lever_arm_m` of R the axis direction is kept (erratum 9) and E moves so
+/// that the axis passes through R, the tip going to depth `p'_y`.
+///
+/// If the twist would exceed a velocity limit, the step is shortened (the tip slows
+/// down along the path) rather than the twist scaled: a scaled screw leaves the RCM, a
+/// shorter step does not. Returns the twist and whether it was slowed down.
 fn precise_insertion_twist(
     c: &Config,
-    rot: &Matrix3<f32>,
-    e_rel_world: &Vector3<f32>,
-    y_world: &Vector3<f32>,
-    target_rel_world: &Vector3<f32>,
+    tr: &Vector3<f32>,
+    step_ee: impl Fn(f32) -> Vector3<f32>,
+) -> Result<(Twist, bool), StepError> {
+    let mut scale = 1.0_f32;
+    let mut twist = precise_twist_for_step(c, tr, &step_ee(scale))?;
+    for _ in 0..3 {
+        let v = twist.v_ee.norm() / c.max_linear_speed_m_s;
+        let w = twist.w_ee.norm() / c.max_angular_speed_rad_s;
+        let over = v.max(w);
+        if !(over > 1.0) {
+            break;
+        }
+        scale *= 0.999 / over;
+        twist = precise_twist_for_step(c, tr, &step_ee(scale))?;
+    }
+    Ok((twist, scale < 1.0))
+}
+
+fn precise_twist_for_step(
+    c: &Config,
+    tr: &Vector3<f32>,
+    step_ee: &Vector3<f32>,
 ) -> Result<Twist, StepError> {
-    let depth = target_rel_world.dot(y_world);
-    let reach = target_rel_world.norm();
-    let (tip_next, y_next) = if reach >= c.min_lever_arm_m && reach > 0.0 {
-        let sign = if depth >= 0.0 { 1.0 } else { -1.0 };
-        (*target_rel_world, target_rel_world * (sign / reach))
+    let y = TOOL_AXIS_EE;
+    let p_next = step_ee - tr;
+    let reach = p_next.norm();
+    let (axis_change, translation_ee) = if reach >= c.min_lever_arm_m && reach > 0.0 {
+        let sign = if p_next.y >= 0.0 { 1.0 } else { -1.0 };
+        let lateral2 = p_next.x * p_next.x + p_next.z * p_next.z;
+        let dy = Vector3::new(
+            sign * p_next.x / reach,
+            -lateral2 / (reach * (reach + p_next.y.abs())),
+            sign * p_next.z / reach,
+        );
+        (dy, step_ee - dy * c.tool_length_m)
     } else {
-        (y_world * depth, *y_world)
+        (Vector3::zeros(), Vector3::new(0.0, p_next.y, 0.0) + tr)
     };
-    let e_next_rel = tip_next - y_next * c.tool_length_m;
-    let y_next_ee = rot.transpose() * y_next;
     let phi =
-        rotation_vector_between(&TOOL_AXIS_EE, &y_next_ee).ok_or(StepError::TargetUnreachable)?;
-    let translation_ee = rot.transpose() * (e_next_rel - e_rel_world);
+        rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
 }
 

@@ -34,21 +34,22 @@ pub fn tip_command(proj: &Projection, beta: f32, v_tissue_m_s: f32) -> TipComman
     }
 }
 
-/// The exact discrete counterpart of Algorithm 2 (the precise method): where the tip
-/// should be one period later — on the path at arc length `s + α·Ts`, plus the offset
-/// shrunk by `1 + β·Ts` (dead-beat at `β·Ts = −1`). Following the polyline through its
-/// vertices removes the overshoot that holding `α K_s` for a whole period leaves at
-/// every vertex.
+/// The exact discrete counterpart of Algorithm 2 (the precise method): how far the tip
+/// should move in one period (insertion frame, m) — along the polyline by `α·Ts`,
+/// through its vertices, plus `β·Ts·d`, which shrinks the offset by `1 + β·Ts` per
+/// period (dead-beat at `β·Ts = −1`). Following the polyline removes the overshoot
+/// that holding `α K_s` for a whole period leaves at every vertex; returning a small
+/// displacement rather than a target point keeps it free of the round-off of the
+/// path's coordinates.
 #[must_use]
-pub fn tip_target<const N: usize>(
+pub fn tip_increment<const N: usize>(
     path: &Path<N>,
     proj: &Projection,
     cmd: &TipCommand,
     beta: f32,
     period_s: f32,
 ) -> Vector3<f32> {
-    let (on_path, _) = path.point_at(proj.arc_length_m + cmd.alpha_m_s * period_s, proj.segment);
-    on_path + proj.offset * (1.0 + beta * period_s)
+    path.displacement_along(proj, cmd.alpha_m_s * period_s) + proj.offset * (beta * period_s)
 }
 
 #[cfg(test)]
@@ -95,7 +96,7 @@ mod tests {
     }
 
     #[test]
-    fn target_follows_the_polyline_through_a_vertex() {
+    fn increment_follows_the_polyline_through_a_vertex() {
         let path = Path::<8>::from_points(&[
             Vector3::zeros(),
             Vector3::new(0.0, 0.01, 0.0),
@@ -104,10 +105,17 @@ mod tests {
         .unwrap();
         let proj = path.project_global(&Vector3::new(0.0, 0.0095, 0.0));
         let cmd = tip_command(&proj, -10.0, 0.01);
-        let target = tip_target(&path, &proj, &cmd, -10.0, 0.1);
+        let step = tip_increment(&path, &proj, &cmd, -10.0, 0.1);
         assert!(
-            (target - Vector3::new(0.0005, 0.01, 0.0)).norm() < 1e-6,
-            "{target}"
+            (step - Vector3::new(0.0005, 0.0005, 0.0)).norm() < 1e-7,
+            "{step}"
+        );
+        // Clamped at the end of the path.
+        let proj = path.project_global(&Vector3::new(0.0095, 0.01, 0.0));
+        let step = tip_increment(&path, &proj, &cmd, -10.0, 0.1);
+        assert!(
+            (step - Vector3::new(0.0005, 0.0, 0.0)).norm() < 1e-7,
+            "{step}"
         );
     }
 }

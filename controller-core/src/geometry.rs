@@ -254,6 +254,21 @@ pub fn twist_of_increment(
     }
 }
 
+impl core::fmt::Display for PoseError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NonFinitePosition => f.write_str("pose position is NaN or infinite"),
+            Self::NonFiniteOrientation => f.write_str("pose quaternion is NaN or infinite"),
+            Self::NotUnitQuaternion { norm } => {
+                write!(
+                    f,
+                    "pose quaternion has norm {norm}, not 1 within {QUATERNION_NORM_TOLERANCE}"
+                )
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -53,6 +53,25 @@ pub enum PathError {
     },
 }
 
+impl core::fmt::Display for PathError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::TooFewPoints { len } => write!(f, "a path needs at least 2 points, got {len}"),
+            Self::CapacityExceeded { len, capacity } => {
+                write!(f, "{len} points exceed the path capacity of {capacity}")
+            }
+            Self::NonFinitePoint { index } => {
+                write!(f, "point {index} has a NaN or infinite coordinate")
+            }
+            Self::ZeroLengthSegment { index } => write!(
+                f,
+                "points {index} and {} are closer than {MIN_SEGMENT_LENGTH_M} m (zero-length segment)",
+                index.saturating_add(1)
+            ),
+        }
+    }
+}
+
 /// One segment `M_k → M_{k+1}` with its precomputed tangent and arc length.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Segment {
@@ -85,6 +104,8 @@ pub struct Projection {
     pub tangent: Vector3<f32>,
     /// Arc length s of S from the first point, m.
     pub arc_length_m: f32,
+    /// Distance of S from the start of its segment, m.
+    pub segment_offset_m: f32,
     /// Curvature vector C (eq. 26, corrected: `C = K × (K⁺ − K⁻)/(2Δs)`), 1/m;
     /// `C × K = dK/ds` and `‖C‖` = 1/radius.
     pub curvature_per_m: Vector3<f32>,
@@ -241,6 +262,7 @@ impl<const N: usize> Path<N> {
                 offset: x - self.end,
                 tangent: Vector3::y(),
                 arc_length_m: self.length_m,
+                segment_offset_m: 0.0,
                 curvature_per_m: Vector3::zeros(),
             };
         };
@@ -251,6 +273,7 @@ impl<const N: usize> Path<N> {
             offset: x - point,
             tangent: seg.unit,
             arc_length_m: seg.s_start_m + along,
+            segment_offset_m: along,
             curvature_per_m: self.curvature(k),
         }
     }
@@ -271,6 +294,28 @@ impl<const N: usize> Path<N> {
         let next = self.segments.get(k.saturating_add(1)).unwrap_or(seg);
         let span = 0.5 * prev.length_m + seg.length_m + 0.5 * next.length_m;
         seg.unit.cross(&(next.unit - prev.unit)) / span
+    }
+
+    /// The displacement from the projected point `from` to the point `distance_m`
+    /// further along the polyline (through its vertices, clamped at the end), walking
+    /// at most [`WINDOW_AHEAD`] segments. Summed segment by segment from small numbers,
+    /// so it is exact to f32 rounding of the displacement itself, not of the path's
+    /// coordinates.
+    #[must_use]
+    pub fn displacement_along(&self, from: &Projection, distance_m: f32) -> Vector3<f32> {
+        let mut left = distance_m.max(0.0);
+        let mut offset = from.segment_offset_m;
+        let mut total = Vector3::zeros();
+        for seg in self.segments.iter().skip(from.segment).take(WINDOW_AHEAD) {
+            let room = (seg.length_m - offset).max(0.0);
+            if left <= room {
+                return total + seg.unit * left;
+            }
+            total += seg.unit * room;
+            left -= room;
+            offset = 0.0;
+        }
+        total
     }
 
     /// The point at arc length `s_m` (clamped to the path), found by walking from

@@ -1,0 +1,104 @@
+//! `host-sim`: run the closed loop on the built-in scenario and report its accuracy.
+
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use controller_core::Method;
+use host_sim::report::{grid, grid_markdown, table};
+use host_sim::scenario::Scenario;
+use host_sim::sim::run;
+
+/// Closed-loop simulator for the RCM-constrained path-following controller.
+#[derive(Debug, Parser)]
+#[command(version, about, args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the closed loop once (the default when no command is given).
+    Run(RunArgs),
+    /// Run both methods over Ts ∈ {0.1, 0.01, 0.001} s × v_tissue ∈ {1, 5, 10} mm/s and
+    /// print the README's Markdown table.
+    Table {
+        /// Print the reports as a JSON array instead.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum MethodArg {
+    /// The paper's laws with the errata fixed.
+    Paper,
+    /// Ours: exact pose increments (default).
+    Precise,
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Control laws.
+    #[arg(long, value_enum, default_value = "precise")]
+    method: MethodArg,
+    /// Control period, s.
+    #[arg(long, value_name = "SECONDS")]
+    ts: Option<f32>,
+    /// Tip speed along the tissue, m/s.
+    #[arg(long, value_name = "M_PER_S")]
+    v_tissue: Option<f32>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn run_once(args: &RunArgs) -> Result<(), String> {
+    let method = match args.method {
+        MethodArg::Paper => Method::Paper,
+        MethodArg::Precise => Method::Precise,
+    };
+    let scenario = Scenario::paper().with(Some(method), args.ts, args.v_tissue);
+    let report = run(&scenario).map_err(|e| e.to_string())?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", table(&report));
+    }
+    if let Some(f) = &report.fault {
+        return Err(format!("the run stopped on a fault: {f}"));
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        None => run_once(&cli.run),
+        Some(Command::Run(args)) => run_once(args),
+        Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
+            if *json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
+                );
+            } else {
+                print!("{}", grid_markdown(&rows));
+            }
+            Ok(())
+        }),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,111 @@
+//! Built-in scenarios. For now the paper's (Section 3.2 and issue 2), exactly:
+//!
+//! - World = robot base. R = (0.45, 0.05, 0.10) m. Tool length 0.20 m along +y of E.
+//! - Initial pose: `u0 = normalize(0.3, −0.2, −1)` is the direction E→R and
+//!   `E = R − 0.26·u0`; the tool axis `y0` is `u0` rotated by 25° about
+//!   `normalize(u0 × x_world)`; `x0 = normalize(x_world − (x_world·y0) y0)`,
+//!   `z0 = x0 × y0`.
+//! - The path (in the insertion frame): 15 mm line from R, then a helix of radius 5 mm,
+//!   pitch 2 mm, 3 turns, sampled every 0.5 mm.
+//! - λ = 0.3, γ = 0.3, β = −10 s⁻¹, v_tissue = 1 mm/s, Ts = 0.1 s.
+
+use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
+
+use controller_core::{Config, Method, PaperPath};
+
+use crate::robot::RobotPose;
+
+/// Everything a closed-loop run needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name shown in reports.
+    pub name: String,
+    /// Controller configuration (its incision point and tool length are the scene's).
+    pub config: Config,
+    /// The path, in the insertion frame.
+    pub path: PaperPath,
+    /// Where the robot starts.
+    pub initial_pose: RobotPose,
+    /// The run stops after this much simulated time, s.
+    pub max_duration_s: f64,
+}
+
+impl Scenario {
+    /// The paper's scenario with the default (precise) method.
+    #[must_use]
+    pub fn paper() -> Self {
+        let config = Config::default();
+        let r = config.incision_point_world_m.cast::<f64>();
+        Self {
+            name: "paper".into(),
+            config,
+            path: PaperPath::default(),
+            initial_pose: paper_initial_pose(&r),
+            max_duration_s: 1000.0,
+        }
+    }
+
+    /// The same scenario with another method, period or tissue speed.
+    #[must_use]
+    pub fn with(
+        mut self,
+        method: Option<Method>,
+        period_s: Option<f32>,
+        v_tissue_m_s: Option<f32>,
+    ) -> Self {
+        if let Some(m) = method {
+            self.config.method = m;
+        }
+        if let Some(ts) = period_s {
+            self.config.period_s = ts;
+        }
+        if let Some(v) = v_tissue_m_s {
+            self.config.v_tissue_m_s = v;
+        }
+        self
+    }
+
+    /// Incision point R in f64, world, m.
+    #[must_use]
+    pub fn incision_point(&self) -> Vector3<f64> {
+        self.config.incision_point_world_m.cast()
+    }
+}
+
+/// The paper scenario's initial pose for the incision point `r`.
+#[must_use]
+pub fn paper_initial_pose(r: &Vector3<f64>) -> RobotPose {
+    let x_world = Vector3::x();
+    let u0 = Vector3::new(0.3, -0.2, -1.0).normalize();
+    let e = r - u0 * 0.26;
+    let axis = Unit::new_normalize(u0.cross(&x_world));
+    let y0 = Rotation3::from_axis_angle(&axis, 25f64.to_radians()) * u0;
+    let x0 = (x_world - y0 * x_world.dot(&y0)).normalize();
+    let z0 = x0.cross(&y0);
+    let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x0, y0, z0]));
+    RobotPose {
+        position_world_m: e,
+        orientation_world: UnitQuaternion::from_rotation_matrix(&rot),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn initial_pose_is_as_specified() {
+        let s = Scenario::paper();
+        let p = s.initial_pose;
+        let r = s.incision_point();
+        let u0 = Vector3::new(0.3, -0.2, -1.0).normalize();
+        assert!(((r - p.position_world_m).normalize() - u0).norm() < 1e-12);
+        assert!(((r - p.position_world_m).norm() - 0.26).abs() < 1e-12);
+        let y = p.tool_axis_world();
+        assert!((y.dot(&u0).acos().to_degrees() - 25.0).abs() < 1e-9);
+        let m = p.rotation();
+        assert!((m.transpose() * m - Matrix3::identity()).norm() < 1e-12);
+        assert!((m.determinant() - 1.0).abs() < 1e-12);
+        assert!(m.column(0).dot(&Vector3::x()) > 0.0);
+    }
+}

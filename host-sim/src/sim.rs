@@ -1,0 +1,183 @@
+//! The in-process closed loop: robot → measured pose (f32, validated) → controller →
+//! twist → robot, in lockstep, one period at a time. Simulated time only: the loop
+//! runs as fast as the machine allows and gives the same bits on every run.
+
+use std::hash::Hasher;
+
+use fnv::FnvHasher;
+use serde::Serialize;
+
+use controller_core::{Controller, ControllerError, Method, PathError, Phase};
+
+use crate::metrics::{PathTruth, Stats, Summary};
+use crate::robot::Robot;
+use crate::scenario::Scenario;
+
+/// Path capacity of the simulated controller, points.
+pub const PATH_CAPACITY: usize = 1024;
+
+/// Everything a run measured. Errors in mm, times in s.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// `paper` or `precise`.
+    pub method: &'static str,
+    /// Control period, s.
+    pub ts: f64,
+    /// Tissue speed, m/s.
+    pub v_tissue: f64,
+    /// Periods spent in the approach phase.
+    pub approach_steps: u64,
+    /// Periods spent in the insertion phase (until Done).
+    pub insertion_steps: u64,
+    /// Whether the controller reached the end of the path (phase Done).
+    pub reached_end: bool,
+    /// Insertion samples in the statistics window (tip past R, before the end).
+    pub insertion_samples: u64,
+    /// RCM error (R to the true tool axis) over the insertion window, mm.
+    pub rcm_error_mm: Summary,
+    /// Tip to the sampled path over the insertion window, mm.
+    pub path_error_mm: Summary,
+    /// Tip to the continuous curve over the insertion window, mm.
+    pub path_error_true_mm: Summary,
+    /// RCM error over the approach, mm.
+    pub approach_rcm_error_mm: Summary,
+    /// Tip to R over the approach, mm.
+    pub approach_tip_to_incision_mm: Summary,
+    /// Periods whose twist was scaled down to the velocity limits.
+    pub saturated_steps: u64,
+    /// FNV-1a 64 of the little-endian bits of every commanded twist `[v; ω]`, in order.
+    pub twist_digest: String,
+    /// Why the run stopped early, if it did.
+    pub fault: Option<String>,
+}
+
+/// Why a scenario could not start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SimError {
+    /// The scenario's path is invalid.
+    Path(PathError),
+    /// The controller refused the configuration or the path.
+    Controller(ControllerError),
+}
+
+impl std::fmt::Display for SimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Path(e) => write!(f, "invalid path: {e}"),
+            Self::Controller(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for SimError {}
+
+/// Runs a scenario to the end of the path (or to its duration limit, or a fault).
+///
+/// # Errors
+/// [`SimError`] when the scenario's configuration or path is invalid.
+pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
+    let config = scenario.config;
+    let path = scenario
+        .path
+        .build::<PATH_CAPACITY>()
+        .map_err(SimError::Path)?;
+    let mut controller = Controller::new(config, path).map_err(SimError::Controller)?;
+    let mut robot = Robot::new(scenario.initial_pose);
+    let r = scenario.incision_point();
+    let tool = f64::from(config.tool_length_m);
+    let ts = f64::from(config.period_s);
+    let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
+
+    let mut digest = FnvHasher::default();
+    let (mut approach_steps, mut insertion_steps, mut saturated_steps) = (0u64, 0u64, 0u64);
+    let (mut rcm, mut path_err, mut path_true) =
+        (Stats::default(), Stats::default(), Stats::default());
+    let (mut app_rcm, mut app_tip) = (Stats::default(), Stats::default());
+    let mut truth: Option<PathTruth> = None;
+    let mut reached_end = false;
+    let mut fault = None;
+
+    for k in 0..max_steps {
+        let pose = *robot.pose();
+        let measured = match pose.measured() {
+            Ok(m) => m,
+            Err(e) => {
+                fault = Some(format!("pose refused: {e}"));
+                break;
+            }
+        };
+        let t_us = (k as f64 * ts * 1e6).round() as u64;
+        let out = match controller.step(&measured, t_us) {
+            Ok(o) => o,
+            Err(e) => {
+                fault = Some(format!("step {k} refused: {e}"));
+                break;
+            }
+        };
+        for c in out.twist_ee.v_ee.iter().chain(out.twist_ee.w_ee.iter()) {
+            digest.write(&c.to_le_bytes());
+        }
+        saturated_steps += u64::from(out.telemetry.saturated);
+        let axis = pose.tool_axis_world();
+        let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
+        let tip = pose.position_world_m + axis * tool;
+        match out.phase {
+            Phase::Approach => {
+                approach_steps += 1;
+                app_rcm.push(rcm_m);
+                app_tip.push((tip - r).norm());
+            }
+            Phase::Insertion => {
+                insertion_steps += 1;
+                let truth = truth.get_or_insert_with(|| {
+                    PathTruth::new(
+                        r,
+                        pose.rotation(),
+                        controller.path().points(),
+                        scenario.path,
+                    )
+                });
+                if truth.depth(&tip) > 0.0 {
+                    rcm.push(rcm_m);
+                    path_err.push(truth.distance_sampled(&tip));
+                    path_true.push(truth.distance_continuous(&tip));
+                }
+            }
+            Phase::Done => {
+                reached_end = true;
+                break;
+            }
+        }
+        robot.apply(&out.twist_ee, ts);
+    }
+
+    Ok(RunReport {
+        scenario: scenario.name.clone(),
+        method: method_name(config.method),
+        ts,
+        v_tissue: f64::from(config.v_tissue_m_s),
+        approach_steps,
+        insertion_steps,
+        reached_end,
+        insertion_samples: rcm.count(),
+        rcm_error_mm: rcm.summary(1e3),
+        path_error_mm: path_err.summary(1e3),
+        path_error_true_mm: path_true.summary(1e3),
+        approach_rcm_error_mm: app_rcm.summary(1e3),
+        approach_tip_to_incision_mm: app_tip.summary(1e3),
+        saturated_steps,
+        twist_digest: format!("{:016x}", digest.finish()),
+        fault,
+    })
+}
+
+/// The CLI name of a method.
+#[must_use]
+pub fn method_name(m: Method) -> &'static str {
+    match m {
+        Method::Paper => "paper",
+        Method::Precise => "precise",
+    }
+}
