@@ -118,4 +118,36 @@ mod tests {
             "{step}"
         );
     }
+
+    /// Erratum 10: the sampled loop `d ← (1 + β·Ts)·d` (tip moved by `v_t·Ts`) is stable
+    /// only for −2/Ts < β < 0: at Ts = 0.1 s, β = −21 diverges, −19 converges, −10 is
+    /// dead-beat.
+    #[test]
+    fn erratum_10_beta_stability() {
+        let path =
+            Path::<8>::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.5, 0.0)]).unwrap();
+        let lateral_after = |beta: f32| {
+            let mut tip = Vector3::new(1e-5_f32, 0.01, 0.0);
+            for _ in 0..50 {
+                let cmd = tip_command(&path.project_global(&tip), beta, 1e-3);
+                tip += cmd.tip_velocity * 0.1;
+            }
+            tip.x.abs()
+        };
+        assert!(
+            lateral_after(-21.0) > 1e-4,
+            "diverges: {}",
+            lateral_after(-21.0)
+        );
+        assert!(
+            lateral_after(-19.0) < 1e-7,
+            "converges: {}",
+            lateral_after(-19.0)
+        );
+        assert!(
+            lateral_after(-10.0) < 1e-11,
+            "dead-beat: {}",
+            lateral_after(-10.0)
+        );
+    }
 }

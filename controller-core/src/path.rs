@@ -480,4 +480,24 @@ mod tests {
             );
         }
     }
+
+    /// Erratum 17: the windowed search stays on the branch the tip is following even
+    /// where another branch of the path is nearer (a hairpin, or the next helix turn).
+    #[test]
+    fn erratum_17_window_keeps_the_branch() {
+        let mut pts = std::vec::Vec::new();
+        for i in 0..=20 {
+            pts.push(v(i as f32 * 5e-4, 0.0, 0.0));
+        }
+        for i in (0..=20).rev() {
+            pts.push(v(i as f32 * 5e-4, 1e-3, 0.0));
+        }
+        let p = Path::<64>::from_points(&pts).unwrap();
+        let x = v(0.0022, 6e-4, 0.0);
+        let global = p.project_global(&x);
+        assert!(global.segment > 20, "the return leg is nearer");
+        let local = p.project_near(&x, 4);
+        assert_eq!(local.segment, 4, "the window keeps the outbound leg");
+        assert!((local.offset - v(0.0, 6e-4, 0.0)).norm() < 1e-7);
+    }
 }

@@ -100,8 +100,7 @@ impl NullSpace {
     pub fn matrix(&self) -> Matrix6<f32> {
         let mut p = Matrix6::zeros();
         for i in 0..6 {
-            let mut e = Vector6::zeros();
-            e[i] = 1.0;
+            let e = Vector6::from_fn(|row, _| if row == i { 1.0 } else { 0.0 });
             p.set_column(i, &self.project(&Twist::from_vector6(&e)).to_vector6());
         }
         p

@@ -46,10 +46,10 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "precise")]
     method: MethodArg,
     /// Control period, s.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     ts: Option<f32>,
     /// Tip speed along the tissue, m/s.
-    #[arg(long, value_name = "M_PER_S")]
+    #[arg(long, value_name = "M_PER_S", allow_negative_numbers = true)]
     v_tissue: Option<f32>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
