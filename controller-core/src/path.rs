@@ -20,6 +20,9 @@ use nalgebra::Vector3;
 
 /// Segments shorter than this (m) are rejected as zero-length.
 pub const MIN_SEGMENT_LENGTH_M: f32 = 1e-6;
+/// Coordinates beyond this (m, from R) are rejected: no tool reaches them, and their
+/// squares would overflow f32.
+pub const MAX_COORDINATE_M: f32 = 10.0;
 /// Segments searched before the previous one.
 pub const WINDOW_BEHIND: usize = 4;
 /// Segments searched after the previous one: the tip may advance at most this many
@@ -46,6 +49,11 @@ pub enum PathError {
         /// Index of the offending point.
         index: usize,
     },
+    /// Point `index` lies farther than [`MAX_COORDINATE_M`] from R on some axis.
+    PointOutOfRange {
+        /// Index of the offending point.
+        index: usize,
+    },
     /// Points `index` and `index + 1` are closer than [`MIN_SEGMENT_LENGTH_M`].
     ZeroLengthSegment {
         /// Index of the segment's first point.
@@ -62,6 +70,12 @@ impl core::fmt::Display for PathError {
             }
             Self::NonFinitePoint { index } => {
                 write!(f, "point {index} has a NaN or infinite coordinate")
+            }
+            Self::PointOutOfRange { index } => {
+                write!(
+                    f,
+                    "point {index} is more than {MAX_COORDINATE_M} m from the incision point"
+                )
             }
             Self::ZeroLengthSegment { index } => write!(
                 f,
@@ -128,6 +142,12 @@ impl<const N: usize> Path<N> {
         }
         if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(PathError::NonFinitePoint { index });
+        }
+        if let Some(index) = points
+            .iter()
+            .position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE_M))
+        {
+            return Err(PathError::PointOutOfRange { index });
         }
         let mut segments = Vec::new();
         let mut s = 0.0_f32;
@@ -385,6 +405,10 @@ mod tests {
         assert_eq!(
             P::from_points(&[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(1.0, 0.0, 1e-7)]),
             Err(PathError::ZeroLengthSegment { index: 1 })
+        );
+        assert_eq!(
+            P::from_points(&[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(2.0, 0.0, -11.0)]),
+            Err(PathError::PointOutOfRange { index: 2 })
         );
         assert!(P::from_points(&five[..4]).is_ok());
     }

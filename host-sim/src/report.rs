@@ -134,22 +134,23 @@ pub fn grid() -> Result<Vec<RunReport>, SimError> {
 #[must_use]
 pub fn grid_markdown(rows: &[RunReport]) -> String {
     let mut out = String::new();
-    out.push_str("| method | Ts (s) | v_tissue (mm/s) | approach steps | insertion steps | reached end | RCM std (mm) | RCM max (mm) | path std (mm) | path rms (mm) | path max (mm) | curve rms (mm) |\n");
-    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    out.push_str("| method | Ts (s) | v_tissue (mm/s) | approach steps | insertion steps | reached end | limited periods | RCM std (mm) | RCM max (mm) | path std (mm) | path rms (mm) | path max (mm) | curve rms (mm) |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let _ = writeln!(
         out,
-        "| paper's Fig. 4 (reported) | 0.1 | 1 | | | | {PAPER_RCM_STD_MM} | | {PAPER_PATH_STD_MM} | | | |"
+        "| paper's Fig. 4 (reported) | 0.1 | 1 | | | | | {PAPER_RCM_STD_MM} | | {PAPER_PATH_STD_MM} | | | |"
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
             r.method,
             r.ts as f32,
             (r.v_tissue * 1e3) as f32,
             r.approach_steps,
             r.insertion_steps,
             if r.reached_end { "yes" } else { "**no**" },
+            r.saturated_steps,
             r.rcm_error_mm.std,
             r.rcm_error_mm.max,
             r.path_error_mm.std,
