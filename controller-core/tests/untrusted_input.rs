@@ -45,10 +45,10 @@ proptest! {
             ctl.step(&p, 1).unwrap();
         }
         // Raw numbers straight off a wire.
-        if let Ok(p) = Pose::from_raw(pos, quat) {
-            if let Ok(out) = ctl.step(&p, 10) {
-                prop_assert!(within_limits(&c, &out.twist_ee), "{:?}", out.twist_ee);
-            }
+        if let Ok(p) = Pose::from_raw(pos, quat)
+            && let Ok(out) = ctl.step(&p, 10)
+        {
+            prop_assert!(within_limits(&c, &out.twist_ee), "{:?}", out.twist_ee);
         }
         // A valid pose somewhere near R: errors only for geometry it refuses.
         let n = (unit.iter().map(|x| x * x).sum::<f32>()).sqrt();
@@ -96,12 +96,12 @@ proptest! {
             max_angular_speed_rad_s: v[7] * scale,
             ..Config::default()
         };
-        if c.validate().is_ok() {
-            if let Ok(mut ctl) = Controller::<512>::new(c, PaperPath::default().build().unwrap()) {
-                let p = Pose::from_raw([0.37, 0.1, 0.35], [0.0, 1.0, 0.0, 0.0]).unwrap();
-                if let Ok(out) = ctl.step(&p, 1) {
-                    prop_assert!(within_limits(&c, &out.twist_ee));
-                }
+        if c.validate().is_ok()
+            && let Ok(mut ctl) = Controller::<512>::new(c, PaperPath::default().build().unwrap())
+        {
+            let p = Pose::from_raw([0.37, 0.1, 0.35], [0.0, 1.0, 0.0, 0.0]).unwrap();
+            if let Ok(out) = ctl.step(&p, 1) {
+                prop_assert!(within_limits(&c, &out.twist_ee));
             }
         }
     }
