@@ -5,13 +5,12 @@ use host_sim::robot::{Robot, RobotPose};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
 fn controller(config: Config) -> Result<Controller<512>, ControllerError> {
-    let path = PaperPath::default()
-        .build()
-        .map_err(|_| ControllerError::StepTooLongForPath {
-            step_m: 0.0,
-            max_m: 0.0,
-        })?;
-    Controller::new(config, path)
+    Controller::new(
+        config,
+        PaperPath::default()
+            .build()
+            .expect("the paper path is valid"),
+    )
 }
 
 /// A pose with its tool axis along `axis` (world) and its tip `tip_to_r_m` short of R.
