@@ -1,0 +1,191 @@
+//! Serial frames: `0x00 ‖ COBS(postcard(message) ‖ CRC-32) ‖ 0x00`.
+//!
+//! The leading delimiter ends whatever garbage came before, so a valid frame is received
+//! even right after noise; the empty frame it may create is ignored.
+//!
+//! Encoding uses postcard's flavours: the CRC flavour wraps the COBS flavour, so the
+//! CRC bytes are COBS-encoded too. Decoding reverses it: bytes accumulate until a
+//! `0x00`, the frame is COBS-decoded in place, then the CRC is checked and the message
+//! deserialised. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
+//! polynomial 0xEDB88320, check value 0xCBF43926).
+//!
+//! [`FrameDecoder`] is the untrusted-input boundary: it takes bytes in any chunking,
+//! returns whole messages, resynchronises at the next delimiter after garbage, a bad
+//! CRC or an oversize frame, counts each kind of error, never panics and never
+//! allocates: its buffer is sized from `MaxSize`, not guessed.
+
+use core::marker::PhantomData;
+
+use postcard::ser_flavors::crc::CrcModifier;
+use postcard::ser_flavors::{Cobs, Slice};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+/// The CRC used in frames and for the path upload.
+pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Bytes of a frame (both delimiters included) for a message of at most `max_message` bytes.
+#[must_use]
+pub const fn max_frame_len(max_message: usize) -> usize {
+    cobs::max_encoding_length(max_message + 4) + 2
+}
+
+// The canonical-COBS check in `FrameDecoder` needs every frame under 254 bytes.
+const _: () = assert!(crate::HOST_FRAME_MAX < 254 && crate::DEVICE_FRAME_MAX < 254);
+
+/// Why a frame was dropped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameError {
+    /// Not valid COBS.
+    Cobs,
+    /// The CRC does not match (or the frame is too short to hold one).
+    Crc,
+    /// The CRC matched but the bytes are not a message of this type.
+    Decode,
+    /// Longer than the largest valid frame; dropped up to the next delimiter.
+    Oversize,
+}
+
+/// Error counts of a [`FrameDecoder`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DecoderStats {
+    /// Messages delivered.
+    pub frames: u32,
+    /// Frames that were not valid COBS.
+    pub cobs_errors: u32,
+    /// Frames whose CRC did not match.
+    pub crc_errors: u32,
+    /// Frames with a valid CRC that did not decode.
+    pub decode_errors: u32,
+    /// Frames longer than the buffer.
+    pub oversize: u32,
+}
+
+/// Encodes `message` as one frame into `buf`; returns the number of bytes of the frame
+/// (both delimiters included) at the start of `buf`.
+///
+/// # Errors
+/// `postcard::Error::SerializeBufferFull` when `buf` is too small (use
+/// [`max_frame_len`] of the message type's `POSTCARD_MAX_SIZE`).
+pub fn encode<T: Serialize + ?Sized>(
+    message: &T,
+    buf: &mut [u8],
+) -> Result<usize, postcard::Error> {
+    let (first, rest) = buf
+        .split_first_mut()
+        .ok_or(postcard::Error::SerializeBufferFull)?;
+    *first = 0;
+    let cobs = Cobs::try_new(Slice::new(rest))?;
+    let body = postcard::serialize_with_flavor(message, CrcModifier::new(cobs, CRC32.digest()))?;
+    Ok(body.len() + 1)
+}
+
+/// Streaming decoder of frames carrying `T`, with a `B`-byte buffer.
+#[derive(Debug)]
+pub struct FrameDecoder<T, const B: usize> {
+    buf: [u8; B],
+    len: usize,
+    overflow: bool,
+    stats: DecoderStats,
+    _message: PhantomData<fn() -> T>,
+}
+
+impl<T: DeserializeOwned, const B: usize> Default for FrameDecoder<T, B> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
+    /// An empty decoder.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self {
+            buf: [0; B],
+            len: 0,
+            overflow: false,
+            stats: DecoderStats {
+                frames: 0,
+                cobs_errors: 0,
+                crc_errors: 0,
+                decode_errors: 0,
+                oversize: 0,
+            },
+            _message: PhantomData,
+        }
+    }
+
+    /// Error counts so far.
+    #[must_use]
+    pub fn stats(&self) -> DecoderStats {
+        self.stats
+    }
+
+    /// Feeds one byte; returns a message or a dropped frame's error when `byte` ends a
+    /// frame. An empty frame (two delimiters in a row) returns nothing.
+    pub fn feed(&mut self, byte: u8) -> Option<Result<T, FrameError>> {
+        if byte != 0 {
+            match self.buf.get_mut(self.len) {
+                Some(slot) if !self.overflow => {
+                    *slot = byte;
+                    self.len += 1;
+                }
+                _ => self.overflow = true,
+            }
+            return None;
+        }
+        let len = core::mem::take(&mut self.len);
+        if core::mem::take(&mut self.overflow) {
+            self.stats.oversize += 1;
+            return Some(Err(FrameError::Oversize));
+        }
+        if len == 0 {
+            return None;
+        }
+        let result = self.decode(len);
+        match result {
+            Ok(_) => self.stats.frames += 1,
+            Err(FrameError::Cobs) => self.stats.cobs_errors += 1,
+            Err(FrameError::Crc) => self.stats.crc_errors += 1,
+            Err(FrameError::Decode) => self.stats.decode_errors += 1,
+            Err(FrameError::Oversize) => self.stats.oversize += 1,
+        }
+        Some(result)
+    }
+
+    fn decode(&mut self, len: usize) -> Result<T, FrameError> {
+        let frame = self.buf.get_mut(..len).ok_or(FrameError::Oversize)?;
+        let n = cobs::decode_in_place(frame).map_err(|_| FrameError::Cobs)?;
+        // Canonical COBS only: for frames under 254 bytes the encoding is exactly one
+        // byte longer than the data, so a damaged code byte cannot slip through.
+        if n + 1 != len {
+            return Err(FrameError::Cobs);
+        }
+        let raw = frame.get(..n).ok_or(FrameError::Cobs)?;
+        let Some(body_len) = n.checked_sub(4).filter(|&b| b > 0) else {
+            return Err(FrameError::Crc);
+        };
+        let (body, crc) = raw.split_at(body_len);
+        let mut crc_bytes = [0u8; 4];
+        crc_bytes.copy_from_slice(crc);
+        if CRC32.checksum(body) != u32::from_le_bytes(crc_bytes) {
+            return Err(FrameError::Crc);
+        }
+        match postcard::take_from_bytes::<T>(body) {
+            Ok((message, [])) => Ok(message),
+            _ => Err(FrameError::Decode),
+        }
+    }
+}
+
+/// CRC-32 of path points, each coordinate as its little-endian f32 bytes, in order:
+/// what `PathCommit { crc }` carries.
+pub fn path_crc(points: impl IntoIterator<Item = [f32; 3]>) -> u32 {
+    let mut digest = CRC32.digest();
+    for p in points {
+        for c in p {
+            digest.update(&c.to_le_bytes());
+        }
+    }
+    digest.finalize()
+}

@@ -1,0 +1,61 @@
+//! # protocol
+//!
+//! The wire protocol between the RCM controller firmware and its host: messages,
+//! serial frames, CAN mapping, and the handshake. `no_std`, no allocation, shared by
+//! the firmware and the host so that both are built from one definition.
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | [`messages`] | [`HostMessage`] and [`DeviceMessage`], SI units, fixed sizes |
+//! | [`frame`] | postcard + CRC-32 + COBS frames, the streaming [`FrameDecoder`] |
+//! | [`can`] | classic CAN and CAN FD: identifiers, segmentation, reassembly |
+//!
+//! The handshake: the host sends `Hello { protocol_version, schema_hash }`; a device
+//! whose [`PROTOCOL_VERSION`] or [`SCHEMA_HASH`] differs answers `Nack` with
+//! `ProtocolVersionMismatch` or `SchemaMismatch` and refuses everything else, so a
+//! host and a device built from different definitions never misread a field. The
+//! schema hash is derived at compile time from the message definitions themselves
+//! (postcard-schema), so any change to a field, a type or a name changes it.
+#![cfg_attr(not(test), no_std)]
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing
+    )
+)]
+
+pub mod can;
+pub mod frame;
+pub mod messages;
+
+pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, path_crc};
+pub use messages::*;
+
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::key::Key;
+
+/// Protocol version: bump it for a change of meaning that keeps the same schema.
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// Hash of the message definitions (both directions), computed at compile time.
+pub const SCHEMA_HASH: u64 = {
+    let host = u64::from_le_bytes(Key::for_path::<HostMessage>("rcm/host").to_bytes());
+    let device = u64::from_le_bytes(Key::for_path::<DeviceMessage>("rcm/device").to_bytes());
+    host ^ device.rotate_left(1)
+};
+
+/// This build's `Hello`.
+pub const HELLO: Hello = Hello {
+    protocol_version: PROTOCOL_VERSION,
+    schema_hash: SCHEMA_HASH,
+};
+
+/// Largest serial frame carrying a [`HostMessage`], delimiter included.
+pub const HOST_FRAME_MAX: usize = frame::max_frame_len(HostMessage::POSTCARD_MAX_SIZE);
+/// Largest serial frame carrying a [`DeviceMessage`], delimiter included.
+pub const DEVICE_FRAME_MAX: usize = frame::max_frame_len(DeviceMessage::POSTCARD_MAX_SIZE);

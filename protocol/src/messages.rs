@@ -1,0 +1,406 @@
+//! The messages. Every number is SI (m, s, rad; times in µs as integers); every vector
+//! says its frame. Arrays are fixed-size so that every message has a `MaxSize` and
+//! decoding never allocates.
+
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::Schema;
+use serde::{Deserialize, Serialize};
+
+/// Points per [`HostMessage::PathPoints`] chunk.
+pub const PATH_CHUNK: usize = 4;
+
+/// Control laws, as in `controller_core::Method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum Method {
+    /// The paper's laws with the errata fixed.
+    Paper,
+    /// Exact pose increments (default).
+    Precise,
+}
+
+/// How the device paces its control steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum Mode {
+    /// One `Twist` for each accepted `Pose`, computed when the pose arrives.
+    Lockstep,
+    /// A periodic tick computes the twist from the latest pose; older than
+    /// `pose_timeout_us`, it holds.
+    FreeRunning,
+}
+
+/// `Hello`: the host's protocol version and schema hash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct Hello {
+    /// [`crate::PROTOCOL_VERSION`] of the host.
+    pub protocol_version: u16,
+    /// [`crate::SCHEMA_HASH`] of the host.
+    pub schema_hash: u64,
+}
+
+/// `Configure`: the controller configuration and the supervisor's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct Configure {
+    /// Control laws.
+    pub method: Method,
+    /// λ, 1/s.
+    pub lambda_per_s: f32,
+    /// γ, dimensionless.
+    pub gamma: f32,
+    /// β, 1/s, in (−2/Ts, 0).
+    pub beta_per_s: f32,
+    /// Tip speed along the tissue, m/s.
+    pub v_tissue_m_s: f32,
+    /// Control period Ts, s.
+    pub period_s: f32,
+    /// Tool length along +y of E, m.
+    pub tool_length_m: f32,
+    /// Incision point R, world frame, m.
+    pub incision_point_world_m: [f32; 3],
+    /// Approach → insertion switch, and end-of-path tolerance, m.
+    pub phase_switch_tolerance_m: f32,
+    /// Linear speed limit of E, m/s.
+    pub max_linear_speed_m_s: f32,
+    /// Angular speed limit, rad/s.
+    pub max_angular_speed_rad_s: f32,
+    /// No tool rotation while the tip is closer than this to R, m.
+    pub min_lever_arm_m: f32,
+    /// Fault when the measured RCM error exceeds this during insertion, m.
+    pub rcm_fault_limit_m: f32,
+    /// A pose older than this (device clock − `t_us`) is stale: Hold, µs.
+    pub pose_timeout_us: u32,
+    /// No message for this long while running: Fault, µs.
+    pub link_timeout_us: u32,
+    /// Pacing.
+    pub mode: Mode,
+    /// Send a `Telemetry` every this many control steps (0: never).
+    pub telemetry_every: u16,
+}
+
+/// `PathPoints`: one chunk of the path upload.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct PathPoints {
+    /// Index of the first point of this chunk.
+    pub offset: u16,
+    /// Points used in `points` (1..=[`PATH_CHUNK`]).
+    pub count: u8,
+    /// Points in the insertion frame, m; entries past `count` are ignored.
+    pub points: [[f32; 3]; PATH_CHUNK],
+}
+
+/// `Pose`: the measured end-effector pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct PoseMsg {
+    /// Strictly increasing sequence number.
+    pub seq: u32,
+    /// When the pose was measured, µs, on the host's clock (the device's clock in
+    /// lockstep simulation).
+    pub t_us: u64,
+    /// Position of E, world frame, m.
+    pub position_m: [f32; 3],
+    /// Orientation world ← E, unit quaternion `[w, x, y, z]`.
+    pub orientation_wxyz: [f32; 4],
+}
+
+/// Host → device.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum HostMessage {
+    /// Version and schema handshake; must come first.
+    Hello(Hello),
+    /// Configuration (Idle, Configured or Armed).
+    Configure(Configure),
+    /// Starts a path upload of `points` points.
+    PathBegin {
+        /// Number of points that will follow.
+        points: u16,
+    },
+    /// One chunk of points.
+    PathPoints(PathPoints),
+    /// Ends the upload: `crc` is [`crate::path_crc`] of all points.
+    PathCommit {
+        /// CRC-32 of the points.
+        crc: u32,
+    },
+    /// Start the approach (Armed).
+    Start,
+    /// Stop moving, back to Armed.
+    Stop,
+    /// Emergency stop: zero twist at once, latched until `Reset`.
+    EStop,
+    /// Clears a latched EStop or Fault.
+    Reset,
+    /// A measured pose.
+    Pose(PoseMsg),
+    /// Keeps the link alive.
+    Heartbeat,
+}
+
+/// Which request an `Ack` or `Nack` answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum What {
+    /// `Hello`.
+    Hello,
+    /// `Configure`.
+    Configure,
+    /// `PathBegin`.
+    PathBegin,
+    /// `PathPoints`.
+    PathPoints,
+    /// `PathCommit`.
+    PathCommit,
+    /// `Start`.
+    Start,
+    /// `Stop`.
+    Stop,
+    /// `EStop`.
+    EStop,
+    /// `Reset`.
+    Reset,
+    /// `Pose`.
+    Pose,
+    /// `Heartbeat`.
+    Heartbeat,
+}
+
+/// A configuration field, for [`NackReason::InvalidConfig`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum ConfigField {
+    /// λ.
+    Lambda,
+    /// γ.
+    Gamma,
+    /// β.
+    Beta,
+    /// v_tissue.
+    VTissue,
+    /// Ts.
+    Period,
+    /// Tool length.
+    ToolLength,
+    /// Incision point.
+    IncisionPoint,
+    /// Phase switch tolerance.
+    PhaseSwitchTolerance,
+    /// Linear speed limit.
+    MaxLinearSpeed,
+    /// Angular speed limit.
+    MaxAngularSpeed,
+    /// Minimum lever arm.
+    MinLeverArm,
+    /// RCM fault limit.
+    RcmFaultLimit,
+    /// Pose timeout.
+    PoseTimeout,
+    /// Link timeout.
+    LinkTimeout,
+}
+
+/// What is wrong with a configuration field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum ConfigProblem {
+    /// NaN or infinite.
+    NonFinite,
+    /// Must be > 0.
+    NotPositive,
+    /// Must be ≥ 0.
+    Negative,
+    /// Outside its range for this period (β in (−2/Ts, 0), λ·Ts < 2, λγ·Ts < 2).
+    OutOfRange,
+    /// Must be below the tool length.
+    TooLarge,
+}
+
+/// What is wrong with an uploaded path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum PathProblem {
+    /// Fewer than 2 points.
+    TooFewPoints,
+    /// More points than the device holds.
+    TooManyPoints,
+    /// NaN or infinite coordinate.
+    NonFinitePoint,
+    /// Farther than 10 m from R.
+    PointOutOfRange,
+    /// Two consecutive points closer than 1 µm.
+    ZeroLengthSegment,
+    /// At the configured speed and period the tip would outrun the projection window.
+    TooDenseForSpeed,
+}
+
+/// Why a request was refused: something a user can act on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum NackReason {
+    /// The host speaks another protocol version.
+    ProtocolVersionMismatch {
+        /// The device's version.
+        device: u16,
+    },
+    /// Host and device were built from different message definitions.
+    SchemaMismatch {
+        /// The device's schema hash.
+        device: u64,
+    },
+    /// `Hello` must come first.
+    NoHello,
+    /// A configuration value is invalid.
+    InvalidConfig {
+        /// Which field.
+        field: ConfigField,
+        /// What is wrong.
+        problem: ConfigProblem,
+    },
+    /// Not allowed in the current state.
+    WrongState {
+        /// The state the device is in.
+        state: State,
+    },
+    /// `PathPoints` or `PathCommit` without a `PathBegin`.
+    NoUploadInProgress,
+    /// A chunk's offset is not the next expected point.
+    ChunkOutOfOrder {
+        /// The offset the device expected.
+        expected: u16,
+    },
+    /// A chunk reaches past the size announced by `PathBegin`, or has a bad count.
+    ChunkPastEnd,
+    /// `PathCommit` before all points arrived.
+    PathIncomplete {
+        /// Points received.
+        received: u16,
+    },
+    /// The CRC of the received points differs from the one in `PathCommit`.
+    PathCrcMismatch {
+        /// The CRC the device computed.
+        computed: u32,
+    },
+    /// The path is invalid.
+    InvalidPath {
+        /// Index of the first bad point (or the segment's first point).
+        index: u16,
+        /// What is wrong.
+        problem: PathProblem,
+    },
+    /// A pose number is NaN or infinite.
+    NonFinitePose,
+    /// The pose's quaternion is not unit.
+    NotUnitQuaternion,
+    /// `seq` did not increase.
+    SequenceNotIncreasing {
+        /// The last accepted `seq`.
+        last: u32,
+    },
+    /// The pose is older than `pose_timeout_us`.
+    StalePose,
+    /// The controller refused the pose (tool pointing away from R, E at R, time not
+    /// increasing).
+    PoseRefused,
+    /// EStop or Fault is latched: send `Reset`.
+    Latched,
+}
+
+/// Supervisor state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum State {
+    /// Waiting for `Hello` and `Configure`.
+    Idle,
+    /// Valid configuration, no path.
+    Configured,
+    /// Configuration and path committed: `Start` allowed.
+    Armed,
+    /// Running the controller.
+    Running,
+    /// Running, but the last pose was stale or invalid: zero twist.
+    Hold,
+    /// End of the path: zero twist.
+    Done,
+    /// Latched fault: zero twist until `Reset`.
+    Fault,
+    /// Latched emergency stop: zero twist until `Reset`.
+    EStop,
+}
+
+/// Controller phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum Phase {
+    /// Approach.
+    Approach,
+    /// Insertion.
+    Insertion,
+    /// End of path.
+    Done,
+}
+
+/// Why the device faulted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum FaultCode {
+    /// No message within `link_timeout_us` while running.
+    LinkSilent,
+    /// The measured RCM error exceeded `rcm_fault_limit_m` in insertion.
+    RcmErrorLimit,
+}
+
+/// `Twist`: the command for one period.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct TwistMsg {
+    /// `seq` of the pose it answers.
+    pub seq: u32,
+    /// `t_us` of that pose.
+    pub t_us: u64,
+    /// Linear velocity of E, E frame, m/s.
+    pub v_ee: [f32; 3],
+    /// Angular velocity, E frame, rad/s.
+    pub w_ee: [f32; 3],
+}
+
+/// `Telemetry`: what the controller saw.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct TelemetryMsg {
+    /// `seq` of the pose.
+    pub seq: u32,
+    /// Controller phase.
+    pub phase: Phase,
+    /// Supervisor state.
+    pub state: State,
+    /// e1 = y × u_er (E frame).
+    pub e1: [f32; 3],
+    /// e2, m (ᵉTR in approach, d = T − S in insertion, insertion frame).
+    pub e2: [f32; 3],
+    /// Measured RCM error, m.
+    pub rcm_error: f32,
+    /// Measured path error, m.
+    pub path_error: f32,
+    /// Arc length s, m.
+    pub s: f32,
+    /// Cycles (or instructions under emulation) spent in the control step; 0 if the
+    /// board has no counter.
+    pub step_cycles: u32,
+}
+
+/// Device → host.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum DeviceMessage {
+    /// Sent once at boot.
+    Ready(Hello),
+    /// The handshake succeeded.
+    HelloAck(Hello),
+    /// A request was carried out.
+    Ack {
+        /// Which.
+        what: What,
+    },
+    /// A request was refused.
+    Nack {
+        /// Which.
+        what: What,
+        /// Why.
+        reason: NackReason,
+    },
+    /// The command for one period.
+    Twist(TwistMsg),
+    /// Controller telemetry.
+    Telemetry(TelemetryMsg),
+    /// A latched fault.
+    Fault {
+        /// Why.
+        code: FaultCode,
+    },
+}

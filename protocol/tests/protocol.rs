@@ -1,0 +1,482 @@
+//! Protocol tests: round trips, the CRC, bit flips, garbage, random streams, oversize
+//! frames, CAN segmentation under loss, duplication and reordering, the schema hash.
+
+use embedded_can::Frame;
+use protocol::can::{CanError, ClassicFrame, FdFrame, REASSEMBLY_TIMEOUT_US, Reassembler, segment};
+use protocol::frame::CRC32;
+use protocol::*;
+
+/// A small deterministic generator (xorshift64*), so every run sees the same bytes.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn byte(&mut self) -> u8 {
+        (self.next() >> 56) as u8
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}
+
+fn configure() -> Configure {
+    Configure {
+        method: Method::Precise,
+        lambda_per_s: 0.3,
+        gamma: 0.3,
+        beta_per_s: -10.0,
+        v_tissue_m_s: 0.001,
+        period_s: 0.1,
+        tool_length_m: 0.2,
+        incision_point_world_m: [0.45, 0.05, 0.1],
+        phase_switch_tolerance_m: 1e-4,
+        max_linear_speed_m_s: 0.1,
+        max_angular_speed_rad_s: 1.0,
+        min_lever_arm_m: 1e-4,
+        rcm_fault_limit_m: 1e-3,
+        pose_timeout_us: 50_000,
+        link_timeout_us: 500_000,
+        mode: Mode::Lockstep,
+        telemetry_every: 10,
+    }
+}
+
+fn pose(seq: u32) -> PoseMsg {
+    PoseMsg {
+        seq,
+        t_us: u64::from(seq) * 100_000,
+        position_m: [0.377, 0.102, 0.36],
+        orientation_wxyz: [0.1, -0.9, 0.3, 0.2],
+    }
+}
+
+fn host_messages() -> Vec<HostMessage> {
+    vec![
+        HostMessage::Hello(HELLO),
+        HostMessage::Configure(configure()),
+        HostMessage::PathBegin { points: 220 },
+        HostMessage::PathPoints(PathPoints {
+            offset: 4,
+            count: 3,
+            points: [
+                [0.0, 0.001, 0.0],
+                [0.0, 0.0015, 0.0],
+                [1e-9, 0.002, -1e-9],
+                [0.0; 3],
+            ],
+        }),
+        HostMessage::PathCommit { crc: 0xDEAD_BEEF },
+        HostMessage::Start,
+        HostMessage::Stop,
+        HostMessage::EStop,
+        HostMessage::Reset,
+        HostMessage::Pose(pose(u32::MAX)),
+        HostMessage::Heartbeat,
+    ]
+}
+
+fn device_messages() -> Vec<DeviceMessage> {
+    vec![
+        DeviceMessage::Ready(HELLO),
+        DeviceMessage::HelloAck(HELLO),
+        DeviceMessage::Ack {
+            what: What::PathCommit,
+        },
+        DeviceMessage::Nack {
+            what: What::Hello,
+            reason: NackReason::SchemaMismatch {
+                device: SCHEMA_HASH,
+            },
+        },
+        DeviceMessage::Nack {
+            what: What::Configure,
+            reason: NackReason::InvalidConfig {
+                field: ConfigField::Beta,
+                problem: ConfigProblem::OutOfRange,
+            },
+        },
+        DeviceMessage::Nack {
+            what: What::PathCommit,
+            reason: NackReason::InvalidPath {
+                index: 7,
+                problem: PathProblem::ZeroLengthSegment,
+            },
+        },
+        DeviceMessage::Twist(TwistMsg {
+            seq: 9,
+            t_us: 900_000,
+            v_ee: [1e-3, -2e-3, f32::MIN_POSITIVE],
+            w_ee: [0.0, -0.0, 0.5],
+        }),
+        DeviceMessage::Telemetry(TelemetryMsg {
+            seq: 9,
+            phase: Phase::Insertion,
+            state: State::Running,
+            e1: [1e-9, 0.0, -1e-9],
+            e2: [0.0, 1e-7, 0.0],
+            rcm_error: 3e-8,
+            path_error: 1e-8,
+            s: 0.05,
+            step_cycles: 12_345,
+        }),
+        DeviceMessage::Fault {
+            code: FaultCode::RcmErrorLimit,
+        },
+    ]
+}
+
+fn frame_of<T: serde::Serialize>(m: &T) -> Vec<u8> {
+    let mut buf = [0u8; 256];
+    let n = encode(m, &mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+fn decode_all<T: serde::de::DeserializeOwned, const B: usize>(
+    d: &mut FrameDecoder<T, B>,
+    bytes: &[u8],
+) -> Vec<Result<T, FrameError>> {
+    bytes.iter().filter_map(|&b| d.feed(b)).collect()
+}
+
+#[test]
+fn crc_is_the_catalogue_crc32() {
+    assert_eq!(CRC32.checksum(b"123456789"), 0xCBF4_3926);
+}
+
+#[test]
+fn frames_fit_the_max_size() {
+    for m in host_messages() {
+        assert!(frame_of(&m).len() <= HOST_FRAME_MAX);
+    }
+    for m in device_messages() {
+        assert!(frame_of(&m).len() <= DEVICE_FRAME_MAX);
+    }
+}
+
+#[test]
+fn every_message_round_trips_in_any_chunking() {
+    let mut stream = Vec::new();
+    for m in host_messages() {
+        stream.extend(frame_of(&m));
+    }
+    for chunk in [1usize, 2, 3, 7, 64, stream.len()] {
+        let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+        let mut got = Vec::new();
+        for part in stream.chunks(chunk) {
+            got.extend(decode_all(&mut d, part));
+        }
+        let got: Vec<_> = got.into_iter().map(Result::unwrap).collect();
+        assert_eq!(got, host_messages(), "chunk {chunk}");
+    }
+    let mut d = FrameDecoder::<DeviceMessage, DEVICE_FRAME_MAX>::new();
+    for m in device_messages() {
+        let got: Vec<_> = decode_all(&mut d, &frame_of(&m));
+        assert_eq!(got, vec![Ok(m)]);
+    }
+    // Bits survive: -0.0 and subnormals included.
+    let DeviceMessage::Twist(t) = device_messages()[6] else {
+        unreachable!()
+    };
+    assert_eq!(t.w_ee[1].to_bits(), (-0.0f32).to_bits());
+}
+
+#[test]
+fn every_single_bit_flip_is_rejected() {
+    let messages = [
+        HostMessage::Pose(pose(77)),
+        HostMessage::Configure(configure()),
+        HostMessage::EStop,
+    ];
+    for m in messages {
+        let frame = frame_of(&m);
+        for bit in 0..frame.len() * 8 {
+            let mut bad = frame.clone();
+            bad[bit / 8] ^= 1 << (bit % 8);
+            let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+            // The flipped frame, then a lone delimiter that ends it if its own was hit.
+            bad.push(0);
+            let got: Vec<_> = decode_all(&mut d, &bad);
+            assert!(got.iter().all(Result::is_err), "{m:?} bit {bit}: {got:?}");
+        }
+    }
+}
+
+#[test]
+fn a_valid_frame_after_garbage_is_received() {
+    let mut rng = Rng(0x5EED);
+    for _ in 0..200 {
+        let mut stream: Vec<u8> = (0..rng.below(300)).map(|_| rng.byte()).collect();
+        stream.extend(frame_of(&HostMessage::Pose(pose(5))));
+        let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+        let got = decode_all(&mut d, &stream);
+        assert_eq!(got.last(), Some(&Ok(HostMessage::Pose(pose(5)))));
+    }
+}
+
+#[test]
+fn a_million_random_bytes_never_panic() {
+    let mut rng = Rng(42);
+    let mut host = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+    let mut device = FrameDecoder::<DeviceMessage, DEVICE_FRAME_MAX>::new();
+    let mut ended = 0u32;
+    for i in 0..1_200_000u32 {
+        // Mostly random bytes, with zeros often enough to end many frames.
+        let b = if i % 37 == 0 { 0 } else { rng.byte() };
+        ended += u32::from(host.feed(b).is_some());
+        let _ = device.feed(b);
+    }
+    let s = host.stats();
+    assert!(ended > 10_000);
+    assert_eq!(
+        s.frames + s.cobs_errors + s.crc_errors + s.decode_errors + s.oversize,
+        ended
+    );
+    // Still decodes after all that.
+    // (The leading delimiter first ends whatever random frame was in progress.)
+    let got = decode_all(&mut host, &frame_of(&HostMessage::Heartbeat));
+    assert_eq!(got.last(), Some(&Ok(HostMessage::Heartbeat)));
+}
+
+#[test]
+fn oversize_frames_are_rejected_without_overrun() {
+    let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+    let mut stream = vec![0x55u8; HOST_FRAME_MAX * 3];
+    stream.push(0);
+    stream.extend(frame_of(&HostMessage::Start));
+    let got = decode_all(&mut d, &stream);
+    assert_eq!(got, vec![Err(FrameError::Oversize), Ok(HostMessage::Start)]);
+    assert_eq!(d.stats().oversize, 1);
+}
+
+#[test]
+fn corrupted_frames_are_counted_by_kind() {
+    let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+    let mut crc_bad = frame_of(&HostMessage::Pose(pose(1)));
+    crc_bad[5] ^= 0x10;
+    let _ = decode_all(&mut d, &crc_bad);
+    // A device message framed correctly is not a host message.
+    let _ = decode_all(
+        &mut d,
+        &frame_of(&DeviceMessage::Fault {
+            code: FaultCode::LinkSilent,
+        }),
+    );
+    let s = d.stats();
+    assert_eq!(
+        (s.crc_errors + s.cobs_errors, s.decode_errors, s.frames),
+        (1, 1, 0),
+        "{s:?}"
+    );
+}
+
+fn can_round_trip<F: Frame + Clone>(capacity: usize) {
+    let mut host = Reassembler::<HostMessage>::new();
+    for m in host_messages() {
+        let frames = segment::<_, F>(&m, capacity).unwrap();
+        assert!(frames.iter().all(|f| f.dlc() <= capacity));
+        let got: Vec<_> = frames.iter().filter_map(|f| host.push(f, 0)).collect();
+        assert_eq!(got, vec![Ok(m)], "{m:?}");
+    }
+    let mut device = Reassembler::<DeviceMessage>::new();
+    for m in device_messages() {
+        let frames = segment::<_, F>(&m, capacity).unwrap();
+        let got: Vec<_> = frames.iter().filter_map(|f| device.push(f, 0)).collect();
+        assert_eq!(got, vec![Ok(m)]);
+    }
+}
+
+#[test]
+fn can_classic_and_fd_round_trip() {
+    can_round_trip::<ClassicFrame>(8);
+    can_round_trip::<FdFrame>(64);
+    // The safety messages are single frames on the lowest identifiers.
+    for (m, id) in [(HostMessage::EStop, 0x010u16), (HostMessage::Stop, 0x011)] {
+        let frames = segment::<_, ClassicFrame>(&m, 8).unwrap();
+        assert_eq!(frames.len(), 1);
+        assert_eq!(
+            frames[0].id(),
+            embedded_can::Id::Standard(embedded_can::StandardId::new(id).unwrap())
+        );
+    }
+    // A pose is one FD frame, padded to a valid FD length.
+    let fd = segment::<_, FdFrame>(&HostMessage::Pose(pose(3)), 64).unwrap();
+    assert_eq!(fd.len(), 1);
+    assert!([12, 16, 20, 24, 32, 48, 64].contains(&fd[0].dlc()));
+}
+
+/// Lost, repeated and reordered segments make the message rejected, never delivered
+/// wrong, and the next message still gets through.
+#[test]
+fn can_reassembly_rejects_damaged_messages() {
+    let original = HostMessage::Configure(configure());
+    let next = HostMessage::Pose(pose(8));
+    for capacity in [8usize, 64] {
+        let frames: Vec<ClassicFrameOrFd> = frames_for(&original, capacity);
+        assert!(frames.len() >= 2, "Configure is multi-frame on both");
+        let mut rng = Rng(7 + capacity as u64);
+        for trial in 0..3000 {
+            let mut damaged = frames.clone();
+            match trial % 3 {
+                0 => {
+                    damaged.remove(rng.below(frames.len()));
+                }
+                1 => {
+                    let i = rng.below(frames.len());
+                    damaged.insert(i, frames[i].clone());
+                }
+                _ => {
+                    let i = rng.below(frames.len() - 1);
+                    damaged.swap(i, i + 1);
+                }
+            }
+            let mut r = Reassembler::<HostMessage>::new();
+            let mut got: Vec<_> = damaged
+                .iter()
+                .filter_map(|f| f.push_to(&mut r, 0))
+                .collect();
+            got.extend(
+                frames_for(&next, capacity)
+                    .iter()
+                    .filter_map(|f| f.push_to(&mut r, 0)),
+            );
+            r.expire(REASSEMBLY_TIMEOUT_US + 1);
+            let delivered: Vec<_> = got.iter().filter_map(|g| g.as_ref().ok()).collect();
+            // Nothing wrong is ever delivered, and the next message gets through.
+            assert!(
+                delivered.iter().all(|m| **m == original || **m == next),
+                "trial {trial}: {got:?}"
+            );
+            assert_eq!(delivered.last(), Some(&&next), "trial {trial}");
+            // A lost or reordered segment never lets the original through; it is
+            // counted (a lost tail by the timeout). A repeated segment after a complete
+            // message may leave the original intact.
+            let s = r.stats();
+            let errors = s.sequence_errors + s.timeouts + s.crc_errors + s.other_errors;
+            let original_through = delivered.iter().any(|m| **m == original);
+            if trial % 3 != 1 {
+                assert!(
+                    !original_through && errors > 0,
+                    "trial {trial}: {got:?} {s:?}"
+                );
+            } else {
+                assert!(
+                    original_through || errors > 0,
+                    "trial {trial}: {got:?} {s:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn can_reassembly_times_out() {
+    let frames = segment::<_, ClassicFrame>(&HostMessage::Configure(configure()), 8).unwrap();
+    let mut r = Reassembler::<HostMessage>::new();
+    assert!(r.push(&frames[0], 0).is_none());
+    assert_eq!(
+        r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 1),
+        Some(Err(CanError::Timeout))
+    );
+    let mut r = Reassembler::<HostMessage>::new();
+    assert!(r.push(&frames[0], 0).is_none());
+    r.expire(REASSEMBLY_TIMEOUT_US + 1);
+    assert_eq!(r.stats().timeouts, 1);
+    assert_eq!(
+        r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 2),
+        Some(Err(CanError::Sequence))
+    );
+}
+
+#[test]
+fn a_message_on_the_wrong_identifier_is_rejected() {
+    let frames = segment::<_, ClassicFrame>(&HostMessage::Start, 8).unwrap();
+    let moved = ClassicFrame::new(
+        embedded_can::StandardId::new(0x010).unwrap(),
+        frames[0].data(),
+    )
+    .unwrap();
+    let mut r = Reassembler::<HostMessage>::new();
+    assert_eq!(r.push(&moved, 0), Some(Err(CanError::IdMismatch)));
+}
+
+#[test]
+fn schema_hash_follows_the_definitions() {
+    use postcard_schema::Schema;
+    use postcard_schema::key::Key;
+    #[derive(serde::Serialize, Schema)]
+    #[allow(dead_code)]
+    struct PoseMsg {
+        seq: u32,
+        t_us: u64,
+        position_m: [f32; 3],
+        orientation_wxyz: [f32; 4],
+    }
+    #[derive(serde::Serialize, Schema)]
+    #[allow(dead_code)]
+    struct PoseMsgWithExtraField {
+        seq: u32,
+        t_us: u64,
+        position_m: [f32; 3],
+        orientation_wxyz: [f32; 4],
+        quality: u8,
+    }
+    assert_eq!(
+        Key::for_path::<PoseMsg>("p"),
+        Key::for_path::<protocol::PoseMsg>("p"),
+        "same definition, same key"
+    );
+    assert_ne!(
+        Key::for_path::<PoseMsg>("p"),
+        Key::for_path::<PoseMsgWithExtraField>("p")
+    );
+    assert_ne!(SCHEMA_HASH, 0);
+}
+
+#[test]
+fn path_crc_covers_every_bit() {
+    let pts = [[0.0f32, 0.001, 0.0], [0.0, 0.0015, 1e-9]];
+    let c = path_crc(pts);
+    let mut other = pts;
+    other[1][2] = f32::from_bits(other[1][2].to_bits() ^ 1);
+    assert_ne!(c, path_crc(other));
+}
+
+/// Classic and FD frames in one list for the damage test.
+#[derive(Clone, Debug)]
+enum ClassicFrameOrFd {
+    Classic(ClassicFrame),
+    Fd(FdFrame),
+}
+
+impl ClassicFrameOrFd {
+    fn push_to(
+        &self,
+        r: &mut Reassembler<HostMessage>,
+        now: u64,
+    ) -> Option<Result<HostMessage, CanError>> {
+        match self {
+            Self::Classic(f) => r.push(f, now),
+            Self::Fd(f) => r.push(f, now),
+        }
+    }
+}
+
+fn frames_for(m: &HostMessage, capacity: usize) -> Vec<ClassicFrameOrFd> {
+    if capacity == 8 {
+        segment::<_, ClassicFrame>(m, 8)
+            .unwrap()
+            .into_iter()
+            .map(ClassicFrameOrFd::Classic)
+            .collect()
+    } else {
+        segment::<_, FdFrame>(m, 64)
+            .unwrap()
+            .into_iter()
+            .map(ClassicFrameOrFd::Fd)
+            .collect()
+    }
+}
