@@ -11,28 +11,13 @@ fn paper_method_beats_the_reported_values() {
     let r = paper_run(Method::Paper, 0.1, 0.001);
     assert_eq!(r.fault, None);
     // Converged: the phase switch happens only once ‖TR‖ < 1e-4 m; ~70 s at λγ = 0.09/s.
-    assert!(
-        r.approach_steps > 600 && r.approach_steps < 800,
-        "{}",
-        r.approach_steps
-    );
+    assert!(r.approach_steps > 600 && r.approach_steps < 800, "{}", r.approach_steps);
     assert!(r.reached_end, "insertion reaches the end of the path");
     assert!(r.insertion_samples > 1000, "{}", r.insertion_samples);
-    assert!(
-        r.rcm_error_mm.std < PAPER_RCM_STD_MM,
-        "{:?}",
-        r.rcm_error_mm
-    );
-    assert!(
-        r.path_error_mm.std < PAPER_PATH_STD_MM,
-        "{:?}",
-        r.path_error_mm
-    );
+    assert!(r.rcm_error_mm.std < PAPER_RCM_STD_MM, "{:?}", r.rcm_error_mm);
+    assert!(r.path_error_mm.std < PAPER_PATH_STD_MM, "{:?}", r.path_error_mm);
     // And well below (measured: 7.2e-4 and 8.0e-4 mm); this guards against regressions.
-    assert!(
-        r.rcm_error_mm.std < 1.5e-3 && r.path_error_mm.std < 1.6e-3,
-        "{r:?}"
-    );
+    assert!(r.rcm_error_mm.std < 1.5e-3 && r.path_error_mm.std < 1.6e-3, "{r:?}");
 }
 
 /// The precise method (default) on the default scenario: RCM error max ≤ 1e-4 mm and
@@ -48,16 +33,8 @@ fn precise_method_default_scenario() {
     // ρ = (r² + c²)/r the helix's radius of curvature, and nothing else.
     let rho_mm = (25.0 + (2.0 / std::f64::consts::TAU).powi(2)) / 5.0;
     let chord_mm = 0.25 / (8.0 * rho_mm);
-    assert!(
-        r.path_error_true_mm.max <= chord_mm + r.path_error_mm.max,
-        "{:?}",
-        r.path_error_true_mm
-    );
-    assert!(
-        r.path_error_true_mm.max > 0.9 * chord_mm,
-        "{:?}",
-        r.path_error_true_mm
-    );
+    assert!(r.path_error_true_mm.max <= chord_mm + r.path_error_mm.max, "{:?}", r.path_error_true_mm);
+    assert!(r.path_error_true_mm.max > 0.9 * chord_mm, "{:?}", r.path_error_true_mm);
 }
 
 /// The same bounds hold for every period and tissue speed of the README grid.
@@ -67,16 +44,8 @@ fn precise_method_whole_grid() {
         for v in GRID_SPEEDS_M_S {
             let r = paper_run(Method::Precise, ts, v);
             assert!(r.reached_end && r.fault.is_none(), "Ts {ts} v {v}: {r:?}");
-            assert!(
-                r.rcm_error_mm.max <= 1e-4,
-                "Ts {ts} v {v}: {:?}",
-                r.rcm_error_mm
-            );
-            assert!(
-                r.path_error_mm.rms <= 1e-4,
-                "Ts {ts} v {v}: {:?}",
-                r.path_error_mm
-            );
+            assert!(r.rcm_error_mm.max <= 1e-4, "Ts {ts} v {v}: {:?}", r.rcm_error_mm);
+            assert!(r.path_error_mm.rms <= 1e-4, "Ts {ts} v {v}: {:?}", r.path_error_mm);
         }
     }
 }
@@ -90,11 +59,7 @@ fn paper_method_whole_grid() {
         for ts in GRID_PERIODS_S {
             let r = paper_run(Method::Paper, ts, v);
             assert!(r.reached_end && r.fault.is_none(), "Ts {ts} v {v}: {r:?}");
-            assert!(
-                r.rcm_error_mm.max < previous,
-                "Ts {ts} v {v}: {:?}",
-                r.rcm_error_mm
-            );
+            assert!(r.rcm_error_mm.max < previous, "Ts {ts} v {v}: {:?}", r.rcm_error_mm);
             previous = r.rcm_error_mm.max;
         }
     }

@@ -16,25 +16,16 @@ const N: usize = 4096;
 /// A pose whose tool axis is `axis` (world) with the tip `depth_m` past R.
 fn pose(c: &Config, axis: Vector3<f32>, depth_m: f32) -> Pose {
     let y = axis.normalize();
-    let q = UnitQuaternion::rotation_between(&Vector3::y(), &y)
-        .unwrap_or_else(UnitQuaternion::identity);
-    Pose {
-        position_world_m: c.incision_point_world_m + y * (depth_m - c.tool_length_m),
-        orientation_world: q,
-    }
+    let q = UnitQuaternion::rotation_between(&Vector3::y(), &y).unwrap_or_else(UnitQuaternion::identity);
+    Pose { position_world_m: c.incision_point_world_m + y * (depth_m - c.tool_length_m), orientation_world: q }
 }
 
 fn bench_step(cr: &mut Criterion) {
     let mut g = cr.benchmark_group("step");
     for method in [Method::Paper, Method::Precise] {
-        let c = Config {
-            method,
-            ..Config::default()
-        };
+        let c = Config { method, ..Config::default() };
         let axis = Vector3::new(0.3, -0.2, -1.0);
-        let path = PaperPath::default()
-            .build::<512>()
-            .unwrap_or_else(|e| panic!("{e}"));
+        let path = PaperPath::default().build::<512>().unwrap_or_else(|e| panic!("{e}"));
 
         let mut approach = Controller::new(c, path.clone()).unwrap_or_else(|e| panic!("{e}"));
         let tilted = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3) * axis;
@@ -48,9 +39,7 @@ fn bench_step(cr: &mut Criterion) {
         });
 
         let mut insertion = Controller::new(c, path).unwrap_or_else(|e| panic!("{e}"));
-        insertion
-            .step(&pose(&c, axis, -5e-5), 1)
-            .unwrap_or_else(|e| panic!("{e}"));
+        insertion.step(&pose(&c, axis, -5e-5), 1).unwrap_or_else(|e| panic!("{e}"));
         let mut inside = pose(&c, axis, 0.005);
         inside.position_world_m += Vector3::new(2e-6, 0.0, -1e-6);
         let mut t = 1u64;
@@ -75,9 +64,7 @@ fn helix_path(points: usize) -> Path<N> {
         turns: 1.0,
     };
     let speed = h.speed_m_per_rad();
-    let pts: Vec<Vector3<f32>> = (0..points)
-        .map(|k| h.point(k as f32 * 0.0005 / speed))
-        .collect();
+    let pts: Vec<Vector3<f32>> = (0..points).map(|k| h.point(k as f32 * 0.0005 / speed)).collect();
     Path::from_points(&pts).unwrap_or_else(|e| panic!("{e}"))
 }
 

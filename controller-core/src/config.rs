@@ -113,14 +113,8 @@ impl core::fmt::Display for ConfigError {
             Self::NonFinite { field } => write!(f, "{} is NaN or infinite", field.name()),
             Self::NotPositive { field } => write!(f, "{} must be > 0", field.name()),
             Self::Negative { field } => write!(f, "{} must be >= 0", field.name()),
-            Self::BetaOutOfRange {
-                beta_per_s,
-                min_per_s,
-            } => {
-                write!(
-                    f,
-                    "beta_per_s = {beta_per_s} must lie in ({min_per_s}, 0) (-2/Ts < beta < 0)"
-                )
+            Self::BetaOutOfRange { beta_per_s, min_per_s } => {
+                write!(f, "beta_per_s = {beta_per_s} must lie in ({min_per_s}, 0) (-2/Ts < beta < 0)")
             }
             Self::GainTooLarge { field, max } => {
                 write!(f, "{} must be below {max} for this period", field.name())
@@ -207,9 +201,7 @@ impl Config {
             }
         }
         if !self.incision_point_world_m.iter().all(|c| c.is_finite()) {
-            return Err(ConfigError::NonFinite {
-                field: Field::IncisionPoint,
-            });
+            return Err(ConfigError::NonFinite { field: Field::IncisionPoint });
         }
         for (field, value) in scalars {
             match field {
@@ -222,29 +214,16 @@ impl Config {
         }
         let limit = 2.0 / self.period_s;
         if !(self.beta_per_s < 0.0 && self.beta_per_s > -limit) {
-            return Err(ConfigError::BetaOutOfRange {
-                beta_per_s: self.beta_per_s,
-                min_per_s: -limit,
-            });
+            return Err(ConfigError::BetaOutOfRange { beta_per_s: self.beta_per_s, min_per_s: -limit });
         }
         if self.lambda_per_s >= limit {
-            return Err(ConfigError::GainTooLarge {
-                field: Field::Lambda,
-                max: limit,
-            });
+            return Err(ConfigError::GainTooLarge { field: Field::Lambda, max: limit });
         }
         if self.lambda_per_s * self.gamma >= limit {
-            return Err(ConfigError::GainTooLarge {
-                field: Field::Gamma,
-                max: limit / self.lambda_per_s,
-            });
+            return Err(ConfigError::GainTooLarge { field: Field::Gamma, max: limit / self.lambda_per_s });
         }
         for field in [Field::PhaseSwitchTolerance, Field::MinLeverArm] {
-            let value = if field == Field::MinLeverArm {
-                self.min_lever_arm_m
-            } else {
-                self.phase_switch_tolerance_m
-            };
+            let value = if field == Field::MinLeverArm { self.min_lever_arm_m } else { self.phase_switch_tolerance_m };
             if value >= self.tool_length_m {
                 return Err(ConfigError::ToleranceTooLarge { field });
             }
@@ -272,163 +251,50 @@ mod tests {
     fn every_error() {
         use ConfigError as E;
         use Field as F;
-        assert_eq!(
-            with(|c| c.lambda_per_s = f32::NAN),
-            Err(E::NonFinite { field: F::Lambda })
-        );
-        assert_eq!(
-            with(|c| c.gamma = f32::INFINITY),
-            Err(E::NonFinite { field: F::Gamma })
-        );
-        assert_eq!(
-            with(|c| c.beta_per_s = f32::NEG_INFINITY),
-            Err(E::NonFinite { field: F::Beta })
-        );
-        assert_eq!(
-            with(|c| c.v_tissue_m_s = f32::NAN),
-            Err(E::NonFinite { field: F::VTissue })
-        );
-        assert_eq!(
-            with(|c| c.period_s = f32::NAN),
-            Err(E::NonFinite { field: F::Period })
-        );
-        assert_eq!(
-            with(|c| c.tool_length_m = f32::NAN),
-            Err(E::NonFinite {
-                field: F::ToolLength
-            })
-        );
-        assert_eq!(
-            with(|c| c.incision_point_world_m.y = f32::NAN),
-            Err(E::NonFinite {
-                field: F::IncisionPoint
-            })
-        );
+        assert_eq!(with(|c| c.lambda_per_s = f32::NAN), Err(E::NonFinite { field: F::Lambda }));
+        assert_eq!(with(|c| c.gamma = f32::INFINITY), Err(E::NonFinite { field: F::Gamma }));
+        assert_eq!(with(|c| c.beta_per_s = f32::NEG_INFINITY), Err(E::NonFinite { field: F::Beta }));
+        assert_eq!(with(|c| c.v_tissue_m_s = f32::NAN), Err(E::NonFinite { field: F::VTissue }));
+        assert_eq!(with(|c| c.period_s = f32::NAN), Err(E::NonFinite { field: F::Period }));
+        assert_eq!(with(|c| c.tool_length_m = f32::NAN), Err(E::NonFinite { field: F::ToolLength }));
+        assert_eq!(with(|c| c.incision_point_world_m.y = f32::NAN), Err(E::NonFinite { field: F::IncisionPoint }));
         assert_eq!(
             with(|c| c.phase_switch_tolerance_m = f32::NAN),
-            Err(E::NonFinite {
-                field: F::PhaseSwitchTolerance
-            })
+            Err(E::NonFinite { field: F::PhaseSwitchTolerance })
         );
-        assert_eq!(
-            with(|c| c.max_linear_speed_m_s = f32::NAN),
-            Err(E::NonFinite {
-                field: F::MaxLinearSpeed
-            })
-        );
-        assert_eq!(
-            with(|c| c.max_angular_speed_rad_s = f32::NAN),
-            Err(E::NonFinite {
-                field: F::MaxAngularSpeed
-            })
-        );
-        assert_eq!(
-            with(|c| c.min_lever_arm_m = f32::NAN),
-            Err(E::NonFinite {
-                field: F::MinLeverArm
-            })
-        );
+        assert_eq!(with(|c| c.max_linear_speed_m_s = f32::NAN), Err(E::NonFinite { field: F::MaxLinearSpeed }));
+        assert_eq!(with(|c| c.max_angular_speed_rad_s = f32::NAN), Err(E::NonFinite { field: F::MaxAngularSpeed }));
+        assert_eq!(with(|c| c.min_lever_arm_m = f32::NAN), Err(E::NonFinite { field: F::MinLeverArm }));
 
-        assert_eq!(
-            with(|c| c.lambda_per_s = 0.0),
-            Err(E::NotPositive { field: F::Lambda })
-        );
-        assert_eq!(
-            with(|c| c.gamma = -0.3),
-            Err(E::NotPositive { field: F::Gamma })
-        );
-        assert_eq!(
-            with(|c| c.v_tissue_m_s = 0.0),
-            Err(E::NotPositive { field: F::VTissue })
-        );
-        assert_eq!(
-            with(|c| c.period_s = 0.0),
-            Err(E::NotPositive { field: F::Period })
-        );
-        assert_eq!(
-            with(|c| c.tool_length_m = -0.2),
-            Err(E::NotPositive {
-                field: F::ToolLength
-            })
-        );
-        assert_eq!(
-            with(|c| c.phase_switch_tolerance_m = 0.0),
-            Err(E::NotPositive {
-                field: F::PhaseSwitchTolerance
-            })
-        );
-        assert_eq!(
-            with(|c| c.max_linear_speed_m_s = 0.0),
-            Err(E::NotPositive {
-                field: F::MaxLinearSpeed
-            })
-        );
-        assert_eq!(
-            with(|c| c.max_angular_speed_rad_s = -1.0),
-            Err(E::NotPositive {
-                field: F::MaxAngularSpeed
-            })
-        );
-        assert_eq!(
-            with(|c| c.min_lever_arm_m = -1e-6),
-            Err(E::Negative {
-                field: F::MinLeverArm
-            })
-        );
+        assert_eq!(with(|c| c.lambda_per_s = 0.0), Err(E::NotPositive { field: F::Lambda }));
+        assert_eq!(with(|c| c.gamma = -0.3), Err(E::NotPositive { field: F::Gamma }));
+        assert_eq!(with(|c| c.v_tissue_m_s = 0.0), Err(E::NotPositive { field: F::VTissue }));
+        assert_eq!(with(|c| c.period_s = 0.0), Err(E::NotPositive { field: F::Period }));
+        assert_eq!(with(|c| c.tool_length_m = -0.2), Err(E::NotPositive { field: F::ToolLength }));
+        assert_eq!(with(|c| c.phase_switch_tolerance_m = 0.0), Err(E::NotPositive { field: F::PhaseSwitchTolerance }));
+        assert_eq!(with(|c| c.max_linear_speed_m_s = 0.0), Err(E::NotPositive { field: F::MaxLinearSpeed }));
+        assert_eq!(with(|c| c.max_angular_speed_rad_s = -1.0), Err(E::NotPositive { field: F::MaxAngularSpeed }));
+        assert_eq!(with(|c| c.min_lever_arm_m = -1e-6), Err(E::Negative { field: F::MinLeverArm }));
         assert_eq!(with(|c| c.min_lever_arm_m = 0.0), Ok(()));
 
         // Erratum 10: β in (−2/Ts, 0).
-        assert_eq!(
-            with(|c| c.beta_per_s = 0.0),
-            Err(E::BetaOutOfRange {
-                beta_per_s: 0.0,
-                min_per_s: -20.0
-            })
-        );
-        assert_eq!(
-            with(|c| c.beta_per_s = 1.0),
-            Err(E::BetaOutOfRange {
-                beta_per_s: 1.0,
-                min_per_s: -20.0
-            })
-        );
-        assert_eq!(
-            with(|c| c.beta_per_s = -21.0),
-            Err(E::BetaOutOfRange {
-                beta_per_s: -21.0,
-                min_per_s: -20.0
-            })
-        );
+        assert_eq!(with(|c| c.beta_per_s = 0.0), Err(E::BetaOutOfRange { beta_per_s: 0.0, min_per_s: -20.0 }));
+        assert_eq!(with(|c| c.beta_per_s = 1.0), Err(E::BetaOutOfRange { beta_per_s: 1.0, min_per_s: -20.0 }));
+        assert_eq!(with(|c| c.beta_per_s = -21.0), Err(E::BetaOutOfRange { beta_per_s: -21.0, min_per_s: -20.0 }));
         assert_eq!(with(|c| c.beta_per_s = -19.9), Ok(()));
 
-        assert_eq!(
-            with(|c| c.lambda_per_s = 20.0),
-            Err(E::GainTooLarge {
-                field: F::Lambda,
-                max: 20.0
-            })
-        );
+        assert_eq!(with(|c| c.lambda_per_s = 20.0), Err(E::GainTooLarge { field: F::Lambda, max: 20.0 }));
         assert_eq!(
             with(|c| {
                 c.lambda_per_s = 10.0;
                 c.gamma = 2.0
             }),
-            Err(E::GainTooLarge {
-                field: F::Gamma,
-                max: 2.0
-            })
+            Err(E::GainTooLarge { field: F::Gamma, max: 2.0 })
         );
         assert_eq!(
             with(|c| c.phase_switch_tolerance_m = 0.5),
-            Err(E::ToleranceTooLarge {
-                field: F::PhaseSwitchTolerance
-            })
+            Err(E::ToleranceTooLarge { field: F::PhaseSwitchTolerance })
         );
-        assert_eq!(
-            with(|c| c.min_lever_arm_m = 0.2),
-            Err(E::ToleranceTooLarge {
-                field: F::MinLeverArm
-            })
-        );
+        assert_eq!(with(|c| c.min_lever_arm_m = 0.2), Err(E::ToleranceTooLarge { field: F::MinLeverArm }));
     }
 }

@@ -116,23 +116,14 @@ impl From<ConfigError> for ControllerError {
 impl core::fmt::Display for StepError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
-            Self::TimeNotIncreasing {
-                previous_us,
-                given_us,
-            } => {
+            Self::TimeNotIncreasing { previous_us, given_us } => {
                 write!(f, "time {given_us} us does not follow {previous_us} us")
             }
             Self::ToolPointsAway { axis_cosine } => {
-                write!(
-                    f,
-                    "tool points away from the incision point (cos = {axis_cosine} < {MIN_AXIS_COSINE})"
-                )
+                write!(f, "tool points away from the incision point (cos = {axis_cosine} < {MIN_AXIS_COSINE})")
             }
             Self::EndEffectorAtIncision => {
-                write!(
-                    f,
-                    "end-effector within {MIN_END_EFFECTOR_DISTANCE_M} m of the incision point"
-                )
+                write!(f, "end-effector within {MIN_END_EFFECTOR_DISTANCE_M} m of the incision point")
             }
             Self::NonFiniteTwist => f.write_str("computed twist is not finite"),
             Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
@@ -172,12 +163,7 @@ impl<const N: usize> Controller<N> {
     /// [`ControllerError`] for an invalid configuration, or a path whose segments are
     /// too short for the tissue speed and period.
     pub fn new(config: Config, path: Path<N>) -> Result<Self, ControllerError> {
-        config.validate()?;
-        let step_m = config.v_tissue_m_s * config.period_s;
-        let max_m = path.shortest_inner_segment_m() * (WINDOW_AHEAD / 2) as f32;
-        if step_m > max_m {
-            return Err(ControllerError::StepTooLongForPath { step_m, max_m });
-        }
+        Self::check(&config, &path)?;
         Ok(Self {
             config,
             path,
@@ -186,6 +172,34 @@ impl<const N: usize> Controller<N> {
             segment_hint: 0,
             last_t_us: None,
         })
+    }
+
+    /// Whether [`Controller::new`] would accept `config` and `path`, without taking them.
+    ///
+    /// # Errors
+    /// As [`Controller::new`].
+    pub fn check(config: &Config, path: &Path<N>) -> Result<(), ControllerError> {
+        config.validate()?;
+        let step_m = config.v_tissue_m_s * config.period_s;
+        let max_m = path.shortest_inner_segment_m() * (WINDOW_AHEAD / 2) as f32;
+        if step_m > max_m {
+            return Err(ControllerError::StepTooLongForPath { step_m, max_m });
+        }
+        Ok(())
+    }
+
+    /// Back to the start of the approach, with the same configuration and path.
+    pub fn restart(&mut self) {
+        self.phase = Phase::Approach;
+        self.insertion_frame = Matrix3::identity();
+        self.segment_hint = 0;
+        self.last_t_us = None;
+    }
+
+    /// Gives the path back (to rebuild with another configuration without a copy).
+    #[must_use]
+    pub fn into_path(self) -> Path<N> {
+        self.path
     }
 
     /// The configuration.
@@ -220,10 +234,7 @@ impl<const N: usize> Controller<N> {
         if let Some(previous_us) = self.last_t_us
             && t_us <= previous_us
         {
-            return Err(StepError::TimeNotIncreasing {
-                previous_us,
-                given_us: t_us,
-            });
+            return Err(StepError::TimeNotIncreasing { previous_us, given_us: t_us });
         }
         let c = &self.config;
         let rot = pose.rotation_world_ee();
@@ -285,22 +296,14 @@ impl<const N: usize> Controller<N> {
                     match c.method {
                         Method::Paper => {
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
-                            let t2 =
-                                insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
-                            alignment_twist(&u, c.lambda_per_s)
-                                .add(&NullSpace::new(&er).project(&t2))
+                            let t2 = insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
+                            alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2))
                         }
                         Method::Precise => {
                             // A shorter step is a shorter arc (and a smaller correction),
                             // never a shortened chord that would cut a vertex.
                             let step_ee = |scale: f32| {
-                                let step = tip_increment(
-                                    &self.path,
-                                    &proj,
-                                    &cmd,
-                                    c.beta_per_s,
-                                    c.period_s * scale,
-                                );
+                                let step = tip_increment(&self.path, &proj, &cmd, c.beta_per_s, c.period_s * scale);
                                 rot.transpose() * (frame * step)
                             };
                             let (twist, slowed) = precise_insertion_twist(c, &tr, step_ee)?;
@@ -320,11 +323,7 @@ impl<const N: usize> Controller<N> {
         self.insertion_frame = frame;
         self.segment_hint = hint;
         self.last_t_us = Some(t_us);
-        Ok(Output {
-            twist_ee: twist,
-            phase,
-            telemetry,
-        })
+        Ok(Output { twist_ee: twist, phase, telemetry })
     }
 }
 
@@ -366,11 +365,7 @@ fn precise_insertion_twist(
     Ok((twist, scale < 1.0))
 }
 
-fn precise_twist_for_step(
-    c: &Config,
-    tr: &Vector3<f32>,
-    step_ee: &Vector3<f32>,
-) -> Result<Twist, StepError> {
+fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>) -> Result<Twist, StepError> {
     let y = TOOL_AXIS_EE;
     let p_next = step_ee - tr;
     let reach = p_next.norm();
@@ -386,8 +381,7 @@ fn precise_twist_for_step(
     } else {
         (Vector3::zeros(), Vector3::new(0.0, p_next.y, 0.0) + tr)
     };
-    let phi =
-        rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
+    let phi = rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
 }
 
@@ -402,31 +396,18 @@ mod tests {
         let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -core::f32::consts::FRAC_PI_2);
         let y = q * Vector3::y();
         let e = c.incision_point_world_m + y * (tip_depth_m - c.tool_length_m);
-        Pose {
-            position_world_m: e,
-            orientation_world: q,
-        }
+        Pose { position_world_m: e, orientation_world: q }
     }
 
     fn controller(method: Method) -> Controller<512> {
-        let c = Config {
-            method,
-            ..Config::default()
-        };
+        let c = Config { method, ..Config::default() };
         Controller::new(c, PaperPath::default().build().unwrap()).unwrap()
     }
 
     /// A 2 mm straight path: short enough for the projection window to see its end.
     fn short_controller(method: Method) -> Controller<8> {
-        let c = Config {
-            method,
-            ..Config::default()
-        };
-        let pts = [
-            Vector3::zeros(),
-            Vector3::new(0.0, 0.001, 0.0),
-            Vector3::new(0.0, 0.002, 0.0),
-        ];
+        let c = Config { method, ..Config::default() };
+        let pts = [Vector3::zeros(), Vector3::new(0.0, 0.001, 0.0), Vector3::new(0.0, 0.002, 0.0)];
         Controller::new(c, Path::from_points(&pts).unwrap()).unwrap()
     }
 
@@ -436,26 +417,13 @@ mod tests {
         let c = *ctl.config();
         let pose = aligned_pose(&c, -0.05);
         ctl.step(&pose, 100).unwrap();
-        assert_eq!(
-            ctl.step(&pose, 100),
-            Err(StepError::TimeNotIncreasing {
-                previous_us: 100,
-                given_us: 100
-            })
-        );
+        assert_eq!(ctl.step(&pose, 100), Err(StepError::TimeNotIncreasing { previous_us: 100, given_us: 100 }));
         let away = Pose {
-            orientation_world: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.0)
-                * pose.orientation_world,
+            orientation_world: UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.0) * pose.orientation_world,
             ..pose
         };
-        assert!(matches!(
-            ctl.step(&away, 200),
-            Err(StepError::ToolPointsAway { .. })
-        ));
-        let at_r = Pose {
-            position_world_m: c.incision_point_world_m,
-            ..pose
-        };
+        assert!(matches!(ctl.step(&away, 200), Err(StepError::ToolPointsAway { .. })));
+        let at_r = Pose { position_world_m: c.incision_point_world_m, ..pose };
         assert_eq!(ctl.step(&at_r, 300), Err(StepError::EndEffectorAtIncision));
         assert_eq!(ctl.phase(), Phase::Approach);
         assert!(ctl.step(&pose, 400).is_ok());
@@ -471,14 +439,8 @@ mod tests {
             let out = ctl.step(&aligned_pose(&c, -5e-5), 2).unwrap();
             assert_eq!(out.phase, Phase::Insertion);
             // Moves the tip inwards along the axis, without rotating.
-            let v_tip = out
-                .twist_ee
-                .point_velocity_ee(&(TOOL_AXIS_EE * c.tool_length_m));
-            assert!(
-                v_tip.y > 0.0 && out.twist_ee.w_ee.norm() < 1e-6,
-                "{method:?} {:?}",
-                out.twist_ee
-            );
+            let v_tip = out.twist_ee.point_velocity_ee(&(TOOL_AXIS_EE * c.tool_length_m));
+            assert!(v_tip.y > 0.0 && out.twist_ee.w_ee.norm() < 1e-6, "{method:?} {:?}", out.twist_ee);
             // Fake a tip at the path's end: Done and zero twist, then zero forever.
             let end = ctl.path().end();
             let q = ctl.insertion_frame();
@@ -487,32 +449,33 @@ mod tests {
             pose.position_world_m = c.incision_point_world_m + q * end - y * c.tool_length_m;
             let out = ctl.step(&pose, 3).unwrap();
             assert_eq!((out.phase, out.twist_ee), (Phase::Done, Twist::ZERO));
-            assert_eq!(
-                ctl.step(&aligned_pose(&c, -0.05), 4).unwrap().twist_ee,
-                Twist::ZERO
-            );
+            assert_eq!(ctl.step(&aligned_pose(&c, -0.05), 4).unwrap().twist_ee, Twist::ZERO);
         }
     }
 
     #[test]
     fn refuses_a_step_too_long_for_the_window() {
-        let c = Config {
-            v_tissue_m_s: 0.05,
-            ..Config::default()
-        };
+        let c = Config { v_tissue_m_s: 0.05, ..Config::default() };
         let err = Controller::<512>::new(c, PaperPath::default().build().unwrap()).unwrap_err();
-        assert!(
-            matches!(err, ControllerError::StepTooLongForPath { .. }),
-            "{err:?}"
-        );
-        let bad = Config {
-            beta_per_s: 1.0,
-            ..Config::default()
-        };
+        assert!(matches!(err, ControllerError::StepTooLongForPath { .. }), "{err:?}");
+        let bad = Config { beta_per_s: 1.0, ..Config::default() };
         assert!(matches!(
             Controller::<512>::new(bad, PaperPath::default().build().unwrap()),
             Err(ControllerError::Config(_))
         ));
+    }
+
+    #[test]
+    fn restart_starts_over_with_the_same_bits() {
+        let mut ctl = controller(Method::Precise);
+        let c = *ctl.config();
+        let first = ctl.step(&aligned_pose(&c, -0.05), 1).unwrap();
+        ctl.step(&aligned_pose(&c, -5e-5), 2).unwrap();
+        assert_eq!(ctl.phase(), Phase::Insertion);
+        ctl.restart();
+        assert_eq!(ctl.phase(), Phase::Approach);
+        assert_eq!(ctl.step(&aligned_pose(&c, -0.05), 1).unwrap(), first);
+        assert_eq!(Controller::check(&c, ctl.path()), Ok(()));
     }
 
     #[test]
@@ -522,9 +485,7 @@ mod tests {
             let c = *ctl.config();
             let mut bits = std::vec::Vec::new();
             for k in 0..50u64 {
-                let o = ctl
-                    .step(&aligned_pose(&c, -0.06 + k as f32 * 1e-3), k + 1)
-                    .unwrap();
+                let o = ctl.step(&aligned_pose(&c, -0.06 + k as f32 * 1e-3), k + 1).unwrap();
                 bits.extend(o.twist_ee.to_vector6().iter().map(|x| x.to_bits()));
             }
             bits

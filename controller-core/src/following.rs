@@ -23,15 +23,8 @@ pub struct TipCommand {
 pub fn tip_command(proj: &Projection, beta: f32, v_tissue_m_s: f32) -> TipCommand {
     let bd = beta * proj.offset.norm();
     let v2 = v_tissue_m_s * v_tissue_m_s;
-    let alpha = if bd * bd > v2 {
-        0.0
-    } else {
-        libm::sqrtf(v2 - bd * bd)
-    };
-    TipCommand {
-        alpha_m_s: alpha,
-        tip_velocity: proj.tangent * alpha + proj.offset * beta,
-    }
+    let alpha = if bd * bd > v2 { 0.0 } else { libm::sqrtf(v2 - bd * bd) };
+    TipCommand { alpha_m_s: alpha, tip_velocity: proj.tangent * alpha + proj.offset * beta }
 }
 
 /// The exact discrete counterpart of Algorithm 2 (the precise method): how far the tip
@@ -57,12 +50,7 @@ mod tests {
     use super::*;
 
     fn straight() -> Path<8> {
-        Path::from_points(&[
-            Vector3::zeros(),
-            Vector3::new(0.0, 0.01, 0.0),
-            Vector3::new(0.0, 0.02, 0.0),
-        ])
-        .unwrap()
+        Path::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.01, 0.0), Vector3::new(0.0, 0.02, 0.0)]).unwrap()
     }
 
     /// Erratum 14: with the corrected α the tip moves at exactly v_tissue; the printed
@@ -74,11 +62,7 @@ mod tests {
         for lateral in [0.0_f32, 2e-5, 7e-5, 9.9e-5] {
             let proj = path.project_global(&Vector3::new(lateral, 0.005, 0.0));
             let cmd = tip_command(&proj, beta, v);
-            assert!(
-                (cmd.tip_velocity.norm() - v).abs() < 1e-9,
-                "{}",
-                cmd.tip_velocity.norm()
-            );
+            assert!((cmd.tip_velocity.norm() - v).abs() < 1e-9, "{}", cmd.tip_velocity.norm());
             let printed_alpha = ((beta * lateral).powi(2) + v * v).sqrt();
             let printed = (proj.tangent * printed_alpha + proj.offset * beta).norm();
             if lateral > 0.0 {
@@ -97,26 +81,17 @@ mod tests {
 
     #[test]
     fn increment_follows_the_polyline_through_a_vertex() {
-        let path = Path::<8>::from_points(&[
-            Vector3::zeros(),
-            Vector3::new(0.0, 0.01, 0.0),
-            Vector3::new(0.01, 0.01, 0.0),
-        ])
-        .unwrap();
+        let path =
+            Path::<8>::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.01, 0.0), Vector3::new(0.01, 0.01, 0.0)])
+                .unwrap();
         let proj = path.project_global(&Vector3::new(0.0, 0.0095, 0.0));
         let cmd = tip_command(&proj, -10.0, 0.01);
         let step = tip_increment(&path, &proj, &cmd, -10.0, 0.1);
-        assert!(
-            (step - Vector3::new(0.0005, 0.0005, 0.0)).norm() < 1e-7,
-            "{step}"
-        );
+        assert!((step - Vector3::new(0.0005, 0.0005, 0.0)).norm() < 1e-7, "{step}");
         // Clamped at the end of the path.
         let proj = path.project_global(&Vector3::new(0.0095, 0.01, 0.0));
         let step = tip_increment(&path, &proj, &cmd, -10.0, 0.1);
-        assert!(
-            (step - Vector3::new(0.0005, 0.0, 0.0)).norm() < 1e-7,
-            "{step}"
-        );
+        assert!((step - Vector3::new(0.0005, 0.0, 0.0)).norm() < 1e-7, "{step}");
     }
 
     /// Erratum 10: the sampled loop `d ← (1 + β·Ts)·d` (tip moved by `v_t·Ts`) is stable
@@ -124,8 +99,7 @@ mod tests {
     /// dead-beat.
     #[test]
     fn erratum_10_beta_stability() {
-        let path =
-            Path::<8>::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.5, 0.0)]).unwrap();
+        let path = Path::<8>::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.5, 0.0)]).unwrap();
         let lateral_after = |beta: f32| {
             let mut tip = Vector3::new(1e-5_f32, 0.01, 0.0);
             for _ in 0..50 {
@@ -134,20 +108,8 @@ mod tests {
             }
             tip.x.abs()
         };
-        assert!(
-            lateral_after(-21.0) > 1e-4,
-            "diverges: {}",
-            lateral_after(-21.0)
-        );
-        assert!(
-            lateral_after(-19.0) < 1e-7,
-            "converges: {}",
-            lateral_after(-19.0)
-        );
-        assert!(
-            lateral_after(-10.0) < 1e-11,
-            "dead-beat: {}",
-            lateral_after(-10.0)
-        );
+        assert!(lateral_after(-21.0) > 1e-4, "diverges: {}", lateral_after(-21.0));
+        assert!(lateral_after(-19.0) < 1e-7, "converges: {}", lateral_after(-19.0));
+        assert!(lateral_after(-10.0) < 1e-11, "dead-beat: {}", lateral_after(-10.0));
     }
 }

@@ -147,15 +147,8 @@ impl PaperPath {
     pub fn build<const N: usize>(&self) -> Result<Path<N>, PathError> {
         let mut points: Vec<Vector3<f32>, N> = Vec::new();
         let line_end = Vector3::new(0.0, self.line_length_m, 0.0);
-        line_points(
-            &mut points,
-            Vector3::zeros(),
-            line_end,
-            self.sample_step_m,
-            false,
-        )?;
-        self.helix()
-            .append_points(&mut points, self.sample_step_m, true)?;
+        line_points(&mut points, Vector3::zeros(), line_end, self.sample_step_m, false)?;
+        self.helix().append_points(&mut points, self.sample_step_m, true)?;
         Path::from_points(&points)
     }
 }
@@ -167,18 +160,11 @@ fn pieces(length: f32, step: f32) -> usize {
         return 1;
     }
     let n = libm::ceilf(length / step - 1e-3);
-    if n.is_finite() && n >= 1.0 {
-        n as usize
-    } else {
-        1
-    }
+    if n.is_finite() && n >= 1.0 { n as usize } else { 1 }
 }
 
 fn push<const N: usize>(out: &mut Vec<Vector3<f32>, N>, p: Vector3<f32>) -> Result<(), PathError> {
-    out.push(p).map_err(|_| PathError::CapacityExceeded {
-        len: N.saturating_add(1),
-        capacity: N,
-    })
+    out.push(p).map_err(|_| PathError::CapacityExceeded { len: N.saturating_add(1), capacity: N })
 }
 
 #[cfg(test)]
@@ -194,23 +180,12 @@ mod tests {
         // Chords are shorter than the arc by l³κ²/24 each (κ ≈ 199 /m on the helix).
         let chord_loss = 189.0 * 0.0005f32.powi(3) * 199.2f32.powi(2) / 24.0;
         let expected = 0.015 + spec.helix().length_m() - chord_loss;
-        assert!(
-            (path.length_m() - expected).abs() < 2e-6,
-            "{} vs {expected}",
-            path.length_m()
-        );
+        assert!((path.length_m() - expected).abs() < 2e-6, "{} vs {expected}", path.length_m());
         assert_eq!(path.start(), Vector3::zeros());
         // Ends 3 turns deeper: at depth D + 3·pitch, back at angle 0 (x = 0).
-        assert!(
-            (path.end() - Vector3::new(0.0, 0.021, 0.0)).norm() < 1e-6,
-            "{}",
-            path.end()
-        );
+        assert!((path.end() - Vector3::new(0.0, 0.021, 0.0)).norm() < 1e-6, "{}", path.end());
         let pts: std::vec::Vec<_> = path.points().collect();
-        assert!(
-            (pts[30] - Vector3::new(0.0, 0.015, 0.0)).norm() < 1e-7,
-            "line end = helix start"
-        );
+        assert!((pts[30] - Vector3::new(0.0, 0.015, 0.0)).norm() < 1e-7, "line end = helix start");
         for w in pts.windows(2) {
             let l = (w[1] - w[0]).norm();
             assert!(l > 1e-4 && l <= 0.0005 + 1e-6, "{l}");
@@ -232,35 +207,18 @@ mod tests {
         let turn = 0.0005 * kappa; // angle turned per vertex
         for k in [60usize, 120, 200] {
             let got = path.curvature(k).norm();
-            assert!(
-                (got - kappa * (0.5 * turn).cos()).abs() < 1e-3 * kappa,
-                "{got} vs {kappa}"
-            );
+            assert!((got - kappa * (0.5 * turn).cos()).abs() < 1e-3 * kappa, "{got} vs {kappa}");
         }
         // On the straight part, zero.
         assert!(path.curvature(10).norm() < 1e-3);
-        let flat = PaperPath {
-            helix_pitch_m: 1e-9,
-            ..spec
-        }
-        .build::<512>()
-        .unwrap();
+        let flat = PaperPath { helix_pitch_m: 1e-9, ..spec }.build::<512>().unwrap();
         assert!((flat.curvature(100).norm() * 0.005 - (0.05f32).cos()).abs() < 1e-4);
     }
 
     #[test]
     fn generator_reports_capacity() {
-        assert!(matches!(
-            PaperPath::default().build::<64>(),
-            Err(PathError::CapacityExceeded { capacity: 64, .. })
-        ));
-        let bad = PaperPath {
-            sample_step_m: 0.0,
-            ..PaperPath::default()
-        };
-        assert!(
-            bad.build::<512>().is_ok(),
-            "a zero step degrades to one segment per piece, still valid"
-        );
+        assert!(matches!(PaperPath::default().build::<64>(), Err(PathError::CapacityExceeded { capacity: 64, .. })));
+        let bad = PaperPath { sample_step_m: 0.0, ..PaperPath::default() };
+        assert!(bad.build::<512>().is_ok(), "a zero step degrades to one segment per piece, still valid");
     }
 }

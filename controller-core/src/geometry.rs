@@ -61,10 +61,7 @@ impl Pose {
     ///
     /// # Errors
     /// [`PoseError`] for non-finite numbers or a non-unit quaternion.
-    pub fn from_raw(
-        position_world_m: [f32; 3],
-        quaternion_wxyz: [f32; 4],
-    ) -> Result<Self, PoseError> {
+    pub fn from_raw(position_world_m: [f32; 3], quaternion_wxyz: [f32; 4]) -> Result<Self, PoseError> {
         if position_world_m.iter().any(|c| !c.is_finite()) {
             return Err(PoseError::NonFinitePosition);
         }
@@ -102,49 +99,30 @@ pub struct Twist {
 
 impl Twist {
     /// The zero twist: what every safe state commands.
-    pub const ZERO: Self = Self {
-        v_ee: Vector3::new(0.0, 0.0, 0.0),
-        w_ee: Vector3::new(0.0, 0.0, 0.0),
-    };
+    pub const ZERO: Self = Self { v_ee: Vector3::new(0.0, 0.0, 0.0), w_ee: Vector3::new(0.0, 0.0, 0.0) };
 
     /// `[v; ω]` as one 6-vector.
     #[must_use]
     pub fn to_vector6(&self) -> Vector6<f32> {
-        Vector6::new(
-            self.v_ee.x,
-            self.v_ee.y,
-            self.v_ee.z,
-            self.w_ee.x,
-            self.w_ee.y,
-            self.w_ee.z,
-        )
+        Vector6::new(self.v_ee.x, self.v_ee.y, self.v_ee.z, self.w_ee.x, self.w_ee.y, self.w_ee.z)
     }
 
     /// Splits a 6-vector `[v; ω]`.
     #[must_use]
     pub fn from_vector6(t: &Vector6<f32>) -> Self {
-        Self {
-            v_ee: Vector3::new(t.x, t.y, t.z),
-            w_ee: Vector3::new(t.w, t.a, t.b),
-        }
+        Self { v_ee: Vector3::new(t.x, t.y, t.z), w_ee: Vector3::new(t.w, t.a, t.b) }
     }
 
     /// Whether every component is finite.
     #[must_use]
     pub fn is_finite(&self) -> bool {
-        self.v_ee
-            .iter()
-            .chain(self.w_ee.iter())
-            .all(|c| c.is_finite())
+        self.v_ee.iter().chain(self.w_ee.iter()).all(|c| c.is_finite())
     }
 
     /// Sum of two twists.
     #[must_use]
     pub fn add(&self, other: &Self) -> Self {
-        Self {
-            v_ee: self.v_ee + other.v_ee,
-            w_ee: self.w_ee + other.w_ee,
-        }
+        Self { v_ee: self.v_ee + other.v_ee, w_ee: self.w_ee + other.w_ee }
     }
 
     /// Velocity of a point fixed to the end-effector at `point_ee` (E frame, m), in E.
@@ -154,7 +132,10 @@ impl Twist {
     }
 
     /// Scales the whole twist (direction kept) so that `|v| ≤ max_linear_m_s` and
-    /// `|ω| ≤ max_angular_rad_s`. Returns the twist and whether it was scaled.
+    /// `|ω| ≤ max_angular_rad_s` hold exactly in f32 (the scale is nudged down an ulp at
+    /// a time if rounding left a norm just above its limit). Idempotent: saturating a
+    /// saturated twist returns it unchanged, bit for bit. Returns the twist and whether
+    /// it was scaled.
     #[must_use]
     pub fn saturated(&self, max_linear_m_s: f32, max_angular_rad_s: f32) -> (Self, bool) {
         let v = self.v_ee.norm();
@@ -166,17 +147,18 @@ impl Twist {
         if w > max_angular_rad_s {
             scale = scale.min(max_angular_rad_s / w);
         }
-        if scale < 1.0 {
-            (
-                Self {
-                    v_ee: self.v_ee * scale,
-                    w_ee: self.w_ee * scale,
-                },
-                true,
-            )
-        } else {
-            (*self, false)
+        if !(scale < 1.0) {
+            return (*self, false);
         }
+        let mut out = Self { v_ee: self.v_ee * scale, w_ee: self.w_ee * scale };
+        for _ in 0..4 {
+            if out.v_ee.norm() <= max_linear_m_s && out.w_ee.norm() <= max_angular_rad_s {
+                break;
+            }
+            scale *= 1.0 - f32::EPSILON;
+            out = Self { v_ee: self.v_ee * scale, w_ee: self.w_ee * scale };
+        }
+        (out, true)
     }
 }
 
@@ -196,11 +178,7 @@ pub fn rotation_vector_between(from: &Vector3<f32>, to: &Vector3<f32>) -> Option
     }
     let theta = 2.0 * libm::atanf(sin_theta / one_plus_cos);
     // θ / sin θ, with its series where the quotient would lose digits.
-    let ratio = if sin_theta < 1e-3 {
-        1.0 + sin_theta * sin_theta / 6.0
-    } else {
-        theta / sin_theta
-    };
+    let ratio = if sin_theta < 1e-3 { 1.0 + sin_theta * sin_theta / 6.0 } else { theta / sin_theta };
     Some(axis * ratio)
 }
 
@@ -215,10 +193,7 @@ pub fn rotation_from_vector(rotation_vector: &Vector3<f32>) -> Matrix3<f32> {
         (1.0 - t2 / 6.0, 0.5 - t2 / 24.0)
     } else {
         let half = libm::sinf(0.5 * theta);
-        (
-            libm::sinf(theta) / theta,
-            2.0 * half * half / (theta * theta),
-        )
+        (libm::sinf(theta) / theta, 2.0 * half * half / (theta * theta))
     };
     Matrix3::identity() + k * a + k * k * b
 }
@@ -231,11 +206,7 @@ pub fn rotation_from_vector(rotation_vector: &Vector3<f32>) -> Matrix3<f32> {
 /// `ω = φ/Ts`, `v = V(φ)⁻¹ Δp / Ts` with
 /// `V⁻¹ = I − ½[φ]× + b(θ)[φ]×²`, `b = (1 − (θ/2)·cot(θ/2)) / θ²`.
 #[must_use]
-pub fn twist_of_increment(
-    rotation_vector_ee: &Vector3<f32>,
-    translation_ee: &Vector3<f32>,
-    period_s: f32,
-) -> Twist {
+pub fn twist_of_increment(rotation_vector_ee: &Vector3<f32>, translation_ee: &Vector3<f32>, period_s: f32) -> Twist {
     let phi = rotation_vector_ee;
     let theta2 = phi.norm_squared();
     let b = if theta2 < 0.25 {
@@ -248,10 +219,7 @@ pub fn twist_of_increment(
     };
     let phi_x_p = phi.cross(translation_ee);
     let v = translation_ee - phi_x_p * 0.5 + phi.cross(&phi_x_p) * b;
-    Twist {
-        v_ee: v / period_s,
-        w_ee: phi / period_s,
-    }
+    Twist { v_ee: v / period_s, w_ee: phi / period_s }
 }
 
 impl core::fmt::Display for PoseError {
@@ -260,10 +228,7 @@ impl core::fmt::Display for PoseError {
             Self::NonFinitePosition => f.write_str("pose position is NaN or infinite"),
             Self::NonFiniteOrientation => f.write_str("pose quaternion is NaN or infinite"),
             Self::NotUnitQuaternion { norm } => {
-                write!(
-                    f,
-                    "pose quaternion has norm {norm}, not 1 within {QUATERNION_NORM_TOLERANCE}"
-                )
+                write!(f, "pose quaternion has norm {norm}, not 1 within {QUATERNION_NORM_TOLERANCE}")
             }
         }
     }
@@ -282,22 +247,10 @@ mod tests {
 
     #[test]
     fn pose_rejects_bad_input() {
-        assert_eq!(
-            Pose::from_raw([f32::NAN, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]),
-            Err(PoseError::NonFinitePosition)
-        );
-        assert_eq!(
-            Pose::from_raw([0.0; 3], [1.0, f32::INFINITY, 0.0, 0.0]),
-            Err(PoseError::NonFiniteOrientation)
-        );
-        assert!(matches!(
-            Pose::from_raw([0.0; 3], [1.1, 0.0, 0.0, 0.0]),
-            Err(PoseError::NotUnitQuaternion { .. })
-        ));
-        assert!(matches!(
-            Pose::from_raw([0.0; 3], [0.0; 4]),
-            Err(PoseError::NotUnitQuaternion { .. })
-        ));
+        assert_eq!(Pose::from_raw([f32::NAN, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]), Err(PoseError::NonFinitePosition));
+        assert_eq!(Pose::from_raw([0.0; 3], [1.0, f32::INFINITY, 0.0, 0.0]), Err(PoseError::NonFiniteOrientation));
+        assert!(matches!(Pose::from_raw([0.0; 3], [1.1, 0.0, 0.0, 0.0]), Err(PoseError::NotUnitQuaternion { .. })));
+        assert!(matches!(Pose::from_raw([0.0; 3], [0.0; 4]), Err(PoseError::NotUnitQuaternion { .. })));
         let p = Pose::from_raw([0.1, 0.2, 0.3], [0.5, 0.5, 0.5, 0.5]).unwrap();
         let r = p.rotation_world_ee();
         assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-6);
@@ -306,20 +259,14 @@ mod tests {
     #[test]
     fn rotation_vector_between_maps_from_onto_to() {
         for (a, b) in [
-            (
-                Vector3::new(0.0, 1.0, 0.0),
-                Vector3::new(0.0, 0.999_999, 0.001_414),
-            ),
+            (Vector3::new(0.0, 1.0, 0.0), Vector3::new(0.0, 0.999_999, 0.001_414)),
             (Vector3::new(0.0, 1.0, 0.0), Vector3::new(1.0, 1.0, 0.3)),
             (Vector3::new(0.6, 0.0, 0.8), Vector3::new(-0.8, 0.1, 0.6)),
         ] {
             let b = b.normalize();
             let phi = rotation_vector_between(&a, &b).unwrap();
             assert!((rotation_from_vector(&phi) * a - b).norm() < 2e-6, "{phi}");
-            assert!(
-                phi.dot(&a).abs() < 1e-6,
-                "minimal rotation is perpendicular to both"
-            );
+            assert!(phi.dot(&a).abs() < 1e-6, "minimal rotation is perpendicular to both");
         }
         let y = Vector3::new(0.0, 1.0, 0.0);
         assert!(rotation_vector_between(&y, &-y).is_none());
@@ -327,14 +274,34 @@ mod tests {
 
     #[test]
     fn saturation_keeps_direction() {
-        let t = Twist {
-            v_ee: Vector3::new(0.3, 0.0, 0.4),
-            w_ee: Vector3::new(0.0, 2.0, 0.0),
-        };
+        let t = Twist { v_ee: Vector3::new(0.3, 0.0, 0.4), w_ee: Vector3::new(0.0, 2.0, 0.0) };
         let (s, hit) = t.saturated(0.1, 10.0);
         assert!(hit);
         assert!((s.v_ee.norm() - 0.1).abs() < 1e-6);
         assert!((s.w_ee - t.w_ee * 0.2).norm() < 1e-6);
         assert_eq!(t.saturated(1.0, 10.0), (t, false));
+    }
+
+    /// Saturating twice changes nothing: a firmware guard after the controller's own
+    /// saturation must not alter a single bit.
+    #[test]
+    fn saturation_is_exact_and_idempotent() {
+        let mut seed = 0x1234_5678_u32;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            (seed as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        for _ in 0..20_000 {
+            let t = Twist {
+                v_ee: Vector3::new(next(), next(), next()) * 0.3,
+                w_ee: Vector3::new(next(), next(), next()) * 3.0,
+            };
+            let (s, _) = t.saturated(0.1, 1.0);
+            assert!(s.v_ee.norm() <= 0.1 && s.w_ee.norm() <= 1.0, "{s:?}");
+            let (again, scaled) = s.saturated(0.1, 1.0);
+            assert_eq!((again, scaled), (s, false));
+        }
     }
 }

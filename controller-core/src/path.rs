@@ -72,10 +72,7 @@ impl core::fmt::Display for PathError {
                 write!(f, "point {index} has a NaN or infinite coordinate")
             }
             Self::PointOutOfRange { index } => {
-                write!(
-                    f,
-                    "point {index} is more than {MAX_COORDINATE_M} m from the incision point"
-                )
+                write!(f, "point {index} is more than {MAX_COORDINATE_M} m from the incision point")
             }
             Self::ZeroLengthSegment { index } => write!(
                 f,
@@ -135,18 +132,12 @@ impl<const N: usize> Path<N> {
             return Err(PathError::TooFewPoints { len: points.len() });
         }
         if points.len() > N {
-            return Err(PathError::CapacityExceeded {
-                len: points.len(),
-                capacity: N,
-            });
+            return Err(PathError::CapacityExceeded { len: points.len(), capacity: N });
         }
         if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(PathError::NonFinitePoint { index });
         }
-        if let Some(index) = points
-            .iter()
-            .position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE_M))
-        {
+        if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE_M)) {
             return Err(PathError::PointOutOfRange { index });
         }
         let mut segments = Vec::new();
@@ -158,30 +149,13 @@ impl<const N: usize> Path<N> {
             if !(length_m >= MIN_SEGMENT_LENGTH_M) {
                 return Err(PathError::ZeroLengthSegment { index });
             }
-            let seg = Segment {
-                start: *a,
-                unit: delta / length_m,
-                length_m,
-                s_start_m: s,
-            };
+            let seg = Segment { start: *a, unit: delta / length_m, length_m, s_start_m: s };
             // Cannot fail: N ≥ points.len() > number of segments.
-            segments
-                .push(seg)
-                .map_err(|_| PathError::CapacityExceeded {
-                    len: points.len(),
-                    capacity: N,
-                })?;
+            segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
             s += length_m;
         }
-        let end = points
-            .last()
-            .copied()
-            .ok_or(PathError::TooFewPoints { len: 0 })?;
-        Ok(Self {
-            segments,
-            end,
-            length_m: s,
-        })
+        let end = points.last().copied().ok_or(PathError::TooFewPoints { len: 0 })?;
+        Ok(Self { segments, end, length_m: s })
     }
 
     /// Total arc length, m.
@@ -196,11 +170,7 @@ impl<const N: usize> Path<N> {
     #[must_use]
     pub fn shortest_inner_segment_m(&self) -> f32 {
         let inner = self.segments.len().saturating_sub(1).max(1);
-        self.segments
-            .iter()
-            .take(inner)
-            .map(|s| s.length_m)
-            .fold(f32::INFINITY, f32::min)
+        self.segments.iter().take(inner).map(|s| s.length_m).fold(f32::INFINITY, f32::min)
     }
 
     /// Number of points.
@@ -217,10 +187,7 @@ impl<const N: usize> Path<N> {
 
     /// The points of the path, in order.
     pub fn points(&self) -> impl Iterator<Item = Vector3<f32>> + '_ {
-        self.segments
-            .iter()
-            .map(|s| s.start)
-            .chain(core::iter::once(self.end))
+        self.segments.iter().map(|s| s.start).chain(core::iter::once(self.end))
     }
 
     /// First point.
@@ -257,13 +224,7 @@ impl<const N: usize> Path<N> {
 
     fn project_range(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> Projection {
         let mut best: Option<(f32, usize, f32)> = None;
-        for (k, seg) in self
-            .segments
-            .iter()
-            .enumerate()
-            .skip(lo)
-            .take(hi.saturating_sub(lo).saturating_add(1))
-        {
+        for (k, seg) in self.segments.iter().enumerate().skip(lo).take(hi.saturating_sub(lo).saturating_add(1)) {
             let along = (x - seg.start).dot(&seg.unit).clamp(0.0, seg.length_m);
             let dist2 = (x - (seg.start + seg.unit * along)).norm_squared();
             if best.is_none_or(|(d, _, _)| dist2 < d) {
@@ -307,10 +268,7 @@ impl<const N: usize> Path<N> {
         let Some(seg) = self.segments.get(k) else {
             return Vector3::zeros();
         };
-        let prev = k
-            .checked_sub(1)
-            .and_then(|i| self.segments.get(i))
-            .unwrap_or(seg);
+        let prev = k.checked_sub(1).and_then(|i| self.segments.get(i)).unwrap_or(seg);
         let next = self.segments.get(k.saturating_add(1)).unwrap_or(seg);
         let span = 0.5 * prev.length_m + seg.length_m + 0.5 * next.length_m;
         seg.unit.cross(&(next.unit - prev.unit)) / span
@@ -359,10 +317,7 @@ impl<const N: usize> Path<N> {
         }
         match self.segments.get(k) {
             Some(_) if k == self.last_index() && s >= self.length_m => (self.end, k),
-            Some(seg) => (
-                seg.start + seg.unit * (s - seg.s_start_m).clamp(0.0, seg.length_m),
-                k,
-            ),
+            Some(seg) => (seg.start + seg.unit * (s - seg.s_start_m).clamp(0.0, seg.length_m), k),
             None => (self.end, k),
         }
     }
@@ -380,24 +335,9 @@ mod tests {
     fn validation_errors_name_the_bad_point() {
         type P = Path<4>;
         assert_eq!(P::from_points(&[]), Err(PathError::TooFewPoints { len: 0 }));
-        assert_eq!(
-            P::from_points(&[v(0.0, 0.0, 0.0)]),
-            Err(PathError::TooFewPoints { len: 1 })
-        );
-        let five = [
-            v(0.0, 0.0, 0.0),
-            v(1.0, 0.0, 0.0),
-            v(2.0, 0.0, 0.0),
-            v(3.0, 0.0, 0.0),
-            v(4.0, 0.0, 0.0),
-        ];
-        assert_eq!(
-            P::from_points(&five),
-            Err(PathError::CapacityExceeded {
-                len: 5,
-                capacity: 4
-            })
-        );
+        assert_eq!(P::from_points(&[v(0.0, 0.0, 0.0)]), Err(PathError::TooFewPoints { len: 1 }));
+        let five = [v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(2.0, 0.0, 0.0), v(3.0, 0.0, 0.0), v(4.0, 0.0, 0.0)];
+        assert_eq!(P::from_points(&five), Err(PathError::CapacityExceeded { len: 5, capacity: 4 }));
         assert_eq!(
             P::from_points(&[v(0.0, 0.0, 0.0), v(1.0, f32::NAN, 0.0), v(2.0, 0.0, 0.0)]),
             Err(PathError::NonFinitePoint { index: 1 })
@@ -415,13 +355,8 @@ mod tests {
 
     #[test]
     fn projection_on_nearest_segment() {
-        let p = Path::<8>::from_points(&[
-            v(0.0, 0.0, 0.0),
-            v(1.0, 0.0, 0.0),
-            v(1.0, 1.0, 0.0),
-            v(2.0, 1.0, 0.0),
-        ])
-        .unwrap();
+        let p =
+            Path::<8>::from_points(&[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(1.0, 1.0, 0.0), v(2.0, 1.0, 0.0)]).unwrap();
         assert!((p.length_m() - 3.0).abs() < 1e-6);
         let pr = p.project_global(&v(0.4, -0.2, 0.1));
         assert_eq!(pr.segment, 0);
@@ -444,13 +379,8 @@ mod tests {
 
     #[test]
     fn point_at_walks_and_clamps() {
-        let p = Path::<8>::from_points(&[
-            v(0.0, 0.0, 0.0),
-            v(1.0, 0.0, 0.0),
-            v(1.0, 1.0, 0.0),
-            v(2.0, 1.0, 0.0),
-        ])
-        .unwrap();
+        let p =
+            Path::<8>::from_points(&[v(0.0, 0.0, 0.0), v(1.0, 0.0, 0.0), v(1.0, 1.0, 0.0), v(2.0, 1.0, 0.0)]).unwrap();
         assert_eq!(p.point_at(1.5, 0), (v(1.0, 0.5, 0.0), 1));
         assert_eq!(p.point_at(0.25, 2), (v(0.25, 0.0, 0.0), 0));
         assert_eq!(p.point_at(9.0, 0).0, v(2.0, 1.0, 0.0));
@@ -483,25 +413,12 @@ mod tests {
                 continue;
             }
             // Chord sampling: ‖C‖ = cos(θ/2)/r with θ = 0.05 rad turned per vertex.
-            assert!(
-                (c.norm() * r - (0.025f32).cos()).abs() < 1e-3,
-                "{}",
-                c.norm() * r
-            );
-            assert!(
-                c.normalize().dot(&v(0.0, 0.0, 1.0)) > 0.999,
-                "binormal of a counter-clockwise circle"
-            );
+            assert!((c.norm() * r - (0.025f32).cos()).abs() < 1e-3, "{}", c.norm() * r);
+            assert!(c.normalize().dot(&v(0.0, 0.0, 1.0)) > 0.999, "binormal of a counter-clockwise circle");
             let dk_ds = c.cross(&tangent);
-            assert!(
-                dk_ds.normalize().dot(&to_centre) > 0.999,
-                "C × K = dK/ds points to the centre"
-            );
+            assert!(dk_ds.normalize().dot(&to_centre) > 0.999, "C × K = dK/ds points to the centre");
             let printed = -c;
-            assert!(
-                printed.cross(&tangent).dot(&to_centre) < 0.0,
-                "the printed sign points away"
-            );
+            assert!(printed.cross(&tangent).dot(&to_centre) < 0.0, "the printed sign points away");
         }
     }
 

@@ -39,8 +39,7 @@ pub fn alignment_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
     let left = skew(&TOOL_AXIS_EE) * q * (-1.0 / dist);
     let mut l = Matrix3x6::zeros();
     l.fixed_view_mut::<3, 3>(0, 0).copy_from(&left);
-    l.fixed_view_mut::<3, 3>(0, 3)
-        .copy_from(&(left * -skew(er)));
+    l.fixed_view_mut::<3, 3>(0, 3).copy_from(&(left * -skew(er)));
     l
 }
 
@@ -52,10 +51,7 @@ pub fn alignment_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
 #[must_use]
 pub fn alignment_twist(u_er: &Vector3<f32>, lambda: f32) -> Twist {
     let e1 = alignment_error(u_er);
-    Twist {
-        v_ee: Vector3::zeros(),
-        w_ee: e1 * (lambda / TOOL_AXIS_EE.dot(u_er)),
-    }
+    Twist { v_ee: Vector3::zeros(), w_ee: e1 * (lambda / TOOL_AXIS_EE.dot(u_er)) }
 }
 
 /// The null space of `L_e1`: the first-order RCM-preserving twists.
@@ -72,10 +68,7 @@ impl NullSpace {
     #[must_use]
     pub fn new(er: &Vector3<f32>) -> Self {
         let dist_m = er.norm();
-        Self {
-            u_er: er / dist_m,
-            dist_m,
-        }
+        Self { u_er: er / dist_m, dist_m }
     }
 
     /// `P τ`: the orthogonal projection of a twist onto the null space (eq. 33 with
@@ -138,8 +131,7 @@ impl NullSpace {
 #[must_use]
 pub fn approach_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
     let mut l = Matrix3x6::zeros();
-    l.fixed_view_mut::<3, 3>(0, 0)
-        .copy_from(&-Matrix3::identity());
+    l.fixed_view_mut::<3, 3>(0, 0).copy_from(&-Matrix3::identity());
     l.fixed_view_mut::<3, 3>(0, 3).copy_from(&skew(er));
     l
 }
@@ -149,10 +141,7 @@ pub fn approach_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
 #[must_use]
 pub fn approach_pinv_apply(er: &Vector3<f32>, e: &Vector3<f32>) -> Twist {
     let k = 1.0 / (1.0 + er.norm_squared());
-    Twist {
-        v_ee: -(e + er * er.dot(e)) * k,
-        w_ee: -er.cross(e) * k,
-    }
+    Twist { v_ee: -(e + er * er.dot(e)) * k, w_ee: -er.cross(e) * k }
 }
 
 /// Approach twist (eq. 35): `τ2 = −λγ L_e2⁺ e2`, which alone gives
@@ -161,10 +150,7 @@ pub fn approach_pinv_apply(er: &Vector3<f32>, e: &Vector3<f32>) -> Twist {
 pub fn approach_twist(er: &Vector3<f32>, e2_tr: &Vector3<f32>, lambda: f32, gamma: f32) -> Twist {
     let t = approach_pinv_apply(er, e2_tr);
     let g = -lambda * gamma;
-    Twist {
-        v_ee: t.v_ee * g,
-        w_ee: t.w_ee * g,
-    }
+    Twist { v_ee: t.v_ee * g, w_ee: t.w_ee * g }
 }
 
 /// The RCM-preserving twist that gives the tip the velocity `tip_velocity_ee` (E frame,
@@ -185,18 +171,12 @@ pub fn insertion_twist(
     let v_axial = y * y.dot(tip_velocity_ee);
     let tr2 = tr.norm_squared();
     if !(tr2 >= min_lever_arm_m * min_lever_arm_m) || tr2 == 0.0 {
-        return Twist {
-            v_ee: v_axial,
-            w_ee: Vector3::zeros(),
-        };
+        return Twist { v_ee: v_axial, w_ee: Vector3::zeros() };
     }
     let v_perp = tip_velocity_ee - v_axial;
     let w = v_perp.cross(tr) / tr2;
     let et = y * tool_length_m;
-    Twist {
-        v_ee: tip_velocity_ee - w.cross(&et),
-        w_ee: w,
-    }
+    Twist { v_ee: tip_velocity_ee - w.cross(&et), w_ee: w }
 }
 
 #[cfg(test)]
@@ -210,11 +190,7 @@ mod tests {
     /// Numerical derivative of a function of the pose along a body twist, using the
     /// first-order motion of a world-fixed point seen from E: d(er)/dt = −(v + ω × er),
     /// and the tool axis fixed in E.
-    fn fd<F: Fn(&Vector3<f32>) -> Vector3<f32>>(
-        f: F,
-        er: &Vector3<f32>,
-        t: &Twist,
-    ) -> Vector3<f32> {
+    fn fd<F: Fn(&Vector3<f32>) -> Vector3<f32>>(f: F, er: &Vector3<f32>, t: &Twist) -> Vector3<f32> {
         let h = 1e-3_f32;
         let erp = er - t.point_velocity_ee(er) * h;
         let erm = er + t.point_velocity_ee(er) * h;
@@ -223,22 +199,10 @@ mod tests {
 
     fn twists() -> [Twist; 4] {
         [
-            Twist {
-                v_ee: Vector3::new(0.01, -0.02, 0.015),
-                w_ee: Vector3::new(0.1, 0.05, -0.2),
-            },
-            Twist {
-                v_ee: Vector3::new(0.0, 0.03, 0.0),
-                w_ee: Vector3::zeros(),
-            },
-            Twist {
-                v_ee: Vector3::zeros(),
-                w_ee: Vector3::new(-0.3, 0.0, 0.2),
-            },
-            Twist {
-                v_ee: Vector3::new(-0.02, 0.0, 0.01),
-                w_ee: Vector3::new(0.0, 0.4, 0.0),
-            },
+            Twist { v_ee: Vector3::new(0.01, -0.02, 0.015), w_ee: Vector3::new(0.1, 0.05, -0.2) },
+            Twist { v_ee: Vector3::new(0.0, 0.03, 0.0), w_ee: Vector3::zeros() },
+            Twist { v_ee: Vector3::zeros(), w_ee: Vector3::new(-0.3, 0.0, 0.2) },
+            Twist { v_ee: Vector3::new(-0.02, 0.0, 0.01), w_ee: Vector3::new(0.0, 0.4, 0.0) },
         ]
     }
 
@@ -249,10 +213,7 @@ mod tests {
         for t in twists() {
             let num = fd(|e| alignment_error(&e.normalize()), &er, &t);
             let ana = l * t.to_vector6();
-            assert!(
-                (num - ana).norm() < 1e-3 * (1.0 + ana.norm()),
-                "{num} vs {ana}"
-            );
+            assert!((num - ana).norm() < 1e-3 * (1.0 + ana.norm()), "{num} vs {ana}");
         }
     }
 
@@ -273,9 +234,7 @@ mod tests {
     fn erratum_6_printed_approach_interaction_is_wrong() {
         let er = er_sample();
         let mut printed = Matrix3x6::zeros();
-        printed
-            .fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&-Matrix3::identity());
+        printed.fixed_view_mut::<3, 3>(0, 0).copy_from(&-Matrix3::identity());
         printed.fixed_view_mut::<3, 3>(0, 3).copy_from(&-skew(&er));
         let t = twists()[2];
         let num = fd(|e| *e, &er, &t);
@@ -294,25 +253,15 @@ mod tests {
         let t1 = alignment_twist(&u, lambda);
         let l = alignment_interaction(&er);
         assert!((l * t1.to_vector6() + e1 * lambda).norm() < 1e-6 * (1.0 + e1.norm()));
-        let printed = Twist {
-            v_ee: Vector3::zeros(),
-            w_ee: e1 * (lambda / TOOL_AXIS_EE.dot(&er)),
-        };
+        let printed = Twist { v_ee: Vector3::zeros(), w_ee: e1 * (lambda / TOOL_AXIS_EE.dot(&er)) };
         let rate = (l * printed.to_vector6()).norm() / (lambda * e1.norm());
-        assert!(
-            (rate - 1.0 / er.norm()).abs() < 1e-3 * rate,
-            "printed form runs at {rate}×"
-        );
+        assert!((rate - 1.0 / er.norm()).abs() < 1e-3 * rate, "printed form runs at {rate}×");
     }
 
     #[test]
     fn projector_is_orthogonal_and_in_the_null_space() {
-        for er in [
-            er_sample(),
-            Vector3::new(0.0, 0.2, 0.0),
-            Vector3::new(0.0, -0.17, 0.0),
-            Vector3::new(0.1, 0.0, 0.0),
-        ] {
+        for er in [er_sample(), Vector3::new(0.0, 0.2, 0.0), Vector3::new(0.0, -0.17, 0.0), Vector3::new(0.1, 0.0, 0.0)]
+        {
             let ns = NullSpace::new(&er);
             let p = ns.matrix();
             assert!((p * p - p).norm() < 1e-5, "P² = P");
@@ -350,25 +299,16 @@ mod tests {
         let er = er_sample();
         let r_world_norm = Vector3::new(0.45_f32, 0.05, 0.10).norm();
         let l = alignment_interaction(&er);
-        assert!(
-            (l * printed_basis(&er, r_world_norm)).norm() > 0.1,
-            "‖R‖ leaves the null space"
-        );
+        assert!((l * printed_basis(&er, r_world_norm)).norm() > 0.1, "‖R‖ leaves the null space");
         let n = printed_basis(&er, er.norm());
         assert!((l * n).norm() < 1e-5, "‖ER‖ columns are in the null space");
         let nnt = n * n.transpose();
-        assert!(
-            (nnt * nnt - nnt).norm() > 0.05,
-            "un-normalised N Nᵀ is not idempotent"
-        );
+        assert!((nnt * nnt - nnt).norm() > 0.05, "un-normalised N Nᵀ is not idempotent");
         // A rotation about an axis through R comes out inflated by 1 + ‖ER‖².
         let ns = NullSpace::new(&er);
         let t = ns.basis().column(2).into_owned();
         let inflation = (nnt * t).norm() / (ns.matrix() * t).norm();
-        assert!(
-            (inflation - (1.0 + er.norm_squared())).abs() < 1e-4,
-            "{inflation}"
-        );
+        assert!((inflation - (1.0 + er.norm_squared())).abs() < 1e-4, "{inflation}");
         assert!(inflation > 1.03 && inflation < 1.08);
     }
 
@@ -386,10 +326,7 @@ mod tests {
         let er = er_sample();
         let l = approach_interaction(&er);
         let svd = l.pseudo_inverse(1e-7).unwrap();
-        for e in [
-            Vector3::new(0.01, -0.03, 0.02),
-            Vector3::new(0.0, 0.06, 0.0),
-        ] {
+        for e in [Vector3::new(0.01, -0.03, 0.02), Vector3::new(0.0, 0.06, 0.0)] {
             let ours = approach_pinv_apply(&er, &e).to_vector6();
             assert!((ours - svd * e).norm() < 1e-6, "{ours} vs {}", svd * e);
             assert!((l * ours - e).norm() < 1e-6, "L L⁺ = I");
@@ -419,14 +356,8 @@ mod tests {
             let er = y * (tool - depth);
             let t = insertion_twist(&v_t, &tr, tool, 1e-4);
             let v_r = t.point_velocity_ee(&er);
-            assert!(
-                (v_r - y * y.dot(&v_r)).norm() < 1e-9,
-                "depth {depth}: {v_r}"
-            );
-            assert!(
-                (t.point_velocity_ee(&(y * tool)) - v_t).norm() < 1e-9,
-                "tip velocity"
-            );
+            assert!((v_r - y * y.dot(&v_r)).norm() < 1e-9, "depth {depth}: {v_r}");
+            assert!((t.point_velocity_ee(&(y * tool)) - v_t).norm() < 1e-9, "tip velocity");
             assert!((NullSpace::new(&er).project(&t).to_vector6() - t.to_vector6()).norm() < 1e-7);
         }
     }
@@ -441,15 +372,9 @@ mod tests {
         let tr = -y * depth;
         let er = y * (tool - depth);
         let w_second = v_perp.cross(&y) / tr.norm();
-        let t = Twist {
-            v_ee: v_perp - w_second.cross(&(y * tool)),
-            w_ee: w_second,
-        };
+        let t = Twist { v_ee: v_perp - w_second.cross(&(y * tool)), w_ee: w_second };
         let v_r = t.point_velocity_ee(&er);
-        assert!(
-            (v_r - v_perp * 2.0).norm() < 1e-9,
-            "the point at R slides sideways at 2 v⊥"
-        );
+        assert!((v_r - v_perp * 2.0).norm() < 1e-9, "the point at R slides sideways at 2 v⊥");
     }
 
     /// Erratum 9: no NaN or Inf at ‖TR‖ = 0, and no lateral motion there.

@@ -7,7 +7,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_core::Method;
 use host_sim::report::{grid, grid_markdown, table};
 use host_sim::scenario::Scenario;
-use host_sim::sim::run;
+use host_sim::session::LinkKind;
+use host_sim::sim::run_with;
 
 /// Closed-loop simulator for the RCM-constrained path-following controller.
 #[derive(Debug, Parser)]
@@ -40,8 +41,23 @@ enum MethodArg {
     Precise,
 }
 
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum LinkArg {
+    /// In-process controller, no firmware.
+    Direct,
+    /// The firmware over a virtual serial link (CRC-32 + COBS frames).
+    Serial,
+    /// The firmware over a virtual classic CAN bus.
+    Can,
+    /// The firmware over a virtual CAN FD bus.
+    Canfd,
+}
+
 #[derive(Debug, Args)]
 struct RunArgs {
+    /// How the controller is reached.
+    #[arg(long, value_enum, default_value = "direct")]
+    link: LinkArg,
     /// Control laws.
     #[arg(long, value_enum, default_value = "precise")]
     method: MethodArg,
@@ -61,13 +77,16 @@ fn run_once(args: &RunArgs) -> Result<(), String> {
         MethodArg::Paper => Method::Paper,
         MethodArg::Precise => Method::Precise,
     };
+    let link = match args.link {
+        LinkArg::Direct => LinkKind::Direct,
+        LinkArg::Serial => LinkKind::Serial,
+        LinkArg::Can => LinkKind::Can,
+        LinkArg::Canfd => LinkKind::CanFd,
+    };
     let scenario = Scenario::paper().with(Some(method), args.ts, args.v_tissue);
-    let report = run(&scenario).map_err(|e| e.to_string())?;
+    let report = run_with(&scenario, link).map_err(|e| e.to_string())?;
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
-        );
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     } else {
         print!("{}", table(&report));
     }
@@ -84,10 +103,7 @@ fn main() -> ExitCode {
         Some(Command::Run(args)) => run_once(args),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
-                );
+                println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);
             } else {
                 print!("{}", grid_markdown(&rows));
             }

@@ -55,12 +55,7 @@ impl Stats {
     #[must_use]
     pub fn summary(&self, scale: f64) -> Summary {
         if self.n == 0 {
-            return Summary {
-                mean: 0.0,
-                std: 0.0,
-                rms: 0.0,
-                max: 0.0,
-            };
+            return Summary { mean: 0.0, std: 0.0, rms: 0.0, max: 0.0 };
         }
         let n = self.n as f64;
         Summary {
@@ -106,12 +101,7 @@ impl PathTruth {
         points: impl Iterator<Item = Vector3<f32>>,
         spec: PaperPath,
     ) -> Self {
-        Self {
-            origin,
-            frame,
-            polyline_insertion: points.map(|p| p.cast()).collect(),
-            spec,
-        }
+        Self { origin, frame, polyline_insertion: points.map(|p| p.cast()).collect(), spec }
     }
 
     /// A world point in the insertion frame.
@@ -130,10 +120,7 @@ impl PathTruth {
     #[must_use]
     pub fn distance_sampled(&self, p_world: &Vector3<f64>) -> f64 {
         let p = self.to_insertion(p_world);
-        self.polyline_insertion
-            .windows(2)
-            .map(|w| distance_to_segment(&p, &w[0], &w[1]))
-            .fold(f64::INFINITY, f64::min)
+        self.polyline_insertion.windows(2).map(|w| distance_to_segment(&p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
     }
 
     /// Distance to the continuous line-then-helix, m.
@@ -210,11 +197,7 @@ mod tests {
             assert!(truth.distance_continuous(&p) < 1e-12);
             // A point 0.1 mm outwards radially is 0.1 mm away.
             let out = p + Vector3::new(-f64::cos(phi), 0.0, f64::sin(phi)) * 1e-4;
-            assert!(
-                (truth.distance_continuous(&out) - 1e-4).abs() < 1e-8,
-                "{}",
-                truth.distance_continuous(&out)
-            );
+            assert!((truth.distance_continuous(&out) - 1e-4).abs() < 1e-8, "{}", truth.distance_continuous(&out));
         }
         for p in path.points() {
             assert!(truth.distance_continuous(&p.cast()) < 1e-8);

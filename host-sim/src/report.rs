@@ -16,11 +16,8 @@ pub const PAPER_PATH_STD_MM: f64 = 0.089;
 
 fn row(out: &mut String, name: &str, s: &Summary, paper_std: Option<f64>) {
     let paper = paper_std.map_or_else(|| "-".to_string(), |p| format!("{p:.3}"));
-    let _ = writeln!(
-        out,
-        "  {name:<34} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}   {paper:>9}",
-        s.mean, s.std, s.rms, s.max
-    );
+    let _ =
+        writeln!(out, "  {name:<34} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}   {paper:>9}", s.mean, s.std, s.rms, s.max);
 }
 
 /// A readable summary of one run, with the paper's reported values beside ours.
@@ -29,9 +26,10 @@ pub fn table(r: &RunReport) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "RCM path following: scenario `{}`, method `{}`, Ts = {} s, v_tissue = {} mm/s",
+        "RCM path following: scenario `{}`, method `{}`, link `{}`, Ts = {} s, v_tissue = {} mm/s",
         r.scenario,
         r.method,
+        r.link,
         r.ts as f32,
         (r.v_tissue * 1e3) as f32
     );
@@ -53,36 +51,12 @@ pub fn table(r: &RunReport) -> String {
         "\n  {:<34} {:>11} {:>11} {:>11} {:>11}   {:>9}",
         "error, mm", "mean", "std", "rms", "max", "paper std"
     );
-    let _ = writeln!(
-        out,
-        "  insertion ({} samples: tip past R, before the end)",
-        r.insertion_samples
-    );
-    row(
-        &mut out,
-        "RCM error (R to tool axis)",
-        &r.rcm_error_mm,
-        Some(PAPER_RCM_STD_MM),
-    );
-    row(
-        &mut out,
-        "path error (sampled path)",
-        &r.path_error_mm,
-        Some(PAPER_PATH_STD_MM),
-    );
-    row(
-        &mut out,
-        "path error (continuous curve)",
-        &r.path_error_true_mm,
-        None,
-    );
+    let _ = writeln!(out, "  insertion ({} samples: tip past R, before the end)", r.insertion_samples);
+    row(&mut out, "RCM error (R to tool axis)", &r.rcm_error_mm, Some(PAPER_RCM_STD_MM));
+    row(&mut out, "path error (sampled path)", &r.path_error_mm, Some(PAPER_PATH_STD_MM));
+    row(&mut out, "path error (continuous curve)", &r.path_error_true_mm, None);
     let _ = writeln!(out, "  approach ({} samples)", r.approach_steps);
-    row(
-        &mut out,
-        "RCM error (R to tool axis)",
-        &r.approach_rcm_error_mm,
-        None,
-    );
+    row(&mut out, "RCM error (R to tool axis)", &r.approach_rcm_error_mm, None);
     row(&mut out, "tip to R", &r.approach_tip_to_incision_mm, None);
     let _ = writeln!(out, "\n  twist digest: {}", r.twist_digest);
     out
@@ -107,9 +81,7 @@ pub fn grid() -> Result<Vec<RunReport>, SimError> {
             }
         }
     }
-    let workers = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(cases.len());
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(cases.len());
     let next = std::sync::atomic::AtomicUsize::new(0);
     let mut results: Vec<Option<Result<RunReport, SimError>>> = vec![None; cases.len()];
     let slots = std::sync::Mutex::new(&mut results);

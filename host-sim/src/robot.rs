@@ -36,12 +36,17 @@ impl RobotPose {
     /// # Errors
     /// Never for a pose this robot produced; kept typed for honesty.
     pub fn measured(&self) -> Result<Pose, PoseError> {
+        let (p, q) = self.measured_raw();
+        Pose::from_raw(p, q)
+    }
+
+    /// The pose rounded to f32, as it goes on the wire: position (world, m) and the
+    /// quaternion `[w, x, y, z]`.
+    #[must_use]
+    pub fn measured_raw(&self) -> ([f32; 3], [f32; 4]) {
         let p = self.position_world_m;
         let q = self.orientation_world.quaternion();
-        Pose::from_raw(
-            [p.x as f32, p.y as f32, p.z as f32],
-            [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-        )
+        ([p.x as f32, p.y as f32, p.z as f32], [q.w as f32, q.i as f32, q.j as f32, q.k as f32])
     }
 }
 
@@ -61,10 +66,7 @@ pub fn se3_exp(
         (0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
     } else {
         let half = (0.5 * theta).sin();
-        (
-            2.0 * half * half / (theta * theta),
-            (theta - theta.sin()) / (theta * theta * theta),
-        )
+        (2.0 * half * half / (theta * theta), (theta - theta.sin()) / (theta * theta * theta))
     };
     let p = v_body_m_s * dt_s;
     let phi_x_p = phi.cross(&p);
@@ -112,18 +114,10 @@ mod tests {
     fn exp_matches_fine_integration() {
         let v = Vector3::new(0.01, -0.02, 0.005);
         let w = Vector3::new(0.3, -0.1, 0.2);
-        let start = RobotPose {
-            position_world_m: Vector3::new(0.4, 0.1, 0.3),
-            orientation_world: UnitQuaternion::identity(),
-        };
+        let start =
+            RobotPose { position_world_m: Vector3::new(0.4, 0.1, 0.3), orientation_world: UnitQuaternion::identity() };
         let mut one = Robot::new(start);
-        one.apply(
-            &Twist {
-                v_ee: v.cast(),
-                w_ee: w.cast(),
-            },
-            0.5,
-        );
+        one.apply(&Twist { v_ee: v.cast(), w_ee: w.cast() }, 0.5);
         let mut fine = start;
         let n = 200_000;
         let dt = 0.5 / f64::from(n);
@@ -133,12 +127,7 @@ mod tests {
             fine.orientation_world *= UnitQuaternion::from_scaled_axis(wf * dt);
         }
         assert!((one.pose().position_world_m - fine.position_world_m).norm() < 1e-8);
-        assert!(
-            one.pose()
-                .orientation_world
-                .angle_to(&fine.orientation_world)
-                < 1e-9
-        );
+        assert!(one.pose().orientation_world.angle_to(&fine.orientation_world) < 1e-9);
     }
 
     #[test]

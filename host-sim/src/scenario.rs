@@ -47,12 +47,7 @@ impl Scenario {
 
     /// The same scenario with another method, period or tissue speed.
     #[must_use]
-    pub fn with(
-        mut self,
-        method: Option<Method>,
-        period_s: Option<f32>,
-        v_tissue_m_s: Option<f32>,
-    ) -> Self {
+    pub fn with(mut self, method: Option<Method>, period_s: Option<f32>, v_tissue_m_s: Option<f32>) -> Self {
         if let Some(m) = method {
             self.config.method = m;
         }
@@ -83,10 +78,7 @@ pub fn paper_initial_pose(r: &Vector3<f64>) -> RobotPose {
     let x0 = (x_world - y0 * x_world.dot(&y0)).normalize();
     let z0 = x0.cross(&y0);
     let rot = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x0, y0, z0]));
-    RobotPose {
-        position_world_m: e,
-        orientation_world: UnitQuaternion::from_rotation_matrix(&rot),
-    }
+    RobotPose { position_world_m: e, orientation_world: UnitQuaternion::from_rotation_matrix(&rot) }
 }
 
 #[cfg(test)]

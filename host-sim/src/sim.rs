@@ -7,11 +7,14 @@ use std::hash::Hasher;
 use fnv::FnvHasher;
 use serde::Serialize;
 
-use controller_core::{Controller, ControllerError, Method, PathError, Phase};
+use controller_core::{Controller, ControllerError, Method, PathError, Phase, Twist};
+use nalgebra::Vector3;
+use protocol::PoseMsg;
 
 use crate::metrics::{PathTruth, Stats, Summary};
-use crate::robot::Robot;
+use crate::robot::{Robot, RobotPose};
 use crate::scenario::Scenario;
+use crate::session::{LinkKind, Session, SessionError, Supervision, configure_message};
 
 /// Path capacity of the simulated controller, points.
 pub const PATH_CAPACITY: usize = 1024;
@@ -23,6 +26,8 @@ pub struct RunReport {
     pub scenario: String,
     /// `paper` or `precise`.
     pub method: &'static str,
+    /// `direct`, `serial`, `can` or `canfd`.
+    pub link: &'static str,
     /// Control period, s.
     pub ts: f64,
     /// Tissue speed, m/s.
@@ -54,12 +59,14 @@ pub struct RunReport {
 }
 
 /// Why a scenario could not start.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum SimError {
     /// The scenario's path is invalid.
     Path(PathError),
     /// The controller refused the configuration or the path.
     Controller(ControllerError),
+    /// The firmware refused the session.
+    Session(SessionError),
 }
 
 impl std::fmt::Display for SimError {
@@ -67,6 +74,54 @@ impl std::fmt::Display for SimError {
         match self {
             Self::Path(e) => write!(f, "invalid path: {e}"),
             Self::Controller(e) => write!(f, "{e}"),
+            Self::Session(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+/// One period's answer, whichever way it was computed.
+struct StepOutcome {
+    twist: Twist,
+    phase: Phase,
+    saturated: bool,
+}
+
+/// The controller under test: in process, or the firmware behind a link.
+enum Stepper {
+    Direct(Box<Controller<PATH_CAPACITY>>),
+    Link(Box<Session>),
+}
+
+impl Stepper {
+    fn step(&mut self, pose: &RobotPose, seq: u32, t_us: u64) -> Result<StepOutcome, String> {
+        match self {
+            Self::Direct(ctl) => {
+                let measured = pose.measured().map_err(|e| format!("pose refused: {e}"))?;
+                let out = ctl.step(&measured, t_us).map_err(|e| format!("step {seq} refused: {e}"))?;
+                Ok(StepOutcome { twist: out.twist_ee, phase: out.phase, saturated: out.telemetry.saturated })
+            }
+            Self::Link(session) => {
+                let (position_m, orientation_wxyz) = pose.measured_raw();
+                let reply =
+                    session.pose(PoseMsg { seq, t_us, position_m, orientation_wxyz }).map_err(|e| e.to_string())?;
+                if let Some(other) = reply.others.first() {
+                    return Err(format!("step {seq}: device answered {other:?}"));
+                }
+                let t = reply.telemetry.ok_or_else(|| format!("step {seq}: no telemetry"))?;
+                let phase = match t.phase {
+                    protocol::Phase::Approach => Phase::Approach,
+                    protocol::Phase::Insertion => Phase::Insertion,
+                    protocol::Phase::Done => Phase::Done,
+                };
+                let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
+                Ok(StepOutcome { twist, phase, saturated: t.saturated })
+            }
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Self::Link(session) = self {
+            let _ = session.wire.exchange(&protocol::HostMessage::Stop);
         }
     }
 }
@@ -78,12 +133,29 @@ impl std::error::Error for SimError {}
 /// # Errors
 /// [`SimError`] when the scenario's configuration or path is invalid.
 pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
+    run_with(scenario, LinkKind::Direct)
+}
+
+/// Runs a scenario with the controller reached over `link`: in process (`Direct`) or
+/// the firmware application over a virtual serial link or CAN bus.
+///
+/// # Errors
+/// [`SimError`] when the configuration or path is invalid, or the firmware refuses the
+/// session.
+pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimError> {
     let config = scenario.config;
-    let path = scenario
-        .path
-        .build::<PATH_CAPACITY>()
-        .map_err(SimError::Path)?;
-    let mut controller = Controller::new(config, path).map_err(SimError::Controller)?;
+    let path = scenario.path.build::<PATH_CAPACITY>().map_err(SimError::Path)?;
+    Controller::check(&config, &path).map_err(SimError::Controller)?;
+    let points: Vec<Vector3<f32>> = path.points().collect();
+    let mut stepper = match link {
+        LinkKind::Direct => Stepper::Direct(Box::new(Controller::new(config, path).map_err(SimError::Controller)?)),
+        other => {
+            let mut session = Session::connect(other).map_err(SimError::Session)?;
+            let configure = configure_message(&config, &Supervision::default());
+            session.open(&configure, &points).map_err(SimError::Session)?;
+            Stepper::Link(Box::new(session))
+        }
+    };
     let mut robot = Robot::new(scenario.initial_pose);
     let r = scenario.incision_point();
     let tool = f64::from(config.tool_length_m);
@@ -92,8 +164,7 @@ pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
 
     let mut digest = FnvHasher::default();
     let (mut approach_steps, mut insertion_steps, mut saturated_steps) = (0u64, 0u64, 0u64);
-    let (mut rcm, mut path_err, mut path_true) =
-        (Stats::default(), Stats::default(), Stats::default());
+    let (mut rcm, mut path_err, mut path_true) = (Stats::default(), Stats::default(), Stats::default());
     let (mut app_rcm, mut app_tip) = (Stats::default(), Stats::default());
     let mut truth: Option<PathTruth> = None;
     let mut reached_end = false;
@@ -101,25 +172,19 @@ pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
 
     for k in 0..max_steps {
         let pose = *robot.pose();
-        let measured = match pose.measured() {
-            Ok(m) => m,
-            Err(e) => {
-                fault = Some(format!("pose refused: {e}"));
-                break;
-            }
-        };
         let t_us = (k as f64 * ts * 1e6).round() as u64;
-        let out = match controller.step(&measured, t_us) {
+        let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
+        let out = match stepper.step(&pose, seq, t_us) {
             Ok(o) => o,
             Err(e) => {
-                fault = Some(format!("step {k} refused: {e}"));
+                fault = Some(e);
                 break;
             }
         };
-        for c in out.twist_ee.v_ee.iter().chain(out.twist_ee.w_ee.iter()) {
+        for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
             digest.write(&c.to_le_bytes());
         }
-        saturated_steps += u64::from(out.telemetry.saturated);
+        saturated_steps += u64::from(out.saturated);
         let axis = pose.tool_axis_world();
         let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
         let tip = pose.position_world_m + axis * tool;
@@ -131,14 +196,8 @@ pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
             }
             Phase::Insertion => {
                 insertion_steps += 1;
-                let truth = truth.get_or_insert_with(|| {
-                    PathTruth::new(
-                        r,
-                        pose.rotation(),
-                        controller.path().points(),
-                        scenario.path,
-                    )
-                });
+                let truth = truth
+                    .get_or_insert_with(|| PathTruth::new(r, pose.rotation(), points.iter().copied(), scenario.path));
                 if truth.depth(&tip) > 0.0 {
                     rcm.push(rcm_m);
                     path_err.push(truth.distance_sampled(&tip));
@@ -150,12 +209,14 @@ pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
                 break;
             }
         }
-        robot.apply(&out.twist_ee, ts);
+        robot.apply(&out.twist, ts);
     }
+    stepper.finish();
 
     Ok(RunReport {
         scenario: scenario.name.clone(),
         method: method_name(config.method),
+        link: link.name(),
         ts,
         v_tissue: f64::from(config.v_tissue_m_s),
         approach_steps,

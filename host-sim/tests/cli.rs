@@ -3,10 +3,7 @@
 use std::process::{Command, Output};
 
 fn host_sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_host-sim"))
-        .args(args)
-        .output()
-        .expect("host-sim runs")
+    Command::new(env!("CARGO_BIN_EXE_host-sim")).args(args).output().expect("host-sim runs")
 }
 
 #[test]
@@ -59,11 +56,7 @@ fn bad_values_get_a_clear_error_and_no_run() {
     // β = −10 needs Ts < 0.2 s.
     let out = host_sim(&["--ts", "0.25"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("beta_per_s"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("beta_per_s"), "{}", String::from_utf8_lossy(&out.stderr));
 
     let out = host_sim(&["--ts", "nan"]);
     assert_eq!(out.status.code(), Some(2));

@@ -63,10 +63,7 @@ pub const ID_TELEMETRY: u16 = 0x300;
 pub const REASSEMBLY_TIMEOUT_US: u64 = 20_000;
 
 /// Largest message of either direction plus its CRC, bytes.
-pub const MESSAGE_BUF: usize = max(
-    HostMessage::POSTCARD_MAX_SIZE,
-    DeviceMessage::POSTCARD_MAX_SIZE,
-) + 4;
+pub const MESSAGE_BUF: usize = max(HostMessage::POSTCARD_MAX_SIZE, DeviceMessage::POSTCARD_MAX_SIZE) + 4;
 /// Largest number of frames one message takes on classic CAN.
 pub const MAX_SEGMENTS: usize = MESSAGE_BUF.div_ceil(7) + 1;
 
@@ -124,11 +121,7 @@ impl<const B: usize> Frame for CanFrame<B> {
         };
         let mut buf = [0u8; B];
         buf.get_mut(..data.len())?.copy_from_slice(data);
-        Some(Self {
-            id,
-            len: u8::try_from(data.len()).ok()?,
-            data: buf,
-        })
+        Some(Self { id, len: u8::try_from(data.len()).ok()?, data: buf })
     }
 
     fn new_remote(_id: impl Into<Id>, _dlc: usize) -> Option<Self> {
@@ -197,11 +190,7 @@ pub struct CanStats {
 const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
 
 fn padded_len(n: usize, fd: bool) -> usize {
-    if fd {
-        FD_LENGTHS.iter().copied().find(|&l| l >= n).unwrap_or(n)
-    } else {
-        n
-    }
+    if fd { FD_LENGTHS.iter().copied().find(|&l| l >= n).unwrap_or(n) } else { n }
 }
 
 /// Splits `message` into frames of type `F` that carry at most `capacity` data bytes:
@@ -216,9 +205,7 @@ pub fn segment<M: CanMessage, F: Frame>(
     let fd = capacity > 8;
     let id = StandardId::new(message.can_id()).ok_or(CanError::Malformed)?;
     let mut buf = [0u8; MESSAGE_BUF];
-    let n = postcard::to_slice(message, &mut buf)
-        .map_err(|_| CanError::Encode)?
-        .len();
+    let n = postcard::to_slice(message, &mut buf).map_err(|_| CanError::Encode)?.len();
     let mut frames = heapless::Vec::new();
     let mut chunk = [0u8; 64];
     let push = |frames: &mut heapless::Vec<F, MAX_SEGMENTS>, data: &[u8]| -> Result<(), CanError> {
@@ -230,41 +217,25 @@ pub fn segment<M: CanMessage, F: Frame>(
         let len = padded_len(n + 2, fd);
         let out = chunk.get_mut(..len).ok_or(CanError::FrameTooSmall)?;
         out.fill(0);
-        out.get_mut(..2)
-            .ok_or(CanError::FrameTooSmall)?
-            .copy_from_slice(&header);
-        out.get_mut(2..2 + n)
-            .ok_or(CanError::FrameTooSmall)?
-            .copy_from_slice(buf.get(..n).ok_or(CanError::Encode)?);
+        out.get_mut(..2).ok_or(CanError::FrameTooSmall)?.copy_from_slice(&header);
+        out.get_mut(2..2 + n).ok_or(CanError::FrameTooSmall)?.copy_from_slice(buf.get(..n).ok_or(CanError::Encode)?);
         push(&mut frames, out)?;
         return Ok(frames);
     }
     let crc = CRC32.checksum(buf.get(..n).ok_or(CanError::Encode)?);
-    buf.get_mut(n..n + 4)
-        .ok_or(CanError::Encode)?
-        .copy_from_slice(&crc.to_le_bytes());
+    buf.get_mut(n..n + 4).ok_or(CanError::Encode)?.copy_from_slice(&crc.to_le_bytes());
     let total = n + 4;
-    let total16 = u16::try_from(total)
-        .map_err(|_| CanError::Encode)?
-        .to_le_bytes();
+    let total16 = u16::try_from(total).map_err(|_| CanError::Encode)?.to_le_bytes();
     let mut sent = 0usize;
     let mut seq = 0u8;
     while sent < total {
-        let header: &[u8] = if seq == 0 {
-            &[0x40, total16[0], total16[1]]
-        } else {
-            &[0x80 | (seq & 0x3F)]
-        };
-        let room = capacity
-            .checked_sub(header.len())
-            .ok_or(CanError::FrameTooSmall)?;
+        let header: &[u8] = if seq == 0 { &[0x40, total16[0], total16[1]] } else { &[0x80 | (seq & 0x3F)] };
+        let room = capacity.checked_sub(header.len()).ok_or(CanError::FrameTooSmall)?;
         let take = room.min(total - sent);
         let len = padded_len(header.len() + take, fd);
         let out = chunk.get_mut(..len).ok_or(CanError::FrameTooSmall)?;
         out.fill(0);
-        out.get_mut(..header.len())
-            .ok_or(CanError::FrameTooSmall)?
-            .copy_from_slice(header);
+        out.get_mut(..header.len()).ok_or(CanError::FrameTooSmall)?.copy_from_slice(header);
         out.get_mut(header.len()..header.len() + take)
             .ok_or(CanError::FrameTooSmall)?
             .copy_from_slice(buf.get(sent..sent + take).ok_or(CanError::Encode)?);
@@ -305,13 +276,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
     pub const fn new() -> Self {
         Self {
             slots: heapless::Vec::new(),
-            stats: CanStats {
-                messages: 0,
-                sequence_errors: 0,
-                timeouts: 0,
-                crc_errors: 0,
-                other_errors: 0,
-            },
+            stats: CanStats { messages: 0, sequence_errors: 0, timeouts: 0, crc_errors: 0, other_errors: 0 },
             _message: core::marker::PhantomData,
         }
     }
@@ -325,8 +290,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
     /// Drops reassemblies older than [`REASSEMBLY_TIMEOUT_US`].
     pub fn expire(&mut self, now_us: u64) {
         let before = self.slots.len();
-        self.slots
-            .retain(|s| now_us.saturating_sub(s.started_us) <= REASSEMBLY_TIMEOUT_US);
+        self.slots.retain(|s| now_us.saturating_sub(s.started_us) <= REASSEMBLY_TIMEOUT_US);
         self.stats.timeouts += u32::try_from(before - self.slots.len()).unwrap_or(u32::MAX);
     }
 
@@ -380,14 +344,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 if !(5..=MESSAGE_BUF).contains(&total) || header != 0x40 {
                     return Some(Err(CanError::Malformed));
                 }
-                let mut slot = Slot {
-                    id,
-                    buf: [0; MESSAGE_BUF],
-                    total,
-                    received: 0,
-                    next_seq: 1,
-                    started_us: now_us,
-                };
+                let mut slot = Slot { id, buf: [0; MESSAGE_BUF], total, received: 0, next_seq: 1, started_us: now_us };
                 let rest = data.get(3..).unwrap_or(&[]);
                 let take = rest.len().min(total);
                 slot.buf.get_mut(..take)?.copy_from_slice(rest.get(..take)?);
@@ -409,9 +366,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 }
                 let rest = data.get(1..).unwrap_or(&[]);
                 let take = rest.len().min(slot.total - slot.received);
-                slot.buf
-                    .get_mut(slot.received..slot.received + take)?
-                    .copy_from_slice(rest.get(..take)?);
+                slot.buf.get_mut(slot.received..slot.received + take)?.copy_from_slice(rest.get(..take)?);
                 slot.received += take;
                 slot.next_seq = (slot.next_seq + 1) % 64;
                 if slot.received < slot.total {
@@ -420,8 +375,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                     return None;
                 }
                 let (body, crc) = slot.buf.get(..slot.total)?.split_at(slot.total - 4);
-                let crc =
-                    u32::from_le_bytes([*crc.first()?, *crc.get(1)?, *crc.get(2)?, *crc.get(3)?]);
+                let crc = u32::from_le_bytes([*crc.first()?, *crc.get(1)?, *crc.get(2)?, *crc.get(3)?]);
                 if CRC32.checksum(body) != crc {
                     return Some(Err(CanError::Crc));
                 }
@@ -434,9 +388,5 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
 
 fn decode_checked<M: CanMessage>(bytes: &[u8], id: u16) -> Result<M, CanError> {
     let message: M = postcard::from_bytes(bytes).map_err(|_| CanError::Decode)?;
-    if message.can_id() == id {
-        Ok(message)
-    } else {
-        Err(CanError::IdMismatch)
-    }
+    if message.can_id() == id { Ok(message) } else { Err(CanError::IdMismatch) }
 }

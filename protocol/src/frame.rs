@@ -67,13 +67,8 @@ pub struct DecoderStats {
 /// # Errors
 /// `postcard::Error::SerializeBufferFull` when `buf` is too small (use
 /// [`max_frame_len`] of the message type's `POSTCARD_MAX_SIZE`).
-pub fn encode<T: Serialize + ?Sized>(
-    message: &T,
-    buf: &mut [u8],
-) -> Result<usize, postcard::Error> {
-    let (first, rest) = buf
-        .split_first_mut()
-        .ok_or(postcard::Error::SerializeBufferFull)?;
+pub fn encode<T: Serialize + ?Sized>(message: &T, buf: &mut [u8]) -> Result<usize, postcard::Error> {
+    let (first, rest) = buf.split_first_mut().ok_or(postcard::Error::SerializeBufferFull)?;
     *first = 0;
     let cobs = Cobs::try_new(Slice::new(rest))?;
     let body = postcard::serialize_with_flavor(message, CrcModifier::new(cobs, CRC32.digest()))?;
@@ -104,13 +99,7 @@ impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
             buf: [0; B],
             len: 0,
             overflow: false,
-            stats: DecoderStats {
-                frames: 0,
-                cobs_errors: 0,
-                crc_errors: 0,
-                decode_errors: 0,
-                oversize: 0,
-            },
+            stats: DecoderStats { frames: 0, cobs_errors: 0, crc_errors: 0, decode_errors: 0, oversize: 0 },
             _message: PhantomData,
         }
     }

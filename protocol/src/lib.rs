@@ -19,15 +19,7 @@
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
-#![cfg_attr(
-    not(test),
-    deny(
-        clippy::unwrap_used,
-        clippy::expect_used,
-        clippy::panic,
-        clippy::indexing_slicing
-    )
-)]
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
 pub mod can;
 pub mod frame;
@@ -50,10 +42,7 @@ pub const SCHEMA_HASH: u64 = {
 };
 
 /// This build's `Hello`.
-pub const HELLO: Hello = Hello {
-    protocol_version: PROTOCOL_VERSION,
-    schema_hash: SCHEMA_HASH,
-};
+pub const HELLO: Hello = Hello { protocol_version: PROTOCOL_VERSION, schema_hash: SCHEMA_HASH };
 
 /// Largest serial frame carrying a [`HostMessage`], delimiter included.
 pub const HOST_FRAME_MAX: usize = frame::max_frame_len(HostMessage::POSTCARD_MAX_SIZE);

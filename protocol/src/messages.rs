@@ -370,6 +370,8 @@ pub struct TelemetryMsg {
     pub path_error: f32,
     /// Arc length s, m.
     pub s: f32,
+    /// Whether the twist was limited by the velocity limits.
+    pub saturated: bool,
     /// Cycles (or instructions under emulation) spent in the control step; 0 if the
     /// board has no counter.
     pub step_cycles: u32,

@@ -62,12 +62,7 @@ fn host_messages() -> Vec<HostMessage> {
         HostMessage::PathPoints(PathPoints {
             offset: 4,
             count: 3,
-            points: [
-                [0.0, 0.001, 0.0],
-                [0.0, 0.0015, 0.0],
-                [1e-9, 0.002, -1e-9],
-                [0.0; 3],
-            ],
+            points: [[0.0, 0.001, 0.0], [0.0, 0.0015, 0.0], [1e-9, 0.002, -1e-9], [0.0; 3]],
         }),
         HostMessage::PathCommit { crc: 0xDEAD_BEEF },
         HostMessage::Start,
@@ -83,28 +78,15 @@ fn device_messages() -> Vec<DeviceMessage> {
     vec![
         DeviceMessage::Ready(HELLO),
         DeviceMessage::HelloAck(HELLO),
-        DeviceMessage::Ack {
-            what: What::PathCommit,
-        },
-        DeviceMessage::Nack {
-            what: What::Hello,
-            reason: NackReason::SchemaMismatch {
-                device: SCHEMA_HASH,
-            },
-        },
+        DeviceMessage::Ack { what: What::PathCommit },
+        DeviceMessage::Nack { what: What::Hello, reason: NackReason::SchemaMismatch { device: SCHEMA_HASH } },
         DeviceMessage::Nack {
             what: What::Configure,
-            reason: NackReason::InvalidConfig {
-                field: ConfigField::Beta,
-                problem: ConfigProblem::OutOfRange,
-            },
+            reason: NackReason::InvalidConfig { field: ConfigField::Beta, problem: ConfigProblem::OutOfRange },
         },
         DeviceMessage::Nack {
             what: What::PathCommit,
-            reason: NackReason::InvalidPath {
-                index: 7,
-                problem: PathProblem::ZeroLengthSegment,
-            },
+            reason: NackReason::InvalidPath { index: 7, problem: PathProblem::ZeroLengthSegment },
         },
         DeviceMessage::Twist(TwistMsg {
             seq: 9,
@@ -121,11 +103,10 @@ fn device_messages() -> Vec<DeviceMessage> {
             rcm_error: 3e-8,
             path_error: 1e-8,
             s: 0.05,
+            saturated: true,
             step_cycles: 12_345,
         }),
-        DeviceMessage::Fault {
-            code: FaultCode::RcmErrorLimit,
-        },
+        DeviceMessage::Fault { code: FaultCode::RcmErrorLimit },
     ]
 }
 
@@ -178,19 +159,13 @@ fn every_message_round_trips_in_any_chunking() {
         assert_eq!(got, vec![Ok(m)]);
     }
     // Bits survive: -0.0 and subnormals included.
-    let DeviceMessage::Twist(t) = device_messages()[6] else {
-        unreachable!()
-    };
+    let DeviceMessage::Twist(t) = device_messages()[6] else { unreachable!() };
     assert_eq!(t.w_ee[1].to_bits(), (-0.0f32).to_bits());
 }
 
 #[test]
 fn every_single_bit_flip_is_rejected() {
-    let messages = [
-        HostMessage::Pose(pose(77)),
-        HostMessage::Configure(configure()),
-        HostMessage::EStop,
-    ];
+    let messages = [HostMessage::Pose(pose(77)), HostMessage::Configure(configure()), HostMessage::EStop];
     for m in messages {
         let frame = frame_of(&m);
         for bit in 0..frame.len() * 8 {
@@ -231,10 +206,7 @@ fn a_million_random_bytes_never_panic() {
     }
     let s = host.stats();
     assert!(ended > 10_000);
-    assert_eq!(
-        s.frames + s.cobs_errors + s.crc_errors + s.decode_errors + s.oversize,
-        ended
-    );
+    assert_eq!(s.frames + s.cobs_errors + s.crc_errors + s.decode_errors + s.oversize, ended);
     // Still decodes after all that.
     // (The leading delimiter first ends whatever random frame was in progress.)
     let got = decode_all(&mut host, &frame_of(&HostMessage::Heartbeat));
@@ -259,18 +231,9 @@ fn corrupted_frames_are_counted_by_kind() {
     crc_bad[5] ^= 0x10;
     let _ = decode_all(&mut d, &crc_bad);
     // A device message framed correctly is not a host message.
-    let _ = decode_all(
-        &mut d,
-        &frame_of(&DeviceMessage::Fault {
-            code: FaultCode::LinkSilent,
-        }),
-    );
+    let _ = decode_all(&mut d, &frame_of(&DeviceMessage::Fault { code: FaultCode::LinkSilent }));
     let s = d.stats();
-    assert_eq!(
-        (s.crc_errors + s.cobs_errors, s.decode_errors, s.frames),
-        (1, 1, 0),
-        "{s:?}"
-    );
+    assert_eq!((s.crc_errors + s.cobs_errors, s.decode_errors, s.frames), (1, 1, 0), "{s:?}");
 }
 
 fn can_round_trip<F: Frame + Clone>(capacity: usize) {
@@ -297,10 +260,7 @@ fn can_classic_and_fd_round_trip() {
     for (m, id) in [(HostMessage::EStop, 0x010u16), (HostMessage::Stop, 0x011)] {
         let frames = segment::<_, ClassicFrame>(&m, 8).unwrap();
         assert_eq!(frames.len(), 1);
-        assert_eq!(
-            frames[0].id(),
-            embedded_can::Id::Standard(embedded_can::StandardId::new(id).unwrap())
-        );
+        assert_eq!(frames[0].id(), embedded_can::Id::Standard(embedded_can::StandardId::new(id).unwrap()));
     }
     // A pose is one FD frame, padded to a valid FD length.
     let fd = segment::<_, FdFrame>(&HostMessage::Pose(pose(3)), 64).unwrap();
@@ -334,22 +294,12 @@ fn can_reassembly_rejects_damaged_messages() {
                 }
             }
             let mut r = Reassembler::<HostMessage>::new();
-            let mut got: Vec<_> = damaged
-                .iter()
-                .filter_map(|f| f.push_to(&mut r, 0))
-                .collect();
-            got.extend(
-                frames_for(&next, capacity)
-                    .iter()
-                    .filter_map(|f| f.push_to(&mut r, 0)),
-            );
+            let mut got: Vec<_> = damaged.iter().filter_map(|f| f.push_to(&mut r, 0)).collect();
+            got.extend(frames_for(&next, capacity).iter().filter_map(|f| f.push_to(&mut r, 0)));
             r.expire(REASSEMBLY_TIMEOUT_US + 1);
             let delivered: Vec<_> = got.iter().filter_map(|g| g.as_ref().ok()).collect();
             // Nothing wrong is ever delivered, and the next message gets through.
-            assert!(
-                delivered.iter().all(|m| **m == original || **m == next),
-                "trial {trial}: {got:?}"
-            );
+            assert!(delivered.iter().all(|m| **m == original || **m == next), "trial {trial}: {got:?}");
             assert_eq!(delivered.last(), Some(&&next), "trial {trial}");
             // A lost or reordered segment never lets the original through; it is
             // counted (a lost tail by the timeout). A repeated segment after a complete
@@ -358,15 +308,9 @@ fn can_reassembly_rejects_damaged_messages() {
             let errors = s.sequence_errors + s.timeouts + s.crc_errors + s.other_errors;
             let original_through = delivered.iter().any(|m| **m == original);
             if trial % 3 != 1 {
-                assert!(
-                    !original_through && errors > 0,
-                    "trial {trial}: {got:?} {s:?}"
-                );
+                assert!(!original_through && errors > 0, "trial {trial}: {got:?} {s:?}");
             } else {
-                assert!(
-                    original_through || errors > 0,
-                    "trial {trial}: {got:?} {s:?}"
-                );
+                assert!(original_through || errors > 0, "trial {trial}: {got:?} {s:?}");
             }
         }
     }
@@ -377,28 +321,18 @@ fn can_reassembly_times_out() {
     let frames = segment::<_, ClassicFrame>(&HostMessage::Configure(configure()), 8).unwrap();
     let mut r = Reassembler::<HostMessage>::new();
     assert!(r.push(&frames[0], 0).is_none());
-    assert_eq!(
-        r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 1),
-        Some(Err(CanError::Timeout))
-    );
+    assert_eq!(r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 1), Some(Err(CanError::Timeout)));
     let mut r = Reassembler::<HostMessage>::new();
     assert!(r.push(&frames[0], 0).is_none());
     r.expire(REASSEMBLY_TIMEOUT_US + 1);
     assert_eq!(r.stats().timeouts, 1);
-    assert_eq!(
-        r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 2),
-        Some(Err(CanError::Sequence))
-    );
+    assert_eq!(r.push(&frames[1], REASSEMBLY_TIMEOUT_US + 2), Some(Err(CanError::Sequence)));
 }
 
 #[test]
 fn a_message_on_the_wrong_identifier_is_rejected() {
     let frames = segment::<_, ClassicFrame>(&HostMessage::Start, 8).unwrap();
-    let moved = ClassicFrame::new(
-        embedded_can::StandardId::new(0x010).unwrap(),
-        frames[0].data(),
-    )
-    .unwrap();
+    let moved = ClassicFrame::new(embedded_can::StandardId::new(0x010).unwrap(), frames[0].data()).unwrap();
     let mut r = Reassembler::<HostMessage>::new();
     assert_eq!(r.push(&moved, 0), Some(Err(CanError::IdMismatch)));
 }
@@ -424,15 +358,8 @@ fn schema_hash_follows_the_definitions() {
         orientation_wxyz: [f32; 4],
         quality: u8,
     }
-    assert_eq!(
-        Key::for_path::<PoseMsg>("p"),
-        Key::for_path::<protocol::PoseMsg>("p"),
-        "same definition, same key"
-    );
-    assert_ne!(
-        Key::for_path::<PoseMsg>("p"),
-        Key::for_path::<PoseMsgWithExtraField>("p")
-    );
+    assert_eq!(Key::for_path::<PoseMsg>("p"), Key::for_path::<protocol::PoseMsg>("p"), "same definition, same key");
+    assert_ne!(Key::for_path::<PoseMsg>("p"), Key::for_path::<PoseMsgWithExtraField>("p"));
     assert_ne!(SCHEMA_HASH, 0);
 }
 
@@ -453,11 +380,7 @@ enum ClassicFrameOrFd {
 }
 
 impl ClassicFrameOrFd {
-    fn push_to(
-        &self,
-        r: &mut Reassembler<HostMessage>,
-        now: u64,
-    ) -> Option<Result<HostMessage, CanError>> {
+    fn push_to(&self, r: &mut Reassembler<HostMessage>, now: u64) -> Option<Result<HostMessage, CanError>> {
         match self {
             Self::Classic(f) => r.push(f, now),
             Self::Fd(f) => r.push(f, now),
@@ -467,16 +390,8 @@ impl ClassicFrameOrFd {
 
 fn frames_for(m: &HostMessage, capacity: usize) -> Vec<ClassicFrameOrFd> {
     if capacity == 8 {
-        segment::<_, ClassicFrame>(m, 8)
-            .unwrap()
-            .into_iter()
-            .map(ClassicFrameOrFd::Classic)
-            .collect()
+        segment::<_, ClassicFrame>(m, 8).unwrap().into_iter().map(ClassicFrameOrFd::Classic).collect()
     } else {
-        segment::<_, FdFrame>(m, 64)
-            .unwrap()
-            .into_iter()
-            .map(ClassicFrameOrFd::Fd)
-            .collect()
+        segment::<_, FdFrame>(m, 64).unwrap().into_iter().map(ClassicFrameOrFd::Fd).collect()
     }
 }

@@ -1,0 +1,438 @@
+//! The application: the supervisor around the controller, independent of the link.
+//!
+//! ```text
+//! Idle ──Hello+Configure──> Configured ──PathBegin/Points/Commit──> Armed ──Start──> Running ──end──> Done
+//!                                                                     ^               │  ^
+//!                                                                     └────Stop───────┤  └─valid pose─ Hold
+//!                                                                                     └─stale/invalid pose─> Hold
+//! any state ──EStop──> EStop (latched)      Running/Hold ──silent link / RCM limit──> Fault (latched)
+//! EStop/Fault ──Reset──> Armed (or Configured, or Idle)
+//! ```
+//!
+//! Rules that hold in every state:
+//! - Every `Pose` in lockstep mode is answered by exactly one `Twist` with its `seq`; the
+//!   twist is zero whenever the pose is not accepted (Hold, latched, wrong state), so a
+//!   host can always apply what it gets back.
+//! - Every twist is saturated to the configured limits, whatever the controller says.
+//! - A rejected path upload leaves the committed path untouched: points are staged and
+//!   replace the path only on a `PathCommit` whose CRC and contents check out.
+//! - `EStop` is accepted in every state, even before `Hello`, and answered at once with
+//!   a zero twist.
+
+use controller_core::{Config, Controller, Path, Pose, PoseError, Twist};
+use heapless::Vec;
+use nalgebra::Vector3;
+use protocol::{
+    DeviceMessage, FaultCode, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PROTOCOL_VERSION, PathPoints, PoseMsg,
+    SCHEMA_HASH, State, TelemetryMsg, TwistMsg, What, path_crc,
+};
+
+use crate::clock::Clock;
+use crate::wire::{self, Supervision};
+
+/// Replies to one message: at most a twist, a status and a telemetry message.
+pub type Outbox = Vec<DeviceMessage, 4>;
+
+#[derive(Debug, Clone)]
+struct Upload<const N: usize> {
+    expected: u16,
+    points: Vec<Vector3<f32>, N>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LatestPose {
+    pose: Pose,
+    seq: u32,
+    t_us: u64,
+}
+
+/// The firmware application for paths of at most `N` points.
+#[derive(Debug, Clone)]
+pub struct App<const N: usize> {
+    state: State,
+    helloed: bool,
+    settings: Option<(Config, Supervision)>,
+    upload: Option<Upload<N>>,
+    /// Holds the committed path (and the configuration) once Armed.
+    controller: Option<Controller<N>>,
+    last_seq: Option<u32>,
+    last_rx_us: Option<u64>,
+    latest: Option<LatestPose>,
+    steps: u32,
+}
+
+impl<const N: usize> Default for App<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn what(m: &HostMessage) -> What {
+    match m {
+        HostMessage::Hello(_) => What::Hello,
+        HostMessage::Configure(_) => What::Configure,
+        HostMessage::PathBegin { .. } => What::PathBegin,
+        HostMessage::PathPoints(_) => What::PathPoints,
+        HostMessage::PathCommit { .. } => What::PathCommit,
+        HostMessage::Start => What::Start,
+        HostMessage::Stop => What::Stop,
+        HostMessage::EStop => What::EStop,
+        HostMessage::Reset => What::Reset,
+        HostMessage::Pose(_) => What::Pose,
+        HostMessage::Heartbeat => What::Heartbeat,
+    }
+}
+
+fn twist_msg(seq: u32, t_us: u64, t: &Twist) -> DeviceMessage {
+    DeviceMessage::Twist(TwistMsg { seq, t_us, v_ee: t.v_ee.into(), w_ee: t.w_ee.into() })
+}
+
+impl<const N: usize> App<N> {
+    /// A freshly booted application: Idle, nothing configured.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self {
+            state: State::Idle,
+            helloed: false,
+            settings: None,
+            upload: None,
+            controller: None,
+            last_seq: None,
+            last_rx_us: None,
+            latest: None,
+            steps: 0,
+        }
+    }
+
+    /// The message a device sends once at boot.
+    #[must_use]
+    pub fn ready() -> DeviceMessage {
+        DeviceMessage::Ready(HELLO)
+    }
+
+    /// The supervisor state.
+    #[must_use]
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// The committed path, if any (insertion frame).
+    #[must_use]
+    pub fn path(&self) -> Option<&Path<N>> {
+        self.controller.as_ref().map(Controller::path)
+    }
+
+    fn latched(&self) -> bool {
+        matches!(self.state, State::EStop | State::Fault)
+    }
+
+    fn at_rest_state(&self) -> State {
+        if self.controller.is_some() {
+            State::Armed
+        } else if self.settings.is_some() {
+            State::Configured
+        } else {
+            State::Idle
+        }
+    }
+
+    /// Handles one message received at `now_us` (device clock); replies go to `out`.
+    pub fn handle<C: Clock>(&mut self, message: &HostMessage, now_us: u64, clock: &mut C, out: &mut Outbox) {
+        self.last_rx_us = Some(now_us);
+        let w = what(message);
+        let nack = |out: &mut Outbox, reason| {
+            let _ = out.push(DeviceMessage::Nack { what: w, reason });
+        };
+        let ack = |out: &mut Outbox| {
+            let _ = out.push(DeviceMessage::Ack { what: w });
+        };
+        match message {
+            HostMessage::EStop => {
+                self.state = State::EStop;
+                let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                ack(out);
+                return;
+            }
+            HostMessage::Hello(h) => {
+                if h.protocol_version != PROTOCOL_VERSION {
+                    nack(out, NackReason::ProtocolVersionMismatch { device: PROTOCOL_VERSION });
+                } else if h.schema_hash != SCHEMA_HASH {
+                    nack(out, NackReason::SchemaMismatch { device: SCHEMA_HASH });
+                } else {
+                    self.helloed = true;
+                    let _ = out.push(DeviceMessage::HelloAck(HELLO));
+                }
+                return;
+            }
+            _ => {}
+        }
+        if !self.helloed {
+            if let HostMessage::Pose(p) = message {
+                let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
+            }
+            nack(out, NackReason::NoHello);
+            return;
+        }
+        match message {
+            HostMessage::Hello(_) | HostMessage::EStop => {}
+            HostMessage::Reset => {
+                if self.latched() {
+                    self.state = self.at_rest_state();
+                }
+                ack(out);
+            }
+            HostMessage::Heartbeat => ack(out),
+            HostMessage::Stop => {
+                if matches!(self.state, State::Running | State::Hold | State::Done) {
+                    self.state = State::Armed;
+                    let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                }
+                ack(out);
+            }
+            HostMessage::Pose(p) => self.on_pose(p, now_us, clock, out),
+            _ if self.latched() => nack(out, NackReason::Latched),
+            _ if matches!(self.state, State::Running | State::Hold) => {
+                nack(out, NackReason::WrongState { state: self.state })
+            }
+            HostMessage::Configure(c) => match self.on_configure(c) {
+                Ok(()) => ack(out),
+                Err(r) => nack(out, r),
+            },
+            HostMessage::PathBegin { points } => match self.on_path_begin(*points) {
+                Ok(()) => ack(out),
+                Err(r) => nack(out, r),
+            },
+            HostMessage::PathPoints(chunk) => match self.on_path_points(chunk) {
+                Ok(()) => ack(out),
+                Err(r) => {
+                    self.upload = None;
+                    nack(out, r);
+                }
+            },
+            HostMessage::PathCommit { crc } => {
+                let result = self.on_path_commit(*crc);
+                self.upload = None;
+                match result {
+                    Ok(()) => ack(out),
+                    Err(r) => nack(out, r),
+                }
+            }
+            HostMessage::Start => {
+                if let (Some(ctl), State::Armed | State::Done) = (self.controller.as_mut(), self.state) {
+                    ctl.restart();
+                    self.state = State::Running;
+                    self.last_seq = None;
+                    self.latest = None;
+                    self.steps = 0;
+                    ack(out);
+                } else {
+                    nack(out, NackReason::WrongState { state: self.state });
+                }
+            }
+        }
+    }
+
+    fn on_configure(&mut self, c: &protocol::Configure) -> Result<(), NackReason> {
+        let (config, supervision) = wire::configure(c)?;
+        if let Some(ctl) = self.controller.take() {
+            // Rebuild around the committed path; keep the old one if the new
+            // configuration does not suit it.
+            if let Err(e) = Controller::check(&config, ctl.path()) {
+                let reason = wire::controller_error(e, ctl.path().len());
+                self.controller = Some(ctl);
+                return Err(reason);
+            }
+            let path = ctl.into_path();
+            self.controller = Controller::new(config, path).ok();
+        }
+        self.settings = Some((config, supervision));
+        self.state = self.at_rest_state();
+        Ok(())
+    }
+
+    fn on_path_begin(&mut self, points: u16) -> Result<(), NackReason> {
+        if self.settings.is_none() {
+            return Err(NackReason::WrongState { state: self.state });
+        }
+        let n = usize::from(points);
+        if n > N {
+            return Err(NackReason::InvalidPath { index: points, problem: protocol::PathProblem::TooManyPoints });
+        }
+        if n < 2 {
+            return Err(NackReason::InvalidPath { index: points, problem: protocol::PathProblem::TooFewPoints });
+        }
+        self.upload = Some(Upload { expected: points, points: Vec::new() });
+        Ok(())
+    }
+
+    fn on_path_points(&mut self, chunk: &PathPoints) -> Result<(), NackReason> {
+        let up = self.upload.as_mut().ok_or(NackReason::NoUploadInProgress)?;
+        let received = u16::try_from(up.points.len()).unwrap_or(u16::MAX);
+        if chunk.offset != received {
+            return Err(NackReason::ChunkOutOfOrder { expected: received });
+        }
+        let count = usize::from(chunk.count);
+        if count == 0 || count > PATH_CHUNK || usize::from(received) + count > usize::from(up.expected) {
+            return Err(NackReason::ChunkPastEnd);
+        }
+        for p in chunk.points.iter().take(count) {
+            up.points.push(Vector3::from(*p)).map_err(|_| NackReason::ChunkPastEnd)?;
+        }
+        Ok(())
+    }
+
+    fn on_path_commit(&mut self, crc: u32) -> Result<(), NackReason> {
+        let up = self.upload.as_ref().ok_or(NackReason::NoUploadInProgress)?;
+        let received = u16::try_from(up.points.len()).unwrap_or(u16::MAX);
+        if received != up.expected {
+            return Err(NackReason::PathIncomplete { received });
+        }
+        let computed = path_crc(up.points.iter().map(|p| [p.x, p.y, p.z]));
+        if computed != crc {
+            return Err(NackReason::PathCrcMismatch { computed });
+        }
+        let path = Path::<N>::from_points(&up.points).map_err(wire::path_error)?;
+        let (config, _) = self.settings.ok_or(NackReason::WrongState { state: self.state })?;
+        Controller::check(&config, &path).map_err(|e| wire::controller_error(e, path.len()))?;
+        self.controller = Controller::new(config, path).ok();
+        self.state = self.at_rest_state();
+        Ok(())
+    }
+
+    fn on_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
+        let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
+        let reply_zero = |out: &mut Outbox| {
+            if lockstep {
+                let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
+            }
+        };
+        let nack = |out: &mut Outbox, reason| {
+            let _ = out.push(DeviceMessage::Nack { what: What::Pose, reason });
+        };
+        if self.latched() {
+            reply_zero(out);
+            return nack(out, NackReason::Latched);
+        }
+        if self.state == State::Done {
+            return reply_zero(out);
+        }
+        let (Some((_, sup)), State::Running | State::Hold) = (self.settings, self.state) else {
+            reply_zero(out);
+            return nack(out, NackReason::WrongState { state: self.state });
+        };
+        let refuse = |app: &mut Self, out: &mut Outbox, reason| {
+            app.state = State::Hold;
+            reply_zero(out);
+            nack(out, reason);
+        };
+        if let Some(last) = self.last_seq
+            && p.seq <= last
+        {
+            return refuse(self, out, NackReason::SequenceNotIncreasing { last });
+        }
+        let pose = match Pose::from_raw(p.position_m, p.orientation_wxyz) {
+            Ok(pose) => pose,
+            Err(PoseError::NotUnitQuaternion { .. }) => {
+                return refuse(self, out, NackReason::NotUnitQuaternion);
+            }
+            Err(_) => return refuse(self, out, NackReason::NonFinitePose),
+        };
+        if now_us.saturating_sub(p.t_us) > u64::from(sup.pose_timeout_us) {
+            return refuse(self, out, NackReason::StalePose);
+        }
+        self.last_seq = Some(p.seq);
+        if lockstep {
+            self.control(&pose, p.seq, p.t_us, sup, clock, out);
+        } else {
+            self.latest = Some(LatestPose { pose, seq: p.seq, t_us: p.t_us });
+        }
+    }
+
+    /// One control step on an accepted pose: the twist (saturated), a latched Fault if
+    /// the RCM error is past the limit, telemetry when due.
+    fn control<C: Clock>(
+        &mut self,
+        pose: &Pose,
+        seq: u32,
+        t_us: u64,
+        sup: Supervision,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
+        let Some(ctl) = self.controller.as_mut() else {
+            return;
+        };
+        let c0 = clock.cycles();
+        let result = ctl.step(pose, t_us);
+        let step_cycles = clock.cycles().wrapping_sub(c0);
+        let out_step = match result {
+            Ok(o) => o,
+            Err(_) => {
+                self.state = State::Hold;
+                let _ = out.push(twist_msg(seq, t_us, &Twist::ZERO));
+                let _ = out.push(DeviceMessage::Nack { what: What::Pose, reason: NackReason::PoseRefused });
+                return;
+            }
+        };
+        let config = *ctl.config();
+        if out_step.phase == controller_core::Phase::Insertion
+            && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m)
+        {
+            self.state = State::Fault;
+            let _ = out.push(twist_msg(seq, t_us, &Twist::ZERO));
+            let _ = out.push(DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
+            return;
+        }
+        self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
+        // The controller saturates already; this is the firmware's own guarantee.
+        let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
+        let _ = out.push(twist_msg(seq, t_us, &twist));
+        self.steps = self.steps.wrapping_add(1);
+        if sup.telemetry_every > 0 && self.steps.is_multiple_of(u32::from(sup.telemetry_every)) {
+            let t = &out_step.telemetry;
+            let _ = out.push(DeviceMessage::Telemetry(TelemetryMsg {
+                seq,
+                phase: wire::phase(out_step.phase),
+                state: self.state,
+                e1: t.e1.into(),
+                e2: t.e2_m.into(),
+                rcm_error: t.rcm_error_m,
+                path_error: t.path_error_m,
+                s: t.arc_length_m,
+                saturated: t.saturated,
+                step_cycles,
+            }));
+        }
+    }
+
+    /// The periodic tick at `now_us`: the link watchdog, and the control step in
+    /// free-running mode.
+    pub fn tick<C: Clock>(&mut self, now_us: u64, clock: &mut C, out: &mut Outbox) {
+        let Some((_, sup)) = self.settings else {
+            return;
+        };
+        if !matches!(self.state, State::Running | State::Hold) {
+            return;
+        }
+        if let Some(rx) = self.last_rx_us
+            && now_us.saturating_sub(rx) > u64::from(sup.link_timeout_us)
+        {
+            self.state = State::Fault;
+            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+            let _ = out.push(DeviceMessage::Fault { code: FaultCode::LinkSilent });
+            return;
+        }
+        if sup.mode != Mode::FreeRunning {
+            return;
+        }
+        match self.latest {
+            Some(l) if now_us.saturating_sub(l.t_us) <= u64::from(sup.pose_timeout_us) => {
+                self.control(&l.pose, l.seq, now_us, sup, clock, out);
+            }
+            _ => {
+                self.state = State::Hold;
+                let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+            }
+        }
+    }
+}

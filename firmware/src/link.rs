@@ -1,0 +1,143 @@
+//! Links: how messages reach the application. One small trait, two adapters.
+//!
+//! - [`SerialLink`]: any byte stream with `embedded-io` `Read + ReadReady + Write`
+//!   (a UART, a USB CDC port, an in-memory pipe), framed with CRC-32 + COBS.
+//! - [`CanLink`]: any `embedded-can` `nb::Can` controller, classic (8-byte frames) or
+//!   FD (64-byte frames), with the protocol's segmentation.
+
+use protocol::can::{Reassembler, segment};
+use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage};
+
+/// A message link, polled: never blocks waiting for input.
+pub trait Link {
+    /// The transport's error.
+    type Error;
+    /// The next complete message, if one has arrived; damaged input is dropped and
+    /// counted by the decoder, not returned.
+    ///
+    /// # Errors
+    /// The transport's error.
+    fn receive(&mut self, now_us: u64) -> Result<Option<HostMessage>, Self::Error>;
+    /// Sends one message.
+    ///
+    /// # Errors
+    /// The transport's error.
+    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error>;
+}
+
+/// A link over a byte stream.
+#[derive(Debug)]
+pub struct SerialLink<T> {
+    io: T,
+    decoder: FrameDecoder<HostMessage, HOST_FRAME_MAX>,
+    rx: [u8; 32],
+    rx_start: usize,
+    rx_end: usize,
+}
+
+impl<T> SerialLink<T> {
+    /// Wraps a byte stream.
+    pub fn new(io: T) -> Self {
+        Self { io, decoder: FrameDecoder::new(), rx: [0; 32], rx_start: 0, rx_end: 0 }
+    }
+
+    /// Decoder error counts.
+    pub fn stats(&self) -> protocol::DecoderStats {
+        self.decoder.stats()
+    }
+
+    /// The byte stream.
+    pub fn io_mut(&mut self) -> &mut T {
+        &mut self.io
+    }
+}
+
+impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link for SerialLink<T> {
+    type Error = T::Error;
+
+    fn receive(&mut self, _now_us: u64) -> Result<Option<HostMessage>, Self::Error> {
+        loop {
+            while self.rx_start < self.rx_end {
+                let byte = self.rx.get(self.rx_start).copied().unwrap_or(0);
+                self.rx_start += 1;
+                if let Some(Ok(m)) = self.decoder.feed(byte) {
+                    return Ok(Some(m));
+                }
+            }
+            if !self.io.read_ready()? {
+                return Ok(None);
+            }
+            self.rx_end = self.io.read(&mut self.rx)?;
+            self.rx_start = 0;
+            if self.rx_end == 0 {
+                return Ok(None);
+            }
+        }
+    }
+
+    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error> {
+        let mut buf = [0u8; DEVICE_FRAME_MAX];
+        // Cannot fail: the buffer is sized from MaxSize.
+        if let Ok(n) = protocol::encode(message, &mut buf) {
+            self.io.write_all(buf.get(..n).unwrap_or(&[]))?;
+        }
+        Ok(())
+    }
+}
+
+/// A link over a CAN controller whose frames hold `capacity` bytes (8 or 64).
+#[derive(Debug)]
+pub struct CanLink<T> {
+    can: T,
+    capacity: usize,
+    reassembler: Reassembler<HostMessage>,
+}
+
+impl<T> CanLink<T> {
+    /// Classic CAN (8-byte frames).
+    pub fn classic(can: T) -> Self {
+        Self { can, capacity: 8, reassembler: Reassembler::new() }
+    }
+
+    /// CAN FD (64-byte frames).
+    pub fn fd(can: T) -> Self {
+        Self { can, capacity: 64, reassembler: Reassembler::new() }
+    }
+
+    /// Reassembly error counts.
+    pub fn stats(&self) -> protocol::can::CanStats {
+        self.reassembler.stats()
+    }
+}
+
+impl<T: embedded_can::nb::Can> Link for CanLink<T> {
+    type Error = T::Error;
+
+    fn receive(&mut self, now_us: u64) -> Result<Option<HostMessage>, Self::Error> {
+        self.reassembler.expire(now_us);
+        loop {
+            let frame = match self.can.receive() {
+                Ok(f) => f,
+                Err(nb::Error::WouldBlock) => return Ok(None),
+                Err(nb::Error::Other(e)) => return Err(e),
+            };
+            if let Some(Ok(m)) = self.reassembler.push(&frame, now_us) {
+                return Ok(Some(m));
+            }
+        }
+    }
+
+    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error> {
+        let Ok(frames) = segment::<DeviceMessage, T::Frame>(message, self.capacity) else {
+            return Ok(());
+        };
+        for frame in &frames {
+            // A controller may hand back a lower-priority frame it displaced from its
+            // mailbox; send that one again after ours.
+            if let Some(displaced) = nb::block!(self.can.transmit(frame))? {
+                nb::block!(self.can.transmit(&displaced))?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,133 @@
+//! Mapping between the wire messages and the controller's types: checks once, at the
+//! boundary, and names what is wrong in a `Nack` a user can act on.
+
+use controller_core::{Config, ConfigError, ControllerError, Field, Method, PathError, Phase};
+use nalgebra::Vector3;
+use protocol::{ConfigField, ConfigProblem, Configure, Mode, NackReason, PathProblem};
+
+/// The supervisor's own limits, from `Configure`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Supervision {
+    /// Fault above this measured RCM error in insertion, m.
+    pub rcm_fault_limit_m: f32,
+    /// Pose older than this: Hold, µs.
+    pub pose_timeout_us: u32,
+    /// Silent link while running: Fault, µs.
+    pub link_timeout_us: u32,
+    /// Lockstep or free-running.
+    pub mode: Mode,
+    /// Telemetry every this many steps (0: never).
+    pub telemetry_every: u16,
+}
+
+fn field(f: Field) -> ConfigField {
+    match f {
+        Field::Lambda => ConfigField::Lambda,
+        Field::Gamma => ConfigField::Gamma,
+        Field::Beta => ConfigField::Beta,
+        Field::VTissue => ConfigField::VTissue,
+        Field::Period => ConfigField::Period,
+        Field::ToolLength => ConfigField::ToolLength,
+        Field::IncisionPoint => ConfigField::IncisionPoint,
+        Field::PhaseSwitchTolerance => ConfigField::PhaseSwitchTolerance,
+        Field::MaxLinearSpeed => ConfigField::MaxLinearSpeed,
+        Field::MaxAngularSpeed => ConfigField::MaxAngularSpeed,
+        Field::MinLeverArm => ConfigField::MinLeverArm,
+    }
+}
+
+/// The `Nack` reason for a configuration error.
+#[must_use]
+pub fn config_error(e: ConfigError) -> NackReason {
+    let (f, problem) = match e {
+        ConfigError::NonFinite { field } => (field, ConfigProblem::NonFinite),
+        ConfigError::NotPositive { field } => (field, ConfigProblem::NotPositive),
+        ConfigError::Negative { field } => (field, ConfigProblem::Negative),
+        ConfigError::BetaOutOfRange { .. } => (Field::Beta, ConfigProblem::OutOfRange),
+        ConfigError::GainTooLarge { field, .. } => (field, ConfigProblem::OutOfRange),
+        ConfigError::ToleranceTooLarge { field } => (field, ConfigProblem::TooLarge),
+    };
+    NackReason::InvalidConfig { field: field(f), problem }
+}
+
+/// The `Nack` reason for a controller refusal.
+#[must_use]
+pub fn controller_error(e: ControllerError, points: usize) -> NackReason {
+    match e {
+        ControllerError::Config(c) => config_error(c),
+        ControllerError::StepTooLongForPath { .. } => NackReason::InvalidPath {
+            index: u16::try_from(points).unwrap_or(u16::MAX),
+            problem: PathProblem::TooDenseForSpeed,
+        },
+    }
+}
+
+/// The `Nack` reason for a path error.
+#[must_use]
+pub fn path_error(e: PathError) -> NackReason {
+    let (index, problem) = match e {
+        PathError::TooFewPoints { len } => (len, PathProblem::TooFewPoints),
+        PathError::CapacityExceeded { len, .. } => (len, PathProblem::TooManyPoints),
+        PathError::NonFinitePoint { index } => (index, PathProblem::NonFinitePoint),
+        PathError::PointOutOfRange { index } => (index, PathProblem::PointOutOfRange),
+        PathError::ZeroLengthSegment { index } => (index, PathProblem::ZeroLengthSegment),
+    };
+    NackReason::InvalidPath { index: u16::try_from(index).unwrap_or(u16::MAX), problem }
+}
+
+/// Checks a `Configure` and splits it into the controller's [`Config`] and the
+/// supervisor's limits.
+///
+/// # Errors
+/// The `Nack` reason naming the first bad field.
+pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
+    let config = Config {
+        method: match c.method {
+            protocol::Method::Paper => Method::Paper,
+            protocol::Method::Precise => Method::Precise,
+        },
+        lambda_per_s: c.lambda_per_s,
+        gamma: c.gamma,
+        beta_per_s: c.beta_per_s,
+        v_tissue_m_s: c.v_tissue_m_s,
+        period_s: c.period_s,
+        tool_length_m: c.tool_length_m,
+        incision_point_world_m: Vector3::from(c.incision_point_world_m),
+        phase_switch_tolerance_m: c.phase_switch_tolerance_m,
+        max_linear_speed_m_s: c.max_linear_speed_m_s,
+        max_angular_speed_rad_s: c.max_angular_speed_rad_s,
+        min_lever_arm_m: c.min_lever_arm_m,
+    };
+    config.validate().map_err(config_error)?;
+    let bad = |field, problem| NackReason::InvalidConfig { field, problem };
+    if !c.rcm_fault_limit_m.is_finite() {
+        return Err(bad(ConfigField::RcmFaultLimit, ConfigProblem::NonFinite));
+    }
+    if !(c.rcm_fault_limit_m > 0.0) {
+        return Err(bad(ConfigField::RcmFaultLimit, ConfigProblem::NotPositive));
+    }
+    if c.pose_timeout_us == 0 {
+        return Err(bad(ConfigField::PoseTimeout, ConfigProblem::NotPositive));
+    }
+    if c.link_timeout_us == 0 {
+        return Err(bad(ConfigField::LinkTimeout, ConfigProblem::NotPositive));
+    }
+    let supervision = Supervision {
+        rcm_fault_limit_m: c.rcm_fault_limit_m,
+        pose_timeout_us: c.pose_timeout_us,
+        link_timeout_us: c.link_timeout_us,
+        mode: c.mode,
+        telemetry_every: c.telemetry_every,
+    };
+    Ok((config, supervision))
+}
+
+/// The wire phase.
+#[must_use]
+pub fn phase(p: Phase) -> protocol::Phase {
+    match p {
+        Phase::Approach => protocol::Phase::Approach,
+        Phase::Insertion => protocol::Phase::Insertion,
+        Phase::Done => protocol::Phase::Done,
+    }
+}

@@ -1,0 +1,366 @@
+//! A host session with the firmware over a virtual link, as a real host runs it:
+//! wait for `Ready`, `Hello`, `Configure`, upload the path in chunks, `PathCommit`,
+//! `Start`, then one `Pose` per period, each answered by one `Twist`, and `Stop`.
+//!
+//! The firmware is the real `firmware::Firmware` (its `App`, its `SerialLink` or
+//! `CanLink`), running in this process on the simulated clock.
+
+use std::cell::Cell;
+use std::convert::Infallible;
+use std::rc::Rc;
+
+use controller_core::Config;
+use firmware::{CanLink, Clock, Firmware, Link, SerialLink};
+use nalgebra::Vector3;
+use protocol::can::{ClassicFrame, FdFrame};
+use protocol::{
+    Configure, DeviceMessage, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State,
+    TelemetryMsg, TwistMsg, What, path_crc,
+};
+
+use crate::link::{BusEnd, CanHost, HostEnd, PipeEnd, SerialHost, bus_pair, pipe_pair};
+
+/// How the host reaches the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkKind {
+    /// In-process `Controller::step`, no firmware, no link.
+    Direct,
+    /// The firmware over a byte pipe (CRC-32 + COBS frames).
+    Serial,
+    /// The firmware over classic CAN (8-byte frames).
+    Can,
+    /// The firmware over CAN FD (64-byte frames).
+    CanFd,
+}
+
+impl LinkKind {
+    /// The CLI name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Direct => "direct",
+            Self::Serial => "serial",
+            Self::Can => "can",
+            Self::CanFd => "canfd",
+        }
+    }
+}
+
+/// The supervisor settings the host sends along with the controller configuration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Supervision {
+    /// Fault above this RCM error in insertion, m.
+    pub rcm_fault_limit_m: f32,
+    /// Pose older than this: Hold, µs.
+    pub pose_timeout_us: u32,
+    /// Silent link: Fault, µs.
+    pub link_timeout_us: u32,
+    /// Pacing.
+    pub mode: Mode,
+    /// Telemetry every this many steps.
+    pub telemetry_every: u16,
+}
+
+impl Default for Supervision {
+    /// RCM fault at 1 mm, lockstep, telemetry every step, timeouts of 1 s.
+    fn default() -> Self {
+        Self {
+            rcm_fault_limit_m: 1e-3,
+            pose_timeout_us: 1_000_000,
+            link_timeout_us: 1_000_000,
+            mode: Mode::Lockstep,
+            telemetry_every: 1,
+        }
+    }
+}
+
+/// The `Configure` message for a controller configuration.
+#[must_use]
+pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
+    Configure {
+        method: match c.method {
+            controller_core::Method::Paper => protocol::Method::Paper,
+            controller_core::Method::Precise => protocol::Method::Precise,
+        },
+        lambda_per_s: c.lambda_per_s,
+        gamma: c.gamma,
+        beta_per_s: c.beta_per_s,
+        v_tissue_m_s: c.v_tissue_m_s,
+        period_s: c.period_s,
+        tool_length_m: c.tool_length_m,
+        incision_point_world_m: c.incision_point_world_m.into(),
+        phase_switch_tolerance_m: c.phase_switch_tolerance_m,
+        max_linear_speed_m_s: c.max_linear_speed_m_s,
+        max_angular_speed_rad_s: c.max_angular_speed_rad_s,
+        min_lever_arm_m: c.min_lever_arm_m,
+        rcm_fault_limit_m: s.rcm_fault_limit_m,
+        pose_timeout_us: s.pose_timeout_us,
+        link_timeout_us: s.link_timeout_us,
+        mode: s.mode,
+        telemetry_every: s.telemetry_every,
+    }
+}
+
+/// Why a session step failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SessionError {
+    /// The device refused a request.
+    Nack {
+        /// Which request.
+        what: What,
+        /// Why.
+        reason: NackReason,
+    },
+    /// The device did not answer as the protocol says.
+    Unexpected {
+        /// Which request.
+        what: What,
+        /// What came back.
+        got: String,
+    },
+}
+
+impl std::fmt::Display for SessionError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Nack { what, reason } => write!(f, "device refused {what:?}: {reason:?}"),
+            Self::Unexpected { what, got } => write!(f, "unexpected answer to {what:?}: {got}"),
+        }
+    }
+}
+
+/// The simulated clock shared by host and firmware.
+#[derive(Debug, Clone, Default)]
+pub struct SimClock(Rc<Cell<u64>>);
+
+impl Clock for SimClock {
+    fn now_us(&mut self) -> u64 {
+        self.0.get()
+    }
+}
+
+/// A host end and the firmware, wired together.
+pub trait Exchange {
+    /// Sets the simulated time, µs.
+    fn set_time(&mut self, t_us: u64);
+    /// Sends a message, lets the firmware handle it, returns every reply.
+    fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage>;
+    /// Puts raw data on the wire (fault injection), lets the firmware poll, returns
+    /// every reply.
+    fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage>;
+    /// Runs the firmware's periodic tick, returns what it sent.
+    fn tick(&mut self) -> Vec<DeviceMessage>;
+    /// Boots the firmware, returns what it sent.
+    fn boot(&mut self) -> Vec<DeviceMessage>;
+    /// The firmware's supervisor state.
+    fn state(&self) -> State;
+    /// The firmware's committed path, if any.
+    fn committed_path(&self) -> Option<Vec<Vector3<f32>>>;
+}
+
+struct Wired<H, L> {
+    host: H,
+    fw: Firmware<L, SimClock, { firmware::PATH_CAPACITY }>,
+    clock: SimClock,
+}
+
+impl<H: HostEnd, L: Link<Error = Infallible>> Wired<H, L> {
+    fn drain(&mut self) -> Vec<DeviceMessage> {
+        let now = self.clock.0.get();
+        std::iter::from_fn(|| self.host.receive(now)).collect()
+    }
+}
+
+impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
+    fn set_time(&mut self, t_us: u64) {
+        self.clock.0.set(t_us);
+    }
+
+    fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        self.host.send(message);
+        let Ok(()) = self.fw.poll();
+        self.drain()
+    }
+
+    fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
+        self.host.send_raw(bytes);
+        let Ok(()) = self.fw.poll();
+        self.drain()
+    }
+
+    fn tick(&mut self) -> Vec<DeviceMessage> {
+        let Ok(()) = self.fw.tick();
+        self.drain()
+    }
+
+    fn boot(&mut self) -> Vec<DeviceMessage> {
+        let Ok(()) = self.fw.boot();
+        self.drain()
+    }
+
+    fn state(&self) -> State {
+        self.fw.app().state()
+    }
+
+    fn committed_path(&self) -> Option<Vec<Vector3<f32>>> {
+        self.fw.app().path().map(|p| p.points().collect())
+    }
+}
+
+/// Wires a fresh firmware to a host end over `kind` (not `Direct`).
+#[must_use]
+pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
+    let clock = SimClock::default();
+    match kind {
+        LinkKind::Direct | LinkKind::Serial => {
+            let (host, device): (PipeEnd, PipeEnd) = pipe_pair();
+            Box::new(Wired {
+                host: SerialHost::new(host),
+                fw: Firmware::new(SerialLink::new(device), clock.clone()),
+                clock,
+            })
+        }
+        LinkKind::Can => {
+            let (host, device): (BusEnd<ClassicFrame>, BusEnd<ClassicFrame>) = bus_pair();
+            Box::new(Wired {
+                host: CanHost::new(host, 8),
+                fw: Firmware::new(CanLink::classic(device), clock.clone()),
+                clock,
+            })
+        }
+        LinkKind::CanFd => {
+            let (host, device): (BusEnd<FdFrame>, BusEnd<FdFrame>) = bus_pair();
+            Box::new(Wired {
+                host: CanHost::new(host, 64),
+                fw: Firmware::new(CanLink::fd(device), clock.clone()),
+                clock,
+            })
+        }
+    }
+}
+
+/// A session: requests that expect an `Ack`, and the pose/twist exchange.
+pub struct Session {
+    /// The wired host and firmware.
+    pub wire: Box<dyn Exchange>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session").field("state", &self.wire.state()).finish()
+    }
+}
+
+fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError> {
+    for r in replies {
+        match r {
+            DeviceMessage::Ack { what: w } if *w == what => return Ok(()),
+            DeviceMessage::HelloAck(_) if what == What::Hello => return Ok(()),
+            DeviceMessage::Nack { what: w, reason } if *w == what => {
+                return Err(SessionError::Nack { what, reason: *reason });
+            }
+            _ => {}
+        }
+    }
+    Err(SessionError::Unexpected { what, got: format!("{replies:?}") })
+}
+
+/// What the device answered to one pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseReply {
+    /// The one twist for this pose.
+    pub twist: TwistMsg,
+    /// Telemetry, if it came with it.
+    pub telemetry: Option<TelemetryMsg>,
+    /// Everything else that came back (Nack, Fault).
+    pub others: Vec<DeviceMessage>,
+}
+
+impl Session {
+    /// A session over a fresh firmware on `kind`; the firmware has booted and said
+    /// `Ready`.
+    ///
+    /// # Errors
+    /// If the firmware does not announce itself.
+    pub fn connect(kind: LinkKind) -> Result<Self, SessionError> {
+        let mut wire = connect(kind);
+        let boot = wire.boot();
+        if !matches!(boot.as_slice(), [DeviceMessage::Ready(h)] if *h == HELLO) {
+            return Err(SessionError::Unexpected { what: What::Hello, got: format!("{boot:?}") });
+        }
+        Ok(Self { wire })
+    }
+
+    /// Sends `message` and expects its `Ack`.
+    ///
+    /// # Errors
+    /// The `Nack`, or an unexpected answer.
+    pub fn request(&mut self, message: &HostMessage, what: What) -> Result<Vec<DeviceMessage>, SessionError> {
+        let replies = self.wire.exchange(message);
+        expect_ack(what, &replies).map(|()| replies)
+    }
+
+    /// Uploads a path (insertion frame, m) in chunks and commits it.
+    ///
+    /// # Errors
+    /// The first `Nack`.
+    pub fn upload(&mut self, points: &[Vector3<f32>]) -> Result<(), SessionError> {
+        let n = u16::try_from(points.len()).unwrap_or(u16::MAX);
+        self.request(&HostMessage::PathBegin { points: n }, What::PathBegin)?;
+        for (i, chunk) in points.chunks(PATH_CHUNK).enumerate() {
+            let mut msg = PathPoints {
+                offset: (i * PATH_CHUNK) as u16,
+                count: chunk.len() as u8,
+                points: [[0.0; 3]; PATH_CHUNK],
+            };
+            for (slot, p) in msg.points.iter_mut().zip(chunk) {
+                *slot = [p.x, p.y, p.z];
+            }
+            self.request(&HostMessage::PathPoints(msg), What::PathPoints)?;
+        }
+        let crc = path_crc(points.iter().map(|p| [p.x, p.y, p.z]));
+        self.request(&HostMessage::PathCommit { crc }, What::PathCommit)?;
+        Ok(())
+    }
+
+    /// Hello, Configure, the path upload, Start.
+    ///
+    /// # Errors
+    /// The first `Nack`.
+    pub fn open(&mut self, configure: &Configure, points: &[Vector3<f32>]) -> Result<(), SessionError> {
+        self.request(&HostMessage::Hello(HELLO), What::Hello)?;
+        self.request(&HostMessage::Configure(*configure), What::Configure)?;
+        self.upload(points)?;
+        self.request(&HostMessage::Start, What::Start)?;
+        Ok(())
+    }
+
+    /// Sends one pose at `t_us` (also the device's clock) and returns the one twist that
+    /// answers it.
+    ///
+    /// # Errors
+    /// When the answer is not exactly one `Twist` with this `seq`.
+    pub fn pose(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
+        self.wire.set_time(pose.t_us);
+        let replies = self.wire.exchange(&HostMessage::Pose(pose));
+        let mut twists = replies.iter().filter_map(|r| match r {
+            DeviceMessage::Twist(t) => Some(*t),
+            _ => None,
+        });
+        let (Some(twist), None) = (twists.next(), twists.next()) else {
+            return Err(SessionError::Unexpected { what: What::Pose, got: format!("{replies:?}") });
+        };
+        if twist.seq != pose.seq {
+            return Err(SessionError::Unexpected { what: What::Pose, got: format!("{replies:?}") });
+        }
+        let telemetry = replies.iter().find_map(|r| match r {
+            DeviceMessage::Telemetry(t) => Some(*t),
+            _ => None,
+        });
+        let others = replies
+            .into_iter()
+            .filter(|r| !matches!(r, DeviceMessage::Twist(_) | DeviceMessage::Telemetry(_)))
+            .collect();
+        Ok(PoseReply { twist, telemetry, others })
+    }
+}

@@ -1,0 +1,379 @@
+//! The firmware application over the virtual links, as a host meets it: handshake,
+//! uploads good and bad, Hold, EStop, Fault, free-running mode.
+
+use controller_core::Config;
+use host_sim::scenario::paper_initial_pose;
+use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_message};
+use nalgebra::{UnitQuaternion, Vector3};
+use protocol::{
+    DeviceMessage, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PathPoints, PathProblem, PoseMsg,
+    SCHEMA_HASH, State, What,
+};
+
+const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
+
+fn straight_path(n: usize) -> Vec<Vector3<f32>> {
+    (0..n).map(|i| Vector3::new(0.0, i as f32 * 5e-4, 0.0)).collect()
+}
+
+fn open(kind: LinkKind, sup: Supervision) -> Session {
+    let mut s = Session::connect(kind).unwrap();
+    s.open(&configure_message(&Config::default(), &sup), &straight_path(40)).unwrap();
+    s
+}
+
+/// The paper's initial pose, as raw wire numbers.
+fn approach_pose(seq: u32, t_us: u64) -> PoseMsg {
+    let (position_m, orientation_wxyz) =
+        paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
+    PoseMsg { seq, t_us, position_m, orientation_wxyz }
+}
+
+/// A pose with E placed for a tool axis through R along world −z and the tip `depth`
+/// past R, then the orientation tilted by `tilt` rad about x about E: the axis then
+/// misses R by ‖ER‖·sin(tilt).
+fn aligned_pose(seq: u32, t_us: u64, depth: f32, tilt: f32) -> PoseMsg {
+    let c = Config::default();
+    let straight = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -core::f32::consts::FRAC_PI_2);
+    let e = c.incision_point_world_m + (straight * Vector3::y()) * (depth - c.tool_length_m);
+    let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * straight;
+    let q = q.quaternion();
+    PoseMsg { seq, t_us, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+}
+
+fn is_zero(t: &protocol::TwistMsg) -> bool {
+    t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0)
+}
+
+#[test]
+fn handshake_with_another_schema_or_version_is_refused() {
+    for kind in LINKS {
+        let mut s = Session::connect(kind).unwrap();
+        let other = Hello { schema_hash: SCHEMA_HASH ^ 1, ..HELLO };
+        assert_eq!(
+            s.request(&HostMessage::Hello(other), What::Hello),
+            Err(SessionError::Nack { what: What::Hello, reason: NackReason::SchemaMismatch { device: SCHEMA_HASH } })
+        );
+        let old = Hello { protocol_version: 0, ..HELLO };
+        assert_eq!(
+            s.request(&HostMessage::Hello(old), What::Hello),
+            Err(SessionError::Nack { what: What::Hello, reason: NackReason::ProtocolVersionMismatch { device: 1 } })
+        );
+        // Nothing else is accepted before a good Hello.
+        let configure = configure_message(&Config::default(), &Supervision::default());
+        assert_eq!(
+            s.request(&HostMessage::Configure(configure), What::Configure),
+            Err(SessionError::Nack { what: What::Configure, reason: NackReason::NoHello })
+        );
+        assert!(s.request(&HostMessage::Hello(HELLO), What::Hello).is_ok());
+        assert!(s.request(&HostMessage::Configure(configure), What::Configure).is_ok());
+        assert_eq!(s.wire.state(), State::Configured);
+    }
+}
+
+#[test]
+fn an_invalid_configuration_names_its_field() {
+    let mut s = Session::connect(LinkKind::Serial).unwrap();
+    s.request(&HostMessage::Hello(HELLO), What::Hello).unwrap();
+    let bad = Config { beta_per_s: -25.0, ..Config::default() };
+    assert_eq!(
+        s.request(&HostMessage::Configure(configure_message(&bad, &Supervision::default())), What::Configure),
+        Err(SessionError::Nack {
+            what: What::Configure,
+            reason: NackReason::InvalidConfig {
+                field: protocol::ConfigField::Beta,
+                problem: protocol::ConfigProblem::OutOfRange
+            }
+        })
+    );
+    let sup = Supervision { rcm_fault_limit_m: f32::NAN, ..Supervision::default() };
+    assert_eq!(
+        s.request(&HostMessage::Configure(configure_message(&Config::default(), &sup)), What::Configure),
+        Err(SessionError::Nack {
+            what: What::Configure,
+            reason: NackReason::InvalidConfig {
+                field: protocol::ConfigField::RcmFaultLimit,
+                problem: protocol::ConfigProblem::NonFinite
+            }
+        })
+    );
+    assert_eq!(s.wire.state(), State::Idle);
+}
+
+fn chunk(offset: u16, points: &[Vector3<f32>]) -> HostMessage {
+    let mut p = PathPoints { offset, count: points.len() as u8, points: [[0.0; 3]; 4] };
+    for (slot, q) in p.points.iter_mut().zip(points) {
+        *slot = [q.x, q.y, q.z];
+    }
+    HostMessage::PathPoints(p)
+}
+
+/// Each bad upload gets its own `Nack` reason, and the committed path stays intact.
+#[test]
+fn bad_uploads_are_refused_and_the_previous_path_stays() {
+    for kind in LINKS {
+        let mut s = Session::connect(kind).unwrap();
+        s.request(&HostMessage::Hello(HELLO), What::Hello).unwrap();
+        s.request(
+            &HostMessage::Configure(configure_message(&Config::default(), &Supervision::default())),
+            What::Configure,
+        )
+        .unwrap();
+        let good = straight_path(10);
+        s.upload(&good).unwrap();
+        assert_eq!(s.wire.state(), State::Armed);
+        let nack = |reason| Err(SessionError::Nack { what: What::PathPoints, reason });
+        let nack_commit = |reason| Err(SessionError::Nack { what: What::PathCommit, reason });
+        let begin =
+            |s: &mut Session, n: u16| s.request(&HostMessage::PathBegin { points: n }, What::PathBegin).map(|_| ());
+        let pts = straight_path(8);
+
+        // Chunk out of order.
+        begin(&mut s, 8).unwrap();
+        assert_eq!(
+            s.request(&chunk(4, &pts[4..8]), What::PathPoints).map(|_| ()),
+            nack(NackReason::ChunkOutOfOrder { expected: 0 })
+        );
+        // The upload was abandoned: more points need a new PathBegin.
+        assert_eq!(
+            s.request(&chunk(0, &pts[0..4]), What::PathPoints).map(|_| ()),
+            nack(NackReason::NoUploadInProgress)
+        );
+
+        // Past the announced size.
+        begin(&mut s, 6).unwrap();
+        s.request(&chunk(0, &pts[0..4]), What::PathPoints).unwrap();
+        assert_eq!(s.request(&chunk(4, &pts[4..8]), What::PathPoints).map(|_| ()), nack(NackReason::ChunkPastEnd));
+
+        // Commit before every point arrived.
+        begin(&mut s, 8).unwrap();
+        s.request(&chunk(0, &pts[0..4]), What::PathPoints).unwrap();
+        assert_eq!(
+            s.request(&HostMessage::PathCommit { crc: 0 }, What::PathCommit).map(|_| ()),
+            nack_commit(NackReason::PathIncomplete { received: 4 })
+        );
+
+        // CRC mismatch.
+        begin(&mut s, 8).unwrap();
+        s.request(&chunk(0, &pts[0..4]), What::PathPoints).unwrap();
+        s.request(&chunk(4, &pts[4..8]), What::PathPoints).unwrap();
+        let right = protocol::path_crc(pts.iter().map(|p| [p.x, p.y, p.z]));
+        assert_eq!(
+            s.request(&HostMessage::PathCommit { crc: right ^ 1 }, What::PathCommit).map(|_| ()),
+            nack_commit(NackReason::PathCrcMismatch { computed: right })
+        );
+
+        // A NaN point and a zero-length segment: named by index.
+        let mut nan = pts.clone();
+        nan[5].y = f32::NAN;
+        assert_eq!(
+            s.upload(&nan),
+            nack_commit(NackReason::InvalidPath { index: 5, problem: PathProblem::NonFinitePoint })
+        );
+        let mut dup = pts.clone();
+        dup[3] = dup[2];
+        assert_eq!(
+            s.upload(&dup),
+            nack_commit(NackReason::InvalidPath { index: 2, problem: PathProblem::ZeroLengthSegment })
+        );
+
+        // Too many points, too few.
+        assert_eq!(
+            s.request(&HostMessage::PathBegin { points: 600 }, What::PathBegin).map(|_| ()),
+            Err(SessionError::Nack {
+                what: What::PathBegin,
+                reason: NackReason::InvalidPath { index: 600, problem: PathProblem::TooManyPoints }
+            })
+        );
+        assert_eq!(
+            s.request(&HostMessage::PathBegin { points: 1 }, What::PathBegin).map(|_| ()),
+            Err(SessionError::Nack {
+                what: What::PathBegin,
+                reason: NackReason::InvalidPath { index: 1, problem: PathProblem::TooFewPoints }
+            })
+        );
+
+        // Too dense for the speed: 0.01 mm segments at 1 mm per period.
+        let dense: Vec<_> = (0..20).map(|i| Vector3::new(0.0, i as f32 * 1e-5, 0.0)).collect();
+        assert_eq!(
+            s.upload(&dense),
+            nack_commit(NackReason::InvalidPath { index: 20, problem: PathProblem::TooDenseForSpeed })
+        );
+
+        // Through all of it, the committed path is the good one, and the device is Armed.
+        assert_eq!(s.wire.committed_path(), Some(good.clone()), "{kind:?}");
+        assert_eq!(s.wire.state(), State::Armed);
+        // A good upload replaces it.
+        s.upload(&pts).unwrap();
+        assert_eq!(s.wire.committed_path(), Some(pts));
+    }
+}
+
+#[test]
+fn lockstep_one_twist_per_pose() {
+    for kind in LINKS {
+        let mut s = open(kind, Supervision::default());
+        for k in 1..=20u32 {
+            let r = s.pose(approach_pose(k, u64::from(k) * 100_000)).unwrap();
+            assert_eq!(r.twist.seq, k);
+            assert!(!is_zero(&r.twist), "the approach moves");
+            assert!(r.others.is_empty());
+            assert_eq!(s.wire.state(), State::Running);
+        }
+    }
+}
+
+/// A stale pose, NaN, a non-unit quaternion or a repeated seq: zero twist in that same
+/// period (Hold), with the reason; the next good pose moves again.
+#[test]
+fn invalid_or_stale_poses_hold_without_motion() {
+    let sup = Supervision { pose_timeout_us: 50_000, ..Supervision::default() };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        assert!(!is_zero(&s.pose(approach_pose(1, 100_000)).unwrap().twist));
+        let mut nan = approach_pose(2, 200_000);
+        nan.position_m[1] = f32::NAN;
+        let mut skewed = approach_pose(3, 300_000);
+        skewed.orientation_wxyz[0] *= 1.01;
+        let mut inf = approach_pose(4, 400_000);
+        inf.orientation_wxyz[2] = f32::INFINITY;
+        let cases = [
+            (nan, NackReason::NonFinitePose),
+            (skewed, NackReason::NotUnitQuaternion),
+            (inf, NackReason::NonFinitePose),
+            (approach_pose(1, 450_000), NackReason::SequenceNotIncreasing { last: 1 }),
+        ];
+        for (pose, reason) in cases {
+            let r = s.pose(pose).unwrap();
+            assert!(is_zero(&r.twist), "{kind:?} {reason:?}");
+            assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason }]);
+            assert_eq!(s.wire.state(), State::Hold);
+        }
+        // Stale: measured 60 ms before the device's clock, timeout 50 ms.
+        let stale = approach_pose(5, 500_000);
+        s.wire.set_time(560_000);
+        let replies = s.wire.exchange(&HostMessage::Pose(stale));
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Nack { reason: NackReason::StalePose, .. }] if is_zero(t) && t.seq == 5)
+        );
+        // A fresh, valid pose: motion again.
+        let r = s.pose(approach_pose(6, 600_000)).unwrap();
+        assert!(!is_zero(&r.twist));
+        assert_eq!(s.wire.state(), State::Running);
+    }
+}
+
+#[test]
+fn estop_is_immediate_and_latched_until_reset() {
+    for kind in LINKS {
+        let mut s = open(kind, Supervision::default());
+        assert!(!is_zero(&s.pose(approach_pose(1, 100_000)).unwrap().twist));
+        let replies = s.wire.exchange(&HostMessage::EStop);
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Ack { what: What::EStop }] if is_zero(t)),
+            "{replies:?}"
+        );
+        assert_eq!(s.wire.state(), State::EStop);
+        for k in 2..5u32 {
+            let r = s.pose(approach_pose(k, u64::from(k) * 100_000)).unwrap();
+            assert!(is_zero(&r.twist));
+            assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+        }
+        assert_eq!(
+            s.request(&HostMessage::Start, What::Start),
+            Err(SessionError::Nack { what: What::Start, reason: NackReason::Latched })
+        );
+        s.request(&HostMessage::Reset, What::Reset).unwrap();
+        assert_eq!(s.wire.state(), State::Armed);
+        s.request(&HostMessage::Start, What::Start).unwrap();
+        assert!(!is_zero(&s.pose(approach_pose(1, 600_000)).unwrap().twist));
+    }
+    // EStop works even before the handshake.
+    let mut s = Session::connect(LinkKind::Can).unwrap();
+    assert!(matches!(
+        s.wire.exchange(&HostMessage::EStop).as_slice(),
+        [DeviceMessage::Twist(_), DeviceMessage::Ack { what: What::EStop }]
+    ));
+}
+
+#[test]
+fn a_silent_link_ends_in_fault() {
+    let sup = Supervision { link_timeout_us: 200_000, ..Supervision::default() };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        s.pose(approach_pose(1, 100_000)).unwrap();
+        s.wire.set_time(250_000);
+        assert!(s.wire.tick().is_empty(), "150 ms of silence is within the timeout");
+        s.wire.set_time(300_001);
+        let replies = s.wire.tick();
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Fault { code: FaultCode::LinkSilent }] if is_zero(t)),
+            "{replies:?}"
+        );
+        assert_eq!(s.wire.state(), State::Fault);
+        let r = s.pose(approach_pose(2, 300_100)).unwrap();
+        assert!(is_zero(&r.twist));
+        assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+    }
+}
+
+#[test]
+fn the_rcm_error_limit_trips_fault() {
+    let sup = Supervision { rcm_fault_limit_m: 1e-3, ..Supervision::default() };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        // Tip just short of R, on the axis: insertion begins.
+        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
+        assert!(r.others.is_empty());
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
+        // 0.5° off at ‖ER‖ = 0.199 m: the axis passes 1.7 mm from R, past the 1 mm limit.
+        let replies = {
+            s.wire.set_time(200_000);
+            s.wire.exchange(&HostMessage::Pose(aligned_pose(2, 200_000, 1e-3, 0.5f32.to_radians())))
+        };
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }] if is_zero(t)),
+            "{kind:?} {replies:?}"
+        );
+        assert_eq!(s.wire.state(), State::Fault);
+    }
+}
+
+#[test]
+fn free_running_uses_the_latest_pose_and_holds_when_it_is_old() {
+    let sup = Supervision { mode: Mode::FreeRunning, pose_timeout_us: 150_000, ..Supervision::default() };
+    let mut s = open(LinkKind::Serial, sup);
+    s.wire.set_time(100_000);
+    assert!(s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000))).is_empty(), "no twist until the tick");
+    s.wire.set_time(200_000);
+    let replies = s.wire.tick();
+    assert!(matches!(replies.first(), Some(DeviceMessage::Twist(t)) if t.seq == 1 && !is_zero(t)), "{replies:?}");
+    s.wire.set_time(300_000);
+    let replies = s.wire.tick();
+    assert!(
+        matches!(replies.as_slice(), [DeviceMessage::Twist(t)] if is_zero(t)),
+        "older than 150 ms: hold, {replies:?}"
+    );
+    assert_eq!(s.wire.state(), State::Hold);
+}
+
+/// Garbage and a corrupted frame on the wire get no answer and change nothing; the
+/// next good pose is answered as usual.
+#[test]
+fn damaged_input_is_dropped_and_the_session_goes_on() {
+    for kind in LINKS {
+        let mut s = open(kind, Supervision::default());
+        assert!(!is_zero(&s.pose(approach_pose(1, 100_000)).unwrap().twist));
+        let garbage: Vec<u8> = (0..500u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+        let mut frame = [0u8; protocol::HOST_FRAME_MAX];
+        let n = protocol::encode(&HostMessage::Pose(approach_pose(2, 200_000)), &mut frame).unwrap();
+        let mut corrupted = frame[..n].to_vec();
+        corrupted[n / 2] ^= 0x04;
+        assert!(s.wire.exchange_raw(&garbage).is_empty(), "{kind:?}");
+        assert!(s.wire.exchange_raw(&corrupted).is_empty(), "{kind:?}");
+        assert_eq!(s.wire.state(), State::Running);
+        let r = s.pose(approach_pose(2, 200_000)).unwrap();
+        assert!(!is_zero(&r.twist));
+        assert!(r.others.is_empty(), "{kind:?}: {:?}", r.others);
+    }
+}

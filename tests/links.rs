@@ -1,0 +1,33 @@
+//! Nothing about the results may change because a link is in between: the firmware
+//! `App` over a virtual serial link, classic CAN and CAN FD computes the same twists,
+//! bit for bit, as the controller called in process.
+
+use controller_core::Method;
+use host_sim::scenario::Scenario;
+use host_sim::session::LinkKind;
+use host_sim::sim::run_with;
+
+#[test]
+fn every_link_gives_the_direct_digest_and_metrics() {
+    for method in [Method::Paper, Method::Precise] {
+        // 1 mm/s is the default scenario; 10 mm/s also exercises the velocity limits.
+        for v in [0.001f32, 0.01] {
+            let scenario = Scenario::paper().with(Some(method), None, Some(v));
+            let direct = run_with(&scenario, LinkKind::Direct).unwrap();
+            assert!(direct.reached_end && direct.fault.is_none());
+            for link in [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd] {
+                let r = run_with(&scenario, link).unwrap();
+                assert_eq!(r.link, link.name());
+                assert_eq!(r.fault, None, "{link:?}");
+                assert_eq!(r.twist_digest, direct.twist_digest, "{method:?} {v} {link:?}");
+                assert_eq!(
+                    (r.approach_steps, r.insertion_steps, r.reached_end, r.saturated_steps),
+                    (direct.approach_steps, direct.insertion_steps, direct.reached_end, direct.saturated_steps)
+                );
+                assert_eq!(r.rcm_error_mm, direct.rcm_error_mm);
+                assert_eq!(r.path_error_mm, direct.path_error_mm);
+                assert_eq!(r.path_error_true_mm, direct.path_error_true_mm);
+            }
+        }
+    }
+}
