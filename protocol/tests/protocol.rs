@@ -395,3 +395,35 @@ fn frames_for(m: &HostMessage, capacity: usize) -> Vec<ClassicFrameOrFd> {
         segment::<_, FdFrame>(m, 64).unwrap().into_iter().map(ClassicFrameOrFd::Fd).collect()
     }
 }
+
+/// The example frames the README shows, byte for byte: a host written in another
+/// language can check itself against these.
+#[test]
+fn readme_example_frames() {
+    let mut buf = [0u8; 128];
+    let n = encode(&HostMessage::Start, &mut buf).unwrap();
+    assert_eq!(&buf[..n], &[0x00, 0x06, 0x05, 0x02, 0x1b, 0x68, 0xa2, 0x00]);
+    let n = encode(&HostMessage::EStop, &mut buf).unwrap();
+    assert_eq!(&buf[..n], &[0x00, 0x06, 0x07, 0x2e, 0x7a, 0x66, 0x4c, 0x00]);
+    let pose = HostMessage::Pose(PoseMsg {
+        seq: 1,
+        t_us: 100_000,
+        position_m: [0.4, 0.1, 0.35],
+        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+    });
+    let raw = postcard::to_slice(&pose, &mut buf).unwrap().to_vec();
+    #[rustfmt::skip]
+    assert_eq!(raw, [
+        0x09,                         // HostMessage::Pose (variant 9)
+        0x01,                         // seq = 1 (varint)
+        0xa0, 0x8d, 0x06,             // t_us = 100000 (varint)
+        0xcd, 0xcc, 0xcc, 0x3e,       // x = 0.4 (f32 LE)
+        0xcd, 0xcc, 0xcc, 0x3d,       // y = 0.1
+        0x33, 0x33, 0xb3, 0x3e,       // z = 0.35
+        0x00, 0x00, 0x80, 0x3f,       // w = 1
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+    ]);
+    let n = encode(&pose, &mut buf).unwrap();
+    assert_eq!(n, 40);
+    assert_eq!(&buf[n - 5..n], &[0x3d, 0xab, 0xc0, 0x9d, 0x00], "CRC-32 0x9dc0ab3d, then the delimiter");
+}
