@@ -71,6 +71,18 @@ fn handshake_with_another_schema_or_version_is_refused() {
     }
 }
 
+/// The host refuses a device built from other definitions, with both hashes named.
+#[test]
+fn the_host_refuses_a_device_from_another_build() {
+    use host_sim::session::check_ready;
+    assert_eq!(check_ready(&[DeviceMessage::Ready(HELLO)]), Ok(()));
+    let other = Hello { schema_hash: SCHEMA_HASH.rotate_left(7), ..HELLO };
+    let err = check_ready(&[DeviceMessage::Ready(other)]).unwrap_err();
+    assert_eq!(err, SessionError::DeviceMismatch { device: other });
+    assert!(err.to_string().contains(&format!("{SCHEMA_HASH:#018x}")), "{err}");
+    assert!(matches!(check_ready(&[]), Err(SessionError::Unexpected { .. })));
+}
+
 #[test]
 fn an_invalid_configuration_names_its_field() {
     let mut s = Session::connect(LinkKind::Serial).unwrap();

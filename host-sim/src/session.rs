@@ -111,6 +111,12 @@ pub enum SessionError {
         /// Why.
         reason: NackReason,
     },
+    /// The device was built from another protocol version or other message definitions:
+    /// the host refuses it rather than misread its fields.
+    DeviceMismatch {
+        /// What the device announced.
+        device: protocol::Hello,
+    },
     /// The device did not answer as the protocol says.
     Unexpected {
         /// Which request.
@@ -124,6 +130,11 @@ impl std::fmt::Display for SessionError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Nack { what, reason } => write!(f, "device refused {what:?}: {reason:?}"),
+            Self::DeviceMismatch { device } => write!(
+                f,
+                "device speaks protocol {} with schema {:#018x}; this host speaks {} with {:#018x}: rebuild one of them",
+                device.protocol_version, device.schema_hash, HELLO.protocol_version, HELLO.schema_hash
+            ),
             Self::Unexpected { what, got } => write!(f, "unexpected answer to {what:?}: {got}"),
         }
     }
@@ -265,6 +276,19 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
     Err(SessionError::Unexpected { what, got: format!("{replies:?}") })
 }
 
+/// Checks the device's boot announcement: exactly one `Ready` with this build's
+/// protocol version and schema hash.
+///
+/// # Errors
+/// [`SessionError::DeviceMismatch`] for another build, `Unexpected` for anything else.
+pub fn check_ready(boot: &[DeviceMessage]) -> Result<(), SessionError> {
+    match boot {
+        [DeviceMessage::Ready(h)] if *h == HELLO => Ok(()),
+        [DeviceMessage::Ready(h)] => Err(SessionError::DeviceMismatch { device: *h }),
+        _ => Err(SessionError::Unexpected { what: What::Hello, got: format!("{boot:?}") }),
+    }
+}
+
 /// What the device answered to one pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoseReply {
@@ -284,10 +308,7 @@ impl Session {
     /// If the firmware does not announce itself.
     pub fn connect(kind: LinkKind) -> Result<Self, SessionError> {
         let mut wire = connect(kind);
-        let boot = wire.boot();
-        if !matches!(boot.as_slice(), [DeviceMessage::Ready(h)] if *h == HELLO) {
-            return Err(SessionError::Unexpected { what: What::Hello, got: format!("{boot:?}") });
-        }
+        check_ready(&wire.boot())?;
         Ok(Self { wire })
     }
 
