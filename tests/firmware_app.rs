@@ -67,7 +67,7 @@ fn handshake_with_another_schema_or_version_is_refused() {
         );
         assert!(s.request(&HostMessage::Hello(HELLO), What::Hello).is_ok());
         assert!(s.request(&HostMessage::Configure(configure), What::Configure).is_ok());
-        assert_eq!(s.wire.state(), State::Configured);
+        assert_eq!(s.wire.state().unwrap(), State::Configured);
     }
 }
 
@@ -109,7 +109,7 @@ fn an_invalid_configuration_names_its_field() {
             }
         })
     );
-    assert_eq!(s.wire.state(), State::Idle);
+    assert_eq!(s.wire.state().unwrap(), State::Idle);
 }
 
 fn chunk(offset: u16, points: &[Vector3<f32>]) -> HostMessage {
@@ -133,7 +133,7 @@ fn bad_uploads_are_refused_and_the_previous_path_stays() {
         .unwrap();
         let good = straight_path(10);
         s.upload(&good).unwrap();
-        assert_eq!(s.wire.state(), State::Armed);
+        assert_eq!(s.wire.state().unwrap(), State::Armed);
         let nack = |reason| Err(SessionError::Nack { what: What::PathPoints, reason });
         let nack_commit = |reason| Err(SessionError::Nack { what: What::PathCommit, reason });
         let begin =
@@ -214,7 +214,7 @@ fn bad_uploads_are_refused_and_the_previous_path_stays() {
 
         // Through all of it, the committed path is the good one, and the device is Armed.
         assert_eq!(s.wire.committed_path(), Some(good.clone()), "{kind:?}");
-        assert_eq!(s.wire.state(), State::Armed);
+        assert_eq!(s.wire.state().unwrap(), State::Armed);
         // A good upload replaces it.
         s.upload(&pts).unwrap();
         assert_eq!(s.wire.committed_path(), Some(pts));
@@ -230,7 +230,7 @@ fn lockstep_one_twist_per_pose() {
             assert_eq!(r.twist.seq, k);
             assert!(!is_zero(&r.twist), "the approach moves");
             assert!(r.others.is_empty());
-            assert_eq!(s.wire.state(), State::Running);
+            assert_eq!(s.wire.state().unwrap(), State::Running);
         }
     }
 }
@@ -259,19 +259,19 @@ fn invalid_or_stale_poses_hold_without_motion() {
             let r = s.pose(pose).unwrap();
             assert!(is_zero(&r.twist), "{kind:?} {reason:?}");
             assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason }]);
-            assert_eq!(s.wire.state(), State::Hold);
+            assert_eq!(s.wire.state().unwrap(), State::Hold);
         }
         // Stale: measured 60 ms before the device's clock, timeout 50 ms.
         let stale = approach_pose(5, 500_000);
         s.wire.set_time(560_000);
         let replies = s.wire.exchange(&HostMessage::Pose(stale));
         assert!(
-            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Nack { reason: NackReason::StalePose, .. }] if is_zero(t) && t.seq == 5)
+            matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::StalePose, .. }, DeviceMessage::Twist(t)] if is_zero(t) && t.seq == 5)
         );
         // A fresh, valid pose: motion again.
         let r = s.pose(approach_pose(6, 600_000)).unwrap();
         assert!(!is_zero(&r.twist));
-        assert_eq!(s.wire.state(), State::Running);
+        assert_eq!(s.wire.state().unwrap(), State::Running);
     }
 }
 
@@ -285,7 +285,7 @@ fn estop_is_immediate_and_latched_until_reset() {
             matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Ack { what: What::EStop }] if is_zero(t)),
             "{replies:?}"
         );
-        assert_eq!(s.wire.state(), State::EStop);
+        assert_eq!(s.wire.state().unwrap(), State::EStop);
         for k in 2..5u32 {
             let r = s.pose(approach_pose(k, u64::from(k) * 100_000)).unwrap();
             assert!(is_zero(&r.twist));
@@ -296,7 +296,7 @@ fn estop_is_immediate_and_latched_until_reset() {
             Err(SessionError::Nack { what: What::Start, reason: NackReason::Latched })
         );
         s.request(&HostMessage::Reset, What::Reset).unwrap();
-        assert_eq!(s.wire.state(), State::Armed);
+        assert_eq!(s.wire.state().unwrap(), State::Armed);
         s.request(&HostMessage::Start, What::Start).unwrap();
         assert!(!is_zero(&s.pose(approach_pose(1, 600_000)).unwrap().twist));
     }
@@ -322,7 +322,7 @@ fn a_silent_link_ends_in_fault() {
             matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Fault { code: FaultCode::LinkSilent }] if is_zero(t)),
             "{replies:?}"
         );
-        assert_eq!(s.wire.state(), State::Fault);
+        assert_eq!(s.wire.state().unwrap(), State::Fault);
         let r = s.pose(approach_pose(2, 300_100)).unwrap();
         assert!(is_zero(&r.twist));
         assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
@@ -344,10 +344,10 @@ fn the_rcm_error_limit_trips_fault() {
             s.wire.exchange(&HostMessage::Pose(aligned_pose(2, 200_000, 1e-3, 0.5f32.to_radians())))
         };
         assert!(
-            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }] if is_zero(t)),
+            matches!(replies.as_slice(), [DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, DeviceMessage::Twist(t)] if is_zero(t)),
             "{kind:?} {replies:?}"
         );
-        assert_eq!(s.wire.state(), State::Fault);
+        assert_eq!(s.wire.state().unwrap(), State::Fault);
     }
 }
 
@@ -366,7 +366,7 @@ fn free_running_uses_the_latest_pose_and_holds_when_it_is_old() {
         matches!(replies.as_slice(), [DeviceMessage::Twist(t)] if is_zero(t)),
         "older than 150 ms: hold, {replies:?}"
     );
-    assert_eq!(s.wire.state(), State::Hold);
+    assert_eq!(s.wire.state().unwrap(), State::Hold);
 }
 
 /// Garbage and a corrupted frame on the wire get no answer and change nothing; the
@@ -383,7 +383,7 @@ fn damaged_input_is_dropped_and_the_session_goes_on() {
         corrupted[n / 2] ^= 0x04;
         assert!(s.wire.exchange_raw(&garbage).is_empty(), "{kind:?}");
         assert!(s.wire.exchange_raw(&corrupted).is_empty(), "{kind:?}");
-        assert_eq!(s.wire.state(), State::Running);
+        assert_eq!(s.wire.state().unwrap(), State::Running);
         let r = s.pose(approach_pose(2, 200_000)).unwrap();
         assert!(!is_zero(&r.twist));
         assert!(r.others.is_empty(), "{kind:?}: {:?}", r.others);

@@ -13,6 +13,9 @@
 //! - Every `Pose` in lockstep mode is answered by exactly one `Twist` with its `seq`; the
 //!   twist is zero whenever the pose is not accepted (Hold, latched, wrong state), so a
 //!   host can always apply what it gets back.
+//! - The final reply to a message comes last: the `Twist` for a `Pose` (after any
+//!   `Nack`, `Fault` or `Telemetry`), the `Ack`/`Nack`/`HelloAck` for anything else, so
+//!   a remote host knows when it has read everything.
 //! - Every twist is saturated to the configured limits, whatever the controller says.
 //! - A rejected path upload leaves the committed path untouched: points are staged and
 //!   replace the path only on a `PathCommit` whose CRC and contents check out.
@@ -59,6 +62,7 @@ pub struct App<const N: usize> {
     last_rx_us: Option<u64>,
     latest: Option<LatestPose>,
     steps: u32,
+    shutdown: bool,
 }
 
 impl<const N: usize> Default for App<N> {
@@ -80,6 +84,17 @@ fn what(m: &HostMessage) -> What {
         HostMessage::Reset => What::Reset,
         HostMessage::Pose(_) => What::Pose,
         HostMessage::Heartbeat => What::Heartbeat,
+        HostMessage::Shutdown => What::Shutdown,
+    }
+}
+
+/// The final reply comes last: a host reading replies to a `Pose` stops at its `Twist`.
+fn twist_last(out: &mut Outbox) {
+    if let Some(i) = out.iter().position(|m| matches!(m, DeviceMessage::Twist(_)))
+        && i + 1 < out.len()
+    {
+        let twist = out.remove(i);
+        let _ = out.push(twist);
     }
 }
 
@@ -101,7 +116,20 @@ impl<const N: usize> App<N> {
             last_rx_us: None,
             latest: None,
             steps: 0,
+            shutdown: false,
         }
+    }
+
+    /// Whether the host asked the board to end the session (`Shutdown`).
+    #[must_use]
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown
+    }
+
+    /// The configured control period, µs: the board's tick period in free-running mode.
+    #[must_use]
+    pub fn period_us(&self) -> Option<u64> {
+        self.settings.map(|(c, _)| (f64::from(c.period_s) * 1e6) as u64)
     }
 
     /// The message a device sends once at boot.
@@ -167,10 +195,10 @@ impl<const N: usize> App<N> {
             _ => {}
         }
         if !self.helloed {
+            nack(out, NackReason::NoHello);
             if let HostMessage::Pose(p) = message {
                 let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
             }
-            nack(out, NackReason::NoHello);
             return;
         }
         match message {
@@ -182,6 +210,14 @@ impl<const N: usize> App<N> {
                 ack(out);
             }
             HostMessage::Heartbeat => ack(out),
+            HostMessage::Shutdown => {
+                // Stops like `Stop`; a latch stays latched.
+                if matches!(self.state, State::Running | State::Hold | State::Done) {
+                    self.state = State::Armed;
+                }
+                self.shutdown = true;
+                ack(out);
+            }
             HostMessage::Stop => {
                 if matches!(self.state, State::Running | State::Hold | State::Done) {
                     self.state = State::Armed;
@@ -189,7 +225,10 @@ impl<const N: usize> App<N> {
                 }
                 ack(out);
             }
-            HostMessage::Pose(p) => self.on_pose(p, now_us, clock, out),
+            HostMessage::Pose(p) => {
+                self.on_pose(p, now_us, clock, out);
+                twist_last(out);
+            }
             _ if self.latched() => nack(out, NackReason::Latched),
             _ if matches!(self.state, State::Running | State::Hold) => {
                 nack(out, NackReason::WrongState { state: self.state })

@@ -14,8 +14,10 @@
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
 //! | [`report`] | the readable table, JSON, the README's grid |
 
+pub mod hil;
 pub mod link;
 pub mod metrics;
+pub mod remote;
 pub mod report;
 pub mod robot;
 pub mod scenario;

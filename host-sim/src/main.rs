@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use controller_core::Method;
+use host_sim::hil;
 use host_sim::report::{grid, grid_markdown, table};
 use host_sim::scenario::Scenario;
 use host_sim::session::LinkKind;
@@ -24,6 +25,9 @@ struct Cli {
 enum Command {
     /// Run the closed loop once (the default when no command is given).
     Run(RunArgs),
+    /// Host-in-the-loop: the same closed loop against the firmware binary, under QEMU
+    /// (`--qemu`) or on a board (`--serial PORT`).
+    Hil(HilArgs),
     /// Run both methods over Ts ∈ {0.1, 0.01, 0.001} s × v_tissue ∈ {1, 5, 10} mm/s and
     /// print the README's Markdown table.
     Table {
@@ -39,6 +43,81 @@ enum MethodArg {
     Paper,
     /// Ours: exact pose increments (default).
     Precise,
+}
+
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("target").required(true).args(["qemu", "serial"])))]
+struct HilArgs {
+    /// Run the emulated Cortex-M4F board (mps2-an386) under qemu-system-arm.
+    #[arg(long)]
+    qemu: bool,
+    /// The firmware ELF to run under QEMU (default: build it with cargo).
+    #[arg(long, value_name = "PATH", requires = "qemu")]
+    elf: Option<std::path::PathBuf>,
+    /// A board on this serial port, e.g. /dev/ttyACM0.
+    #[arg(long, value_name = "PORT")]
+    serial: Option<String>,
+    /// Baud rate of the serial port.
+    #[arg(long, default_value_t = 115_200)]
+    baud: u32,
+    /// Control laws.
+    #[arg(long, value_enum, default_value = "precise")]
+    method: MethodArg,
+    /// Control period, s.
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    ts: Option<f32>,
+    /// Tip speed along the tissue, m/s.
+    #[arg(long, value_name = "M_PER_S", allow_negative_numbers = true)]
+    v_tissue: Option<f32>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn method_of(m: MethodArg) -> Method {
+    match m {
+        MethodArg::Paper => Method::Paper,
+        MethodArg::Precise => Method::Precise,
+    }
+}
+
+fn run_hil(args: &HilArgs) -> Result<(), String> {
+    let scenario = Scenario::paper().with(Some(method_of(args.method)), args.ts, args.v_tissue);
+    let report = if let Some(port) = &args.serial {
+        hil::run_serial(&scenario, port, args.baud)
+    } else {
+        let elf = match &args.elf {
+            Some(p) => p.clone(),
+            None => hil::build_qemu_firmware("board-mps2-an386", &hil::workspace_root().join("target"))
+                .map_err(|e| e.to_string())?,
+        };
+        hil::run_qemu(&scenario, &elf)
+    }
+    .map_err(|e| e.to_string())?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+    } else {
+        print!("{}", table(&report.run));
+        let d = &report.device;
+        println!("  device: {:.0} round trips/s", d.round_trips_per_s);
+        println!(
+            "  step cost (Telemetry.step_cycles): approach mean {:.0} max {:.0}, insertion mean {:.0} max {:.0}",
+            d.step_cycles_approach.mean,
+            d.step_cycles_approach.max,
+            d.step_cycles_insertion.mean,
+            d.step_cycles_insertion.max
+        );
+        if let (Some(used), Some(size)) = (report.stack_used_bytes, report.stack_size_bytes) {
+            println!("  stack: {used} of {size} bytes used");
+        }
+        if let Some(code) = report.exit_code {
+            println!("  firmware exit status: {code}");
+        }
+    }
+    if let Some(f) = &report.run.fault {
+        return Err(format!("the run stopped on a fault: {f}"));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -101,6 +180,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         None => run_once(&cli.run),
         Some(Command::Run(args)) => run_once(args),
+        Some(Command::Hil(args)) => run_hil(args),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
                 println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);

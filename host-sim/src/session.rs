@@ -117,6 +117,11 @@ pub enum SessionError {
         /// What the device announced.
         device: protocol::Hello,
     },
+    /// No answer in time: the firmware is lost, hung or not running.
+    NoAnswer {
+        /// Which request.
+        what: What,
+    },
     /// The device did not answer as the protocol says.
     Unexpected {
         /// Which request.
@@ -135,6 +140,9 @@ impl std::fmt::Display for SessionError {
                 "device speaks protocol {} with schema {:#018x}; this host speaks {} with {:#018x}: rebuild one of them",
                 device.protocol_version, device.schema_hash, HELLO.protocol_version, HELLO.schema_hash
             ),
+            Self::NoAnswer { what } => {
+                write!(f, "no answer to {what:?} from the firmware in time: is it running, or hung?")
+            }
             Self::Unexpected { what, got } => write!(f, "unexpected answer to {what:?}: {got}"),
         }
     }
@@ -163,10 +171,16 @@ pub trait Exchange {
     fn tick(&mut self) -> Vec<DeviceMessage>;
     /// Boots the firmware, returns what it sent.
     fn boot(&mut self) -> Vec<DeviceMessage>;
-    /// The firmware's supervisor state.
-    fn state(&self) -> State;
-    /// The firmware's committed path, if any.
+    /// The firmware's supervisor state; `None` for a remote device, which cannot be
+    /// inspected.
+    fn state(&self) -> Option<State>;
+    /// The firmware's committed path, if any; `None` for a remote device.
     fn committed_path(&self) -> Option<Vec<Vector3<f32>>>;
+    /// Ends the session with `Shutdown`; a remote device answers with its stack report
+    /// `(used, size)` in bytes. In process there is no board to report on.
+    fn shutdown(&mut self) -> Option<(u32, u32)> {
+        None
+    }
 }
 
 struct Wired<H, L> {
@@ -209,8 +223,8 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
         self.drain()
     }
 
-    fn state(&self) -> State {
-        self.fw.app().state()
+    fn state(&self) -> Option<State> {
+        Some(self.fw.app().state())
     }
 
     fn committed_path(&self) -> Option<Vec<Vector3<f32>>> {
@@ -263,6 +277,9 @@ impl std::fmt::Debug for Session {
 }
 
 fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError> {
+    if replies.is_empty() {
+        return Err(SessionError::NoAnswer { what });
+    }
     for r in replies {
         match r {
             DeviceMessage::Ack { what: w } if *w == what => return Ok(()),
@@ -309,6 +326,19 @@ impl Session {
     pub fn connect(kind: LinkKind) -> Result<Self, SessionError> {
         let mut wire = connect(kind);
         check_ready(&wire.boot())?;
+        Ok(Self { wire })
+    }
+
+    /// A session over an already wired device (a remote board, or QEMU): checks its
+    /// `Ready` if it sent one (a board that booted before the port was opened did not).
+    ///
+    /// # Errors
+    /// A device from another build.
+    pub fn attach(mut wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
+        let boot = wire.boot();
+        if !boot.is_empty() {
+            check_ready(&boot)?;
+        }
         Ok(Self { wire })
     }
 
@@ -369,6 +399,9 @@ impl Session {
             _ => None,
         });
         let (Some(twist), None) = (twists.next(), twists.next()) else {
+            if replies.is_empty() {
+                return Err(SessionError::NoAnswer { what: What::Pose });
+            }
             return Err(SessionError::Unexpected { what: What::Pose, got: format!("{replies:?}") });
         };
         if twist.seq != pose.seq {

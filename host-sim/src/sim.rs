@@ -84,6 +84,7 @@ struct StepOutcome {
     twist: Twist,
     phase: Phase,
     saturated: bool,
+    step_cycles: u32,
 }
 
 /// The controller under test: in process, or the firmware behind a link.
@@ -98,7 +99,12 @@ impl Stepper {
             Self::Direct(ctl) => {
                 let measured = pose.measured().map_err(|e| format!("pose refused: {e}"))?;
                 let out = ctl.step(&measured, t_us).map_err(|e| format!("step {seq} refused: {e}"))?;
-                Ok(StepOutcome { twist: out.twist_ee, phase: out.phase, saturated: out.telemetry.saturated })
+                Ok(StepOutcome {
+                    twist: out.twist_ee,
+                    phase: out.phase,
+                    saturated: out.telemetry.saturated,
+                    step_cycles: 0,
+                })
             }
             Self::Link(session) => {
                 let (position_m, orientation_wxyz) = pose.measured_raw();
@@ -114,16 +120,41 @@ impl Stepper {
                     protocol::Phase::Done => Phase::Done,
                 };
                 let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
-                Ok(StepOutcome { twist, phase, saturated: t.saturated })
+                Ok(StepOutcome { twist, phase, saturated: t.saturated, step_cycles: t.step_cycles })
             }
         }
     }
 
-    fn finish(&mut self) {
-        if let Self::Link(session) = self {
-            let _ = session.wire.exchange(&protocol::HostMessage::Stop);
+    fn finish(self) -> Option<Session> {
+        match self {
+            Self::Link(mut session) => {
+                let _ = session.wire.exchange(&protocol::HostMessage::Stop);
+                Some(*session)
+            }
+            Self::Direct(_) => None,
         }
     }
+}
+
+/// What a run on a real or emulated device measured besides the errors.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DeviceFigures {
+    /// Instructions (under QEMU `-icount shift=0`) or cycles (DWT on a board) per control
+    /// step in the approach, as `Telemetry.step_cycles` reported them.
+    pub step_cycles_approach: CountSummary,
+    /// The same in insertion.
+    pub step_cycles_insertion: CountSummary,
+    /// Pose → twist round trips per second of wall time over the whole run.
+    pub round_trips_per_s: f64,
+}
+
+/// Mean and max of a count.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct CountSummary {
+    /// Mean.
+    pub mean: f64,
+    /// Maximum.
+    pub max: f64,
 }
 
 impl std::error::Error for SimError {}
@@ -147,15 +178,48 @@ pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimErr
     let path = scenario.path.build::<PATH_CAPACITY>().map_err(SimError::Path)?;
     Controller::check(&config, &path).map_err(SimError::Controller)?;
     let points: Vec<Vector3<f32>> = path.points().collect();
-    let mut stepper = match link {
+    let stepper = match link {
         LinkKind::Direct => Stepper::Direct(Box::new(Controller::new(config, path).map_err(SimError::Controller)?)),
-        other => {
-            let mut session = Session::connect(other).map_err(SimError::Session)?;
-            let configure = configure_message(&config, &Supervision::default());
-            session.open(&configure, &points).map_err(SimError::Session)?;
-            Stepper::Link(Box::new(session))
-        }
+        other => Stepper::Link(Box::new(Session::connect(other).map_err(SimError::Session)?)),
     };
+    run_loop(scenario, stepper, link.name(), &points).map(|(report, _, _)| report)
+}
+
+/// Runs a scenario against a device already wired to `session` (the firmware binary
+/// under QEMU, or a board): opens the session (hello, configure, upload, start), runs
+/// the closed loop, stops. Returns the report, the device figures and the session (to
+/// shut the device down).
+///
+/// # Errors
+/// As [`run_with`].
+pub fn run_on_device(
+    scenario: &Scenario,
+    session: Session,
+    link_name: &'static str,
+) -> Result<(RunReport, DeviceFigures, Session), SimError> {
+    let path = scenario.path.build::<PATH_CAPACITY>().map_err(SimError::Path)?;
+    Controller::check(&scenario.config, &path).map_err(SimError::Controller)?;
+    let points: Vec<Vector3<f32>> = path.points().collect();
+    let (report, figures, session) = run_loop(scenario, Stepper::Link(Box::new(session)), link_name, &points)?;
+    match session {
+        Some(s) => Ok((report, figures, s)),
+        None => Err(SimError::Session(SessionError::NoAnswer { what: protocol::What::Stop })),
+    }
+}
+
+fn run_loop(
+    scenario: &Scenario,
+    mut stepper: Stepper,
+    link_name: &'static str,
+    points: &[Vector3<f32>],
+) -> Result<(RunReport, DeviceFigures, Option<Session>), SimError> {
+    let config = scenario.config;
+    if let Stepper::Link(session) = &mut stepper {
+        let configure = configure_message(&config, &Supervision::default());
+        session.open(&configure, points).map_err(SimError::Session)?;
+    }
+    let started = std::time::Instant::now();
+    let (mut cycles_app, mut cycles_ins) = (Stats::default(), Stats::default());
     let mut robot = Robot::new(scenario.initial_pose);
     let r = scenario.incision_point();
     let tool = f64::from(config.tool_length_m);
@@ -185,6 +249,11 @@ pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimErr
             digest.write(&c.to_le_bytes());
         }
         saturated_steps += u64::from(out.saturated);
+        match out.phase {
+            Phase::Approach => cycles_app.push(f64::from(out.step_cycles)),
+            Phase::Insertion => cycles_ins.push(f64::from(out.step_cycles)),
+            Phase::Done => {}
+        }
         let axis = pose.tool_axis_world();
         let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
         let tip = pose.position_world_m + axis * tool;
@@ -211,12 +280,23 @@ pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimErr
         }
         robot.apply(&out.twist, ts);
     }
-    stepper.finish();
+    let elapsed = started.elapsed().as_secs_f64();
+    let steps = approach_steps + insertion_steps + u64::from(reached_end);
+    let session = stepper.finish();
+    let count = |s: &Stats| {
+        let m = s.summary(1.0);
+        CountSummary { mean: m.mean, max: m.max }
+    };
+    let figures = DeviceFigures {
+        step_cycles_approach: count(&cycles_app),
+        step_cycles_insertion: count(&cycles_ins),
+        round_trips_per_s: if elapsed > 0.0 { steps as f64 / elapsed } else { 0.0 },
+    };
 
-    Ok(RunReport {
+    let report = RunReport {
         scenario: scenario.name.clone(),
         method: method_name(config.method),
-        link: link.name(),
+        link: link_name,
         ts,
         v_tissue: f64::from(config.v_tissue_m_s),
         approach_steps,
@@ -231,7 +311,8 @@ pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimErr
         saturated_steps,
         twist_digest: format!("{:016x}", digest.finish()),
         fault,
-    })
+    };
+    Ok((report, figures, session))
 }
 
 /// The CLI name of a method.

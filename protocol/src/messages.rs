@@ -132,6 +132,9 @@ pub enum HostMessage {
     Pose(PoseMsg),
     /// Keeps the link alive.
     Heartbeat,
+    /// Ends the session: the device answers `Ack`, then sends its `Report`; an
+    /// emulated board then exits (status 0), a real one keeps running.
+    Shutdown,
 }
 
 /// Which request an `Ack` or `Nack` answers.
@@ -159,6 +162,8 @@ pub enum What {
     Pose,
     /// `Heartbeat`.
     Heartbeat,
+    /// `Shutdown`.
+    Shutdown,
 }
 
 /// A configuration field, for [`NackReason::InvalidConfig`].
@@ -404,5 +409,12 @@ pub enum DeviceMessage {
     Fault {
         /// Why.
         code: FaultCode,
+    },
+    /// The board's resource report, sent after the `Ack` to `Shutdown`.
+    Report {
+        /// Deepest stack use seen since boot (painted-stack high-water mark), bytes.
+        stack_used_bytes: u32,
+        /// Stack size, bytes.
+        stack_size_bytes: u32,
     },
 }

@@ -71,6 +71,7 @@ fn host_messages() -> Vec<HostMessage> {
         HostMessage::Reset,
         HostMessage::Pose(pose(u32::MAX)),
         HostMessage::Heartbeat,
+        HostMessage::Shutdown,
     ]
 }
 
@@ -107,6 +108,7 @@ fn device_messages() -> Vec<DeviceMessage> {
             step_cycles: 12_345,
         }),
         DeviceMessage::Fault { code: FaultCode::RcmErrorLimit },
+        DeviceMessage::Report { stack_used_bytes: 3000, stack_size_bytes: 16384 },
     ]
 }
 

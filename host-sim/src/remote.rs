@@ -1,0 +1,160 @@
+//! The host's end of a link to a device outside this process: the firmware binary under
+//! QEMU (its UART on a loopback socket) or a real board (a serial port). Any blocking
+//! `Read + Write` byte stream with a read timeout will do.
+//!
+//! Replies are read until the message's *final* reply (the firmware sends it last): the
+//! `Twist` for a `Pose`, `HelloAck`/`Ack`/`Nack` for anything else. A device that says
+//! nothing within the timeout gives an empty answer, which the session reports as
+//! lost or hung, never as a hang here.
+
+use std::io::{ErrorKind, Read, Write};
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector3;
+use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State, What};
+
+use crate::session::Exchange;
+
+/// How long to wait for a reply before declaring the device lost.
+pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A device on a byte stream.
+pub struct RemoteWire<T> {
+    io: T,
+    decoder: FrameDecoder<DeviceMessage, DEVICE_FRAME_MAX>,
+    timeout: Duration,
+    /// Frames sent and answered (round trips).
+    pub round_trips: u64,
+}
+
+impl<T> std::fmt::Debug for RemoteWire<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RemoteWire").field("round_trips", &self.round_trips).finish()
+    }
+}
+
+fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
+    match (request, reply) {
+        (HostMessage::Pose(p), DeviceMessage::Twist(t)) => t.seq == p.seq,
+        (HostMessage::Pose(_), _) => false,
+        (HostMessage::Hello(_), DeviceMessage::HelloAck(_)) => true,
+        (_, DeviceMessage::Ack { .. } | DeviceMessage::Nack { .. }) => true,
+        _ => false,
+    }
+}
+
+impl<T: Read + Write> RemoteWire<T> {
+    /// Wraps a stream whose reads time out (a socket or a serial port with a timeout
+    /// set); `timeout` bounds the wait for each answer.
+    pub fn new(io: T, timeout: Duration) -> Self {
+        Self { io, decoder: FrameDecoder::new(), timeout, round_trips: 0 }
+    }
+
+    /// Reads messages until `done` says so or the timeout passes.
+    fn read_until(&mut self, mut done: impl FnMut(&DeviceMessage) -> bool) -> Vec<DeviceMessage> {
+        let deadline = Instant::now() + self.timeout;
+        let mut got = Vec::new();
+        let mut buf = [0u8; 256];
+        while Instant::now() < deadline {
+            match self.io.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => {
+                    for &b in &buf[..n] {
+                        if let Some(Ok(m)) = self.decoder.feed(b) {
+                            let stop = done(&m);
+                            got.push(m);
+                            if stop {
+                                return got;
+                            }
+                        }
+                    }
+                }
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
+                Err(_) => break,
+            }
+        }
+        got
+    }
+
+    /// Sends one message without waiting.
+    pub fn send(&mut self, message: &HostMessage) -> bool {
+        let mut buf = [0u8; HOST_FRAME_MAX];
+        match protocol::encode(message, &mut buf) {
+            Ok(n) => self.io.write_all(&buf[..n]).and_then(|()| self.io.flush()).is_ok(),
+            Err(_) => false,
+        }
+    }
+
+    /// Reads whatever arrives within `wait` (for the `Report` after `Shutdown`).
+    pub fn read_for(&mut self, wait: Duration, want: impl FnMut(&DeviceMessage) -> bool) -> Vec<DeviceMessage> {
+        let saved = self.timeout;
+        self.timeout = wait;
+        let got = self.read_until(want);
+        self.timeout = saved;
+        got
+    }
+}
+
+impl<T: Read + Write> Exchange for RemoteWire<T> {
+    /// The device keeps its own clock.
+    fn set_time(&mut self, _t_us: u64) {}
+
+    fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        if !self.send(message) {
+            return Vec::new();
+        }
+        let got = self.read_until(|m| is_final(message, m));
+        if got.last().is_some_and(|m| is_final(message, m)) {
+            self.round_trips += 1;
+        }
+        got
+    }
+
+    fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
+        let _ = self.io.write_all(bytes);
+        Vec::new()
+    }
+
+    /// A remote device ticks on its own timer.
+    fn tick(&mut self) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+
+    /// The `Ready` a device sent when it booted, if it comes within a second.
+    fn boot(&mut self) -> Vec<DeviceMessage> {
+        self.read_for(Duration::from_secs(1), |m| matches!(m, DeviceMessage::Ready(_)))
+    }
+
+    fn state(&self) -> Option<State> {
+        None
+    }
+
+    fn committed_path(&self) -> Option<Vec<Vector3<f32>>> {
+        None
+    }
+
+    fn shutdown(&mut self) -> Option<(u32, u32)> {
+        shutdown(self)
+    }
+}
+
+/// Sends `Shutdown`, returns the device's `Report` if it sends one.
+pub fn shutdown<T: Read + Write>(wire: &mut RemoteWire<T>) -> Option<(u32, u32)> {
+    let replies = wire.exchange(&HostMessage::Shutdown);
+    let mut report = replies.iter().find_map(|m| match m {
+        DeviceMessage::Report { stack_used_bytes, stack_size_bytes } => Some((*stack_used_bytes, *stack_size_bytes)),
+        _ => None,
+    });
+    if report.is_none() && replies.iter().any(|m| matches!(m, DeviceMessage::Ack { what: What::Shutdown })) {
+        report =
+            wire.read_for(Duration::from_secs(2), |m| matches!(m, DeviceMessage::Report { .. })).iter().find_map(|m| {
+                match m {
+                    DeviceMessage::Report { stack_used_bytes, stack_size_bytes } => {
+                        Some((*stack_used_bytes, *stack_size_bytes))
+                    }
+                    _ => None,
+                }
+            });
+    }
+    report
+}
