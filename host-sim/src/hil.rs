@@ -202,6 +202,18 @@ pub fn run_serial(scenario: &Scenario, port: &str, baud: u32) -> Result<HilRepor
         .timeout(Duration::from_millis(50))
         .open()
         .map_err(|e| HilError::Port(format!("{port}: {e}")))?;
+    run_on_stream(scenario, io)
+}
+
+/// Runs `scenario` against a device on an open byte stream whose reads time out (a
+/// serial port, a pseudo-terminal).
+///
+/// # Errors
+/// [`HilError`]: the session, a lost device.
+pub fn run_on_stream<T: std::io::Read + std::io::Write + 'static>(
+    scenario: &Scenario,
+    io: T,
+) -> Result<HilReport, HilError> {
     drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port")
 }
 
