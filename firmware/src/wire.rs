@@ -20,6 +20,19 @@ pub struct Supervision {
     pub telemetry_every: u16,
 }
 
+impl Default for Supervision {
+    /// RCM fault at 1 mm, lockstep, telemetry every step, pose and link timeouts of 1 s.
+    fn default() -> Self {
+        Self {
+            rcm_fault_limit_m: 1e-3,
+            pose_timeout_us: 1_000_000,
+            link_timeout_us: 1_000_000,
+            mode: Mode::Lockstep,
+            telemetry_every: 1,
+        }
+    }
+}
+
 fn field(f: Field) -> ConfigField {
     match f {
         Field::Lambda => ConfigField::Lambda,

@@ -60,6 +60,14 @@ struct HilArgs {
     /// Baud rate of the serial port.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+}
+
+/// What the paper scenario is run with, and how the result is printed (shared by `run`
+/// and `hil`).
+#[derive(Debug, Args)]
+struct ScenarioArgs {
     /// Control laws.
     #[arg(long, value_enum, default_value = "precise")]
     method: MethodArg,
@@ -74,15 +82,18 @@ struct HilArgs {
     json: bool,
 }
 
-fn method_of(m: MethodArg) -> Method {
-    match m {
-        MethodArg::Paper => Method::Paper,
-        MethodArg::Precise => Method::Precise,
+impl ScenarioArgs {
+    fn scenario(&self) -> Scenario {
+        let method = match self.method {
+            MethodArg::Paper => Method::Paper,
+            MethodArg::Precise => Method::Precise,
+        };
+        Scenario::paper().with(Some(method), self.ts, self.v_tissue)
     }
 }
 
 fn run_hil(args: &HilArgs) -> Result<(), String> {
-    let scenario = Scenario::paper().with(Some(method_of(args.method)), args.ts, args.v_tissue);
+    let scenario = args.scenario.scenario();
     let report = if let Some(port) = &args.serial {
         hil::run_serial(&scenario, port, args.baud)
     } else {
@@ -94,7 +105,7 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
         hil::run_qemu(&scenario, &elf)
     }
     .map_err(|e| e.to_string())?;
-    if args.json {
+    if args.scenario.json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     } else {
         print!("{}", table(&report.run));
@@ -137,34 +148,19 @@ struct RunArgs {
     /// How the controller is reached.
     #[arg(long, value_enum, default_value = "direct")]
     link: LinkArg,
-    /// Control laws.
-    #[arg(long, value_enum, default_value = "precise")]
-    method: MethodArg,
-    /// Control period, s.
-    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
-    ts: Option<f32>,
-    /// Tip speed along the tissue, m/s.
-    #[arg(long, value_name = "M_PER_S", allow_negative_numbers = true)]
-    v_tissue: Option<f32>,
-    /// Print one JSON object instead of the table.
-    #[arg(long)]
-    json: bool,
+    #[command(flatten)]
+    scenario: ScenarioArgs,
 }
 
 fn run_once(args: &RunArgs) -> Result<(), String> {
-    let method = match args.method {
-        MethodArg::Paper => Method::Paper,
-        MethodArg::Precise => Method::Precise,
-    };
     let link = match args.link {
         LinkArg::Direct => LinkKind::Direct,
         LinkArg::Serial => LinkKind::Serial,
         LinkArg::Can => LinkKind::Can,
         LinkArg::Canfd => LinkKind::CanFd,
     };
-    let scenario = Scenario::paper().with(Some(method), args.ts, args.v_tissue);
-    let report = run_with(&scenario, link).map_err(|e| e.to_string())?;
-    if args.json {
+    let report = run_with(&args.scenario.scenario(), link).map_err(|e| e.to_string())?;
+    if args.scenario.json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     } else {
         print!("{}", table(&report));

@@ -14,8 +14,8 @@ use firmware::{CanLink, Clock, Firmware, Link, SerialLink};
 use nalgebra::Vector3;
 use protocol::can::{ClassicFrame, FdFrame};
 use protocol::{
-    Configure, DeviceMessage, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State,
-    TelemetryMsg, TwistMsg, What, path_crc,
+    Configure, DeviceMessage, HELLO, HostMessage, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State, TelemetryMsg,
+    TwistMsg, What, path_crc,
 };
 
 use crate::link::{BusEnd, CanHost, HostEnd, PipeEnd, SerialHost, bus_pair, pipe_pair};
@@ -46,33 +46,9 @@ impl LinkKind {
     }
 }
 
-/// The supervisor settings the host sends along with the controller configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Supervision {
-    /// Fault above this RCM error in insertion, m.
-    pub rcm_fault_limit_m: f32,
-    /// Pose older than this: Hold, µs.
-    pub pose_timeout_us: u32,
-    /// Silent link: Fault, µs.
-    pub link_timeout_us: u32,
-    /// Pacing.
-    pub mode: Mode,
-    /// Telemetry every this many steps.
-    pub telemetry_every: u16,
-}
-
-impl Default for Supervision {
-    /// RCM fault at 1 mm, lockstep, telemetry every step, timeouts of 1 s.
-    fn default() -> Self {
-        Self {
-            rcm_fault_limit_m: 1e-3,
-            pose_timeout_us: 1_000_000,
-            link_timeout_us: 1_000_000,
-            mode: Mode::Lockstep,
-            telemetry_every: 1,
-        }
-    }
-}
+/// The supervisor settings the host sends along with the controller configuration
+/// (the firmware's own type, so both sides mean the same fields and defaults).
+pub use firmware::wire::Supervision;
 
 /// The `Configure` message for a controller configuration.
 #[must_use]
