@@ -157,24 +157,29 @@ pub struct Config {
 }
 
 impl Default for Config {
+    /// [`Config::DEFAULT`].
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+impl Config {
     /// The paper's scenario (Section 3.2): λ = γ = 0.3, β = −10 s⁻¹, 1 mm/s, Ts = 0.1 s,
     /// a 0.2 m tool, R = (0.45, 0.05, 0.10) m, the precise method.
-    fn default() -> Self {
-        Self {
-            method: Method::Precise,
-            lambda_per_s: 0.3,
-            gamma: 0.3,
-            beta_per_s: -10.0,
-            v_tissue_m_s: 0.001,
-            period_s: 0.1,
-            tool_length_m: 0.2,
-            incision_point_world_m: Vector3::new(0.45, 0.05, 0.10),
-            phase_switch_tolerance_m: 1e-4,
-            max_linear_speed_m_s: 0.1,
-            max_angular_speed_rad_s: 1.0,
-            min_lever_arm_m: 1e-4,
-        }
-    }
+    pub const DEFAULT: Self = Self {
+        method: Method::Precise,
+        lambda_per_s: 0.3,
+        gamma: 0.3,
+        beta_per_s: -10.0,
+        v_tissue_m_s: 0.001,
+        period_s: 0.1,
+        tool_length_m: 0.2,
+        incision_point_world_m: Vector3::new(0.45, 0.05, 0.10),
+        phase_switch_tolerance_m: 1e-4,
+        max_linear_speed_m_s: 0.1,
+        max_angular_speed_rad_s: 1.0,
+        min_lever_arm_m: 1e-4,
+    };
 }
 
 impl Config {

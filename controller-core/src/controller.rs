@@ -19,7 +19,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::config::{Config, ConfigError, Method};
 use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
-use crate::path::{Path, WINDOW_AHEAD};
+use crate::path::{Path, PathError, WINDOW_AHEAD};
 use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
 
 /// The tool must point towards R: `yᵀu_er` at least this (cos 84°), or the alignment
@@ -90,6 +90,8 @@ pub enum StepError {
     NonFiniteTwist,
     /// The precise target needs the tool to turn by half a turn or more.
     TargetUnreachable,
+    /// The controller has no path loaded ([`Controller::unarmed`]).
+    NoPath,
 }
 
 /// Why a controller could not be made.
@@ -97,6 +99,8 @@ pub enum StepError {
 pub enum ControllerError {
     /// The configuration is invalid.
     Config(ConfigError),
+    /// The path's points are invalid.
+    Path(PathError),
     /// At `v_tissue·Ts` the tip would pass more path segments per period than the
     /// projection window sees.
     StepTooLongForPath {
@@ -127,6 +131,7 @@ impl core::fmt::Display for StepError {
             }
             Self::NonFiniteTwist => f.write_str("computed twist is not finite"),
             Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
+            Self::NoPath => f.write_str("no path loaded"),
         }
     }
 }
@@ -135,6 +140,7 @@ impl core::fmt::Display for ControllerError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::Config(e) => write!(f, "invalid configuration: {e}"),
+            Self::Path(e) => write!(f, "invalid path: {e}"),
             Self::StepTooLongForPath { step_m, max_m } => write!(
                 f,
                 "v_tissue * Ts = {step_m} m per period is more than this path's window allows ({max_m} m): \
@@ -180,11 +186,58 @@ impl<const N: usize> Controller<N> {
     /// As [`Controller::new`].
     pub fn check(config: &Config, path: &Path<N>) -> Result<(), ControllerError> {
         config.validate()?;
+        Self::check_window(config, path.shortest_inner_segment_m())
+    }
+
+    fn check_window(config: &Config, shortest_inner_segment_m: f32) -> Result<(), ControllerError> {
         let step_m = config.v_tissue_m_s * config.period_s;
-        let max_m = path.shortest_inner_segment_m() * (WINDOW_AHEAD / 2) as f32;
+        let max_m = shortest_inner_segment_m * (WINDOW_AHEAD / 2) as f32;
         if step_m > max_m {
             return Err(ControllerError::StepTooLongForPath { step_m, max_m });
         }
+        Ok(())
+    }
+
+    /// A controller with no path yet, to [`Controller::load`] one into later. A `const`,
+    /// so a firmware can keep its controller in static memory and never move it; its
+    /// `step` refuses to run ([`StepError::NoPath`]).
+    #[must_use]
+    pub const fn unarmed() -> Self {
+        Self {
+            config: Config::DEFAULT,
+            path: Path::unset(),
+            phase: Phase::Approach,
+            insertion_frame: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+            segment_hint: 0,
+            last_t_us: None,
+        }
+    }
+
+    /// Loads a configuration and a path (insertion frame, m) in place, and restarts at
+    /// the approach. Everything is checked first: on an error nothing changes.
+    ///
+    /// # Errors
+    /// [`ControllerError`] for an invalid configuration, invalid points, or a path too
+    /// dense for the speed and period.
+    pub fn load(&mut self, config: Config, points: &[Vector3<f32>]) -> Result<(), ControllerError> {
+        config.validate()?;
+        let shortest = Path::<N>::check_points(points).map_err(ControllerError::Path)?;
+        Self::check_window(&config, shortest)?;
+        self.path.rebuild(points).map_err(ControllerError::Path)?;
+        self.config = config;
+        self.restart();
+        Ok(())
+    }
+
+    /// Replaces the configuration, keeping the path, and restarts at the approach. On an
+    /// error nothing changes.
+    ///
+    /// # Errors
+    /// As [`Controller::check`].
+    pub fn set_config(&mut self, config: Config) -> Result<(), ControllerError> {
+        Self::check(&config, &self.path)?;
+        self.config = config;
+        self.restart();
         Ok(())
     }
 
@@ -231,6 +284,9 @@ impl<const N: usize> Controller<N> {
     /// # Errors
     /// [`StepError`]; the state is then unchanged and the caller must hold still.
     pub fn step(&mut self, pose: &Pose, t_us: u64) -> Result<Output, StepError> {
+        if self.path.is_empty() {
+            return Err(StepError::NoPath);
+        }
         if let Some(previous_us) = self.last_t_us
             && t_us <= previous_us
         {
@@ -476,6 +532,28 @@ mod tests {
         assert_eq!(ctl.phase(), Phase::Approach);
         assert_eq!(ctl.step(&aligned_pose(&c, -0.05), 1).unwrap(), first);
         assert_eq!(Controller::check(&c, ctl.path()), Ok(()));
+    }
+
+    #[test]
+    fn load_in_place_checks_first() {
+        let mut ctl = Controller::<512>::unarmed();
+        let c = Config::default();
+        assert_eq!(ctl.step(&aligned_pose(&c, -0.05), 1), Err(StepError::NoPath));
+        let pts: std::vec::Vec<_> = PaperPath::default().build::<512>().unwrap().points().collect();
+        assert!(matches!(ctl.load(c, &pts[..1]), Err(ControllerError::Path(PathError::TooFewPoints { len: 1 }))));
+        ctl.load(c, &pts).unwrap();
+        // The same bits as a controller built the ordinary way.
+        let mut built = controller(Method::Precise);
+        for k in 1..20u64 {
+            let pose = aligned_pose(&c, -0.06 + k as f32 * 1e-3);
+            assert_eq!(ctl.step(&pose, k), built.step(&pose, k));
+        }
+        // A configuration the path does not suit is refused and changes nothing.
+        let fast = Config { v_tissue_m_s: 0.05, ..c };
+        assert!(matches!(ctl.set_config(fast), Err(ControllerError::StepTooLongForPath { .. })));
+        assert_eq!(ctl.config(), &c);
+        assert!(matches!(ctl.load(fast, &pts), Err(ControllerError::StepTooLongForPath { .. })));
+        assert_eq!(ctl.path().len(), pts.len());
     }
 
     #[test]

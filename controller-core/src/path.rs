@@ -128,6 +128,26 @@ impl<const N: usize> Path<N> {
     /// # Errors
     /// [`PathError`] naming the first bad point or segment.
     pub fn from_points(points: &[Vector3<f32>]) -> Result<Self, PathError> {
+        let mut path = Self::unset();
+        path.rebuild(points)?;
+        Ok(path)
+    }
+
+    /// A path with no points yet: storage to load one into with [`Path::rebuild`]
+    /// (a `const`, so a firmware can keep it in static memory). Queries on it return
+    /// neutral values, and a [`crate::Controller`] refuses to step on it.
+    #[must_use]
+    pub const fn unset() -> Self {
+        Self { segments: Vec::new(), end: Vector3::new(0.0, 0.0, 0.0), length_m: 0.0 }
+    }
+
+    /// Checks points as [`Path::from_points`] would, without building anything, and
+    /// returns the length of the shortest segment but the last (see
+    /// [`Path::shortest_inner_segment_m`]), m.
+    ///
+    /// # Errors
+    /// [`PathError`] naming the first bad point or segment.
+    pub fn check_points(points: &[Vector3<f32>]) -> Result<f32, PathError> {
         if points.len() < 2 {
             return Err(PathError::TooFewPoints { len: points.len() });
         }
@@ -140,22 +160,43 @@ impl<const N: usize> Path<N> {
         if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE_M)) {
             return Err(PathError::PointOutOfRange { index });
         }
-        let mut segments = Vec::new();
-        let mut s = 0.0_f32;
+        let segments = points.len() - 1;
+        let mut shortest_inner = f32::INFINITY;
         for (index, pair) in points.windows(2).enumerate() {
             let [a, b] = pair else { continue };
-            let delta = b - a;
-            let length_m = delta.norm();
+            let length_m = (b - a).norm();
             if !(length_m >= MIN_SEGMENT_LENGTH_M) {
                 return Err(PathError::ZeroLengthSegment { index });
             }
+            if index + 1 < segments || segments == 1 {
+                shortest_inner = shortest_inner.min(length_m);
+            }
+        }
+        Ok(shortest_inner)
+    }
+
+    /// Replaces the points of this path in place: no copy of the path is made, which
+    /// matters on a microcontroller's stack. The points are checked first; on an error
+    /// the path is unchanged.
+    ///
+    /// # Errors
+    /// [`PathError`] naming the first bad point or segment.
+    pub fn rebuild(&mut self, points: &[Vector3<f32>]) -> Result<(), PathError> {
+        Self::check_points(points)?;
+        self.segments.clear();
+        let mut s = 0.0_f32;
+        for pair in points.windows(2) {
+            let [a, b] = pair else { continue };
+            let delta = b - a;
+            let length_m = delta.norm();
             let seg = Segment { start: *a, unit: delta / length_m, length_m, s_start_m: s };
-            // Cannot fail: N ≥ points.len() > number of segments.
-            segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
+            // Cannot fail: checked above that the points fit.
+            self.segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
             s += length_m;
         }
-        let end = points.last().copied().ok_or(PathError::TooFewPoints { len: 0 })?;
-        Ok(Self { segments, end, length_m: s })
+        self.end = points.last().copied().unwrap_or(self.end);
+        self.length_m = s;
+        Ok(())
     }
 
     /// Total arc length, m.
@@ -173,21 +214,22 @@ impl<const N: usize> Path<N> {
         self.segments.iter().take(inner).map(|s| s.length_m).fold(f32::INFINITY, f32::min)
     }
 
-    /// Number of points.
+    /// Number of points (0 for an [unset](Path::unset) path).
     #[must_use]
     pub fn len(&self) -> usize {
-        self.segments.len() + 1
+        if self.segments.is_empty() { 0 } else { self.segments.len() + 1 }
     }
 
-    /// Always false: a valid path has at least two points.
+    /// Whether this is an [unset](Path::unset) path; a built path has two points or more.
     #[must_use]
     pub fn is_empty(&self) -> bool {
-        false
+        self.segments.is_empty()
     }
 
     /// The points of the path, in order.
     pub fn points(&self) -> impl Iterator<Item = Vector3<f32>> + '_ {
-        self.segments.iter().map(|s| s.start).chain(core::iter::once(self.end))
+        let end = (!self.segments.is_empty()).then_some(self.end);
+        self.segments.iter().map(|s| s.start).chain(end)
     }
 
     /// First point.
@@ -351,6 +393,17 @@ mod tests {
             Err(PathError::PointOutOfRange { index: 2 })
         );
         assert!(P::from_points(&five[..4]).is_ok());
+        // In place: a bad rebuild leaves the path as it was; a good one replaces it.
+        let mut path = P::from_points(&five[..3]).unwrap();
+        let before = path.clone();
+        assert_eq!(path.rebuild(&[v(0.0, 0.0, 0.0), v(0.0, 0.0, 0.0)]), Err(PathError::ZeroLengthSegment { index: 0 }));
+        assert_eq!(path, before);
+        path.rebuild(&five[..4]).unwrap();
+        assert_eq!(path, P::from_points(&five[..4]).unwrap());
+        let unset = P::unset();
+        assert!(unset.is_empty() && unset.points().count() == 0);
+        assert_eq!(unset.len(), 0);
+        assert_eq!(P::check_points(&five[..4]), Ok(1.0));
     }
 
     #[test]

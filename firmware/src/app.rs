@@ -56,8 +56,11 @@ pub struct App<const N: usize> {
     helloed: bool,
     settings: Option<(Config, Supervision)>,
     upload: Option<Upload<N>>,
-    /// Holds the committed path (and the configuration) once Armed.
-    controller: Option<Controller<N>>,
+    /// Always here, never moved (a firmware keeps the App in static memory); it holds a
+    /// committed path once `armed`.
+    controller: Controller<N>,
+    /// Whether a path has been committed into `controller`.
+    armed: bool,
     last_seq: Option<u32>,
     last_rx_us: Option<u64>,
     latest: Option<LatestPose>,
@@ -111,7 +114,8 @@ impl<const N: usize> App<N> {
             helloed: false,
             settings: None,
             upload: None,
-            controller: None,
+            controller: Controller::unarmed(),
+            armed: false,
             last_seq: None,
             last_rx_us: None,
             latest: None,
@@ -147,7 +151,7 @@ impl<const N: usize> App<N> {
     /// The committed path, if any (insertion frame).
     #[must_use]
     pub fn path(&self) -> Option<&Path<N>> {
-        self.controller.as_ref().map(Controller::path)
+        self.armed.then(|| self.controller.path())
     }
 
     fn latched(&self) -> bool {
@@ -155,7 +159,7 @@ impl<const N: usize> App<N> {
     }
 
     fn at_rest_state(&self) -> State {
-        if self.controller.is_some() {
+        if self.armed {
             State::Armed
         } else if self.settings.is_some() {
             State::Configured
@@ -257,8 +261,8 @@ impl<const N: usize> App<N> {
                 }
             }
             HostMessage::Start => {
-                if let (Some(ctl), State::Armed | State::Done) = (self.controller.as_mut(), self.state) {
-                    ctl.restart();
+                if let (true, State::Armed | State::Done) = (self.armed, self.state) {
+                    self.controller.restart();
                     self.state = State::Running;
                     self.last_seq = None;
                     self.latest = None;
@@ -273,16 +277,11 @@ impl<const N: usize> App<N> {
 
     fn on_configure(&mut self, c: &protocol::Configure) -> Result<(), NackReason> {
         let (config, supervision) = wire::configure(c)?;
-        if let Some(ctl) = self.controller.take() {
-            // Rebuild around the committed path; keep the old one if the new
-            // configuration does not suit it.
-            if let Err(e) = Controller::check(&config, ctl.path()) {
-                let reason = wire::controller_error(e, ctl.path().len());
-                self.controller = Some(ctl);
-                return Err(reason);
-            }
-            let path = ctl.into_path();
-            self.controller = Controller::new(config, path).ok();
+        if self.armed {
+            // Keep the committed path; a configuration it does not suit is refused and
+            // changes nothing.
+            let points = self.controller.path().len();
+            self.controller.set_config(config).map_err(|e| wire::controller_error(e, points))?;
         }
         self.settings = Some((config, supervision));
         self.state = self.at_rest_state();
@@ -330,10 +329,10 @@ impl<const N: usize> App<N> {
         if computed != crc {
             return Err(NackReason::PathCrcMismatch { computed });
         }
-        let path = Path::<N>::from_points(&up.points).map_err(wire::path_error)?;
         let (config, _) = self.settings.ok_or(NackReason::WrongState { state: self.state })?;
-        Controller::check(&config, &path).map_err(|e| wire::controller_error(e, path.len()))?;
-        self.controller = Controller::new(config, path).ok();
+        // In place, checked first: on an error the committed path is untouched.
+        self.controller.load(config, &up.points).map_err(|e| wire::controller_error(e, up.points.len()))?;
+        self.armed = true;
         self.state = self.at_rest_state();
         Ok(())
     }
@@ -398,9 +397,10 @@ impl<const N: usize> App<N> {
         clock: &mut C,
         out: &mut Outbox,
     ) {
-        let Some(ctl) = self.controller.as_mut() else {
+        if !self.armed {
             return;
-        };
+        }
+        let ctl = &mut self.controller;
         let c0 = clock.cycles();
         let result = ctl.step(pose, t_us);
         let step_cycles = clock.cycles().wrapping_sub(c0);

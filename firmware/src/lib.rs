@@ -14,7 +14,10 @@
 //! | [`clock`] | the [`Clock`] trait |
 //!
 //! Memory: an `App<N>` holds one path of `N` points (32 bytes a point) and an upload
-//! buffer of `N` points (12 bytes a point): about 22 KiB for `N = 512`.
+//! buffer of `N` points (12 bytes a point): about 22 KiB for `N = 512`. Keep it in static
+//! memory (the boards use `cortex_m::singleton!`): it never moves afterwards, and a path
+//! commit loads the points into it in place, so the stack stays small (about 1.5 KB
+//! measured under QEMU).
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]

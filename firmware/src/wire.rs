@@ -68,6 +68,7 @@ pub fn config_error(e: ConfigError) -> NackReason {
 pub fn controller_error(e: ControllerError, points: usize) -> NackReason {
     match e {
         ControllerError::Config(c) => config_error(c),
+        ControllerError::Path(p) => path_error(p),
         ControllerError::StepTooLongForPath { .. } => NackReason::InvalidPath {
             index: u16::try_from(points).unwrap_or(u16::MAX),
             problem: PathProblem::TooDenseForSpeed,
