@@ -429,3 +429,39 @@ fn readme_example_frames() {
     assert_eq!(n, 40);
     assert_eq!(&buf[n - 5..n], &[0x3d, 0xab, 0xc0, 0x9d, 0x00], "CRC-32 0x9dc0ab3d, then the delimiter");
 }
+
+/// The enum indices the README lists, checked on the wire.
+#[test]
+fn readme_enum_indices() {
+    let mut buf = [0u8; 64];
+    let bytes = |m: &DeviceMessage, buf: &mut [u8; 64]| postcard::to_slice(m, buf).unwrap().to_vec();
+    // Nack (3), What::Shutdown (11), NackReason::Latched (16).
+    assert_eq!(
+        bytes(&DeviceMessage::Nack { what: What::Shutdown, reason: NackReason::Latched }, &mut buf),
+        [3, 11, 16]
+    );
+    // NackReason::WrongState (4) { State::EStop (7) }.
+    assert_eq!(
+        bytes(
+            &DeviceMessage::Nack { what: What::Pose, reason: NackReason::WrongState { state: State::EStop } },
+            &mut buf
+        ),
+        [3, 9, 4, 7]
+    );
+    // InvalidPath (10) { index 3, PathProblem::TooDenseForSpeed (5) }.
+    let m = DeviceMessage::Nack {
+        what: What::PathCommit,
+        reason: NackReason::InvalidPath { index: 3, problem: PathProblem::TooDenseForSpeed },
+    };
+    assert_eq!(bytes(&m, &mut buf), [3, 4, 10, 3, 5]);
+    // InvalidConfig (3) { ConfigField::LinkTimeout (13), ConfigProblem::TooLarge (4) }.
+    let m = DeviceMessage::Nack {
+        what: What::Configure,
+        reason: NackReason::InvalidConfig { field: ConfigField::LinkTimeout, problem: ConfigProblem::TooLarge },
+    };
+    assert_eq!(bytes(&m, &mut buf), [3, 1, 3, 13, 4]);
+    // Fault (6) { FaultCode::RcmErrorLimit (1) }; Report is 7.
+    assert_eq!(bytes(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, &mut buf), [6, 1]);
+    assert_eq!(bytes(&DeviceMessage::Report { stack_used_bytes: 1, stack_size_bytes: 2 }, &mut buf), [7, 1, 2]);
+    assert_eq!(postcard::to_slice(&HostMessage::Shutdown, &mut buf).unwrap(), [11]);
+}
