@@ -136,6 +136,34 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
     Ok((config, supervision))
 }
 
+/// The `Configure` message a host sends for a controller configuration and supervisor
+/// limits: the inverse of [`configure`].
+#[must_use]
+pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
+    Configure {
+        method: match c.method {
+            controller_core::Method::Paper => protocol::Method::Paper,
+            controller_core::Method::Precise => protocol::Method::Precise,
+        },
+        lambda_per_s: c.lambda_per_s,
+        gamma: c.gamma,
+        beta_per_s: c.beta_per_s,
+        v_tissue_m_s: c.v_tissue_m_s,
+        period_s: c.period_s,
+        tool_length_m: c.tool_length_m,
+        incision_point_world_m: c.incision_point_world_m.into(),
+        phase_switch_tolerance_m: c.phase_switch_tolerance_m,
+        max_linear_speed_m_s: c.max_linear_speed_m_s,
+        max_angular_speed_rad_s: c.max_angular_speed_rad_s,
+        min_lever_arm_m: c.min_lever_arm_m,
+        rcm_fault_limit_m: s.rcm_fault_limit_m,
+        pose_timeout_us: s.pose_timeout_us,
+        link_timeout_us: s.link_timeout_us,
+        mode: s.mode,
+        telemetry_every: s.telemetry_every,
+    }
+}
+
 /// The wire phase.
 #[must_use]
 pub fn phase(p: Phase) -> protocol::Phase {
@@ -143,5 +171,20 @@ pub fn phase(p: Phase) -> protocol::Phase {
         Phase::Approach => protocol::Phase::Approach,
         Phase::Insertion => protocol::Phase::Insertion,
         Phase::Done => protocol::Phase::Done,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both directions of the mapping agree: what a host sends is what the device reads.
+    #[test]
+    fn configure_round_trips() {
+        for method in [Method::Paper, Method::Precise] {
+            let config = Config { method, beta_per_s: -7.0, v_tissue_m_s: 0.004, ..Config::default() };
+            let sup = Supervision { mode: Mode::FreeRunning, telemetry_every: 5, ..Supervision::default() };
+            assert_eq!(configure(&configure_message(&config, &sup)), Ok((config, sup)));
+        }
     }
 }

@@ -22,6 +22,9 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
 pub struct RemoteWire<T> {
     io: T,
     decoder: FrameDecoder<DeviceMessage, DEVICE_FRAME_MAX>,
+    /// Bytes read past the last message returned: one read can carry the end of one
+    /// answer and the start of the next message (a `Report` right after an `Ack`).
+    pending: std::collections::VecDeque<u8>,
     timeout: Duration,
     /// Frames sent and answered (round trips).
     pub round_trips: u64,
@@ -47,33 +50,35 @@ impl<T: Read + Write> RemoteWire<T> {
     /// Wraps a stream whose reads time out (a socket or a serial port with a timeout
     /// set); `timeout` bounds the wait for each answer.
     pub fn new(io: T, timeout: Duration) -> Self {
-        Self { io, decoder: FrameDecoder::new(), timeout, round_trips: 0 }
+        Self { io, decoder: FrameDecoder::new(), pending: std::collections::VecDeque::new(), timeout, round_trips: 0 }
     }
 
-    /// Reads messages until `done` says so or the timeout passes.
+    /// Reads messages until `done` says so or the timeout passes. Bytes after the
+    /// message that ends the wait are kept for the next call, never dropped.
     fn read_until(&mut self, mut done: impl FnMut(&DeviceMessage) -> bool) -> Vec<DeviceMessage> {
         let deadline = Instant::now() + self.timeout;
         let mut got = Vec::new();
         let mut buf = [0u8; 256];
-        while Instant::now() < deadline {
-            match self.io.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => {
-                    for &b in &buf[..n] {
-                        if let Some(Ok(m)) = self.decoder.feed(b) {
-                            let stop = done(&m);
-                            got.push(m);
-                            if stop {
-                                return got;
-                            }
-                        }
+        loop {
+            while let Some(b) = self.pending.pop_front() {
+                if let Some(Ok(m)) = self.decoder.feed(b) {
+                    let stop = done(&m);
+                    got.push(m);
+                    if stop {
+                        return got;
                     }
                 }
+            }
+            if Instant::now() >= deadline {
+                return got;
+            }
+            match self.io.read(&mut buf) {
+                Ok(0) => return got,
+                Ok(n) => self.pending.extend(&buf[..n]),
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
-                Err(_) => break,
+                Err(_) => return got,
             }
         }
-        got
     }
 
     /// Sends one message without waiting.
@@ -157,4 +162,47 @@ pub fn shutdown<T: Read + Write>(wire: &mut RemoteWire<T>) -> Option<(u32, u32)>
             });
     }
     report
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stream that hands out everything in one read, then times out.
+    struct OneChunk(std::io::Cursor<Vec<u8>>, Vec<u8>);
+
+    impl Read for OneChunk {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            match self.0.read(buf)? {
+                0 => Err(ErrorKind::TimedOut.into()),
+                n => Ok(n),
+            }
+        }
+    }
+
+    impl Write for OneChunk {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.1.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// The `Report` that arrives in the same read as the `Ack` to `Shutdown` is kept.
+    #[test]
+    fn bytes_after_the_final_reply_are_kept() {
+        let mut bytes = Vec::new();
+        let mut frame = [0u8; DEVICE_FRAME_MAX];
+        for m in [
+            DeviceMessage::Ack { what: What::Shutdown },
+            DeviceMessage::Report { stack_used_bytes: 1500, stack_size_bytes: 9000 },
+        ] {
+            let n = protocol::encode(&m, &mut frame).unwrap();
+            bytes.extend_from_slice(&frame[..n]);
+        }
+        let mut wire = RemoteWire::new(OneChunk(std::io::Cursor::new(bytes), Vec::new()), Duration::from_millis(50));
+        assert_eq!(shutdown(&mut wire), Some((1500, 9000)));
+    }
 }

@@ -9,7 +9,6 @@ use std::cell::Cell;
 use std::convert::Infallible;
 use std::rc::Rc;
 
-use controller_core::Config;
 use firmware::{CanLink, Clock, Firmware, Link, SerialLink};
 use nalgebra::Vector3;
 use protocol::can::{ClassicFrame, FdFrame};
@@ -50,32 +49,9 @@ impl LinkKind {
 /// (the firmware's own type, so both sides mean the same fields and defaults).
 pub use firmware::wire::Supervision;
 
-/// The `Configure` message for a controller configuration.
-#[must_use]
-pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
-    Configure {
-        method: match c.method {
-            controller_core::Method::Paper => protocol::Method::Paper,
-            controller_core::Method::Precise => protocol::Method::Precise,
-        },
-        lambda_per_s: c.lambda_per_s,
-        gamma: c.gamma,
-        beta_per_s: c.beta_per_s,
-        v_tissue_m_s: c.v_tissue_m_s,
-        period_s: c.period_s,
-        tool_length_m: c.tool_length_m,
-        incision_point_world_m: c.incision_point_world_m.into(),
-        phase_switch_tolerance_m: c.phase_switch_tolerance_m,
-        max_linear_speed_m_s: c.max_linear_speed_m_s,
-        max_angular_speed_rad_s: c.max_angular_speed_rad_s,
-        min_lever_arm_m: c.min_lever_arm_m,
-        rcm_fault_limit_m: s.rcm_fault_limit_m,
-        pose_timeout_us: s.pose_timeout_us,
-        link_timeout_us: s.link_timeout_us,
-        mode: s.mode,
-        telemetry_every: s.telemetry_every,
-    }
-}
+/// The `Configure` message for a controller configuration (the firmware's own mapping,
+/// the inverse of the one it checks incoming messages with).
+pub use firmware::wire::configure_message;
 
 /// Why a session step failed.
 #[derive(Debug, Clone, PartialEq)]
