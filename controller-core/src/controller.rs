@@ -249,12 +249,6 @@ impl<const N: usize> Controller<N> {
         self.last_t_us = None;
     }
 
-    /// Gives the path back (to rebuild with another configuration without a copy).
-    #[must_use]
-    pub fn into_path(self) -> Path<N> {
-        self.path
-    }
-
     /// The configuration.
     #[must_use]
     pub fn config(&self) -> &Config {
