@@ -44,6 +44,10 @@ fn the_firmware_binary_under_qemu_computes_the_host_bits_and_a_panic_fails() {
     assert_eq!(hil.run.path_error_mm, serial.path_error_mm);
     assert!(hil.device.step_cycles_insertion.mean > hil.device.step_cycles_approach.mean);
     assert!(hil.device.step_cycles_approach.mean > 100.0, "{:?}", hil.device);
+    // A clock read that raced a counter wrap once made one step 1 ms (10^6 instructions)
+    // long: no step of this scenario takes more than 10^5.
+    assert!(hil.device.step_cycles_insertion.max < 100_000.0, "{:?}", hil.device);
+    assert!(hil.device.step_cycles_approach.max < 100_000.0, "{:?}", hil.device);
     assert!(hil.stack_used_bytes.is_some_and(|u| u > 0 && Some(u) < hil.stack_size_bytes));
 
     // The same firmware built to panic while running: the run fails, with status 1.

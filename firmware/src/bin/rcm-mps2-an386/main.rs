@@ -17,8 +17,6 @@
 
 mod uart;
 
-use core::sync::atomic::{AtomicU32, Ordering};
-
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use cortex_m_semihosting::debug;
@@ -28,18 +26,12 @@ use protocol::DeviceMessage;
 
 /// SysTick input clock of the board, Hz.
 const SYSTICK_HZ: u32 = 25_000_000;
-const TICKS_PER_MS: u32 = SYSTICK_HZ / 1000;
+/// SysTick is a 24-bit down counter.
+const SYSTICK_MASK: u32 = 0x00FF_FFFF;
 /// Guest instructions per SysTick tick under `-icount shift=0` (1 ns each).
 const INSTRUCTIONS_PER_TICK: u32 = 1_000_000_000 / SYSTICK_HZ;
 const RAM_START: usize = 0x2000_0000;
 const PAINT: u32 = 0xCCCC_CCCC;
-
-static MILLIS: AtomicU32 = AtomicU32::new(0);
-
-#[exception]
-fn SysTick() {
-    MILLIS.fetch_add(1, Ordering::Relaxed);
-}
 
 /// Ends the emulation with `status` (QEMU's exit code); waits if semihosting is off.
 fn exit(status: debug::ExitStatus) -> ! {
@@ -60,27 +52,33 @@ fn panic(info: &core::panic::PanicInfo) -> ! {
     exit(debug::EXIT_FAILURE)
 }
 
-/// SysTick ticks since boot (1 ms interrupt + the current count).
-fn ticks() -> u64 {
-    loop {
-        let before = MILLIS.load(Ordering::Acquire);
-        let current = cortex_m::peripheral::SYST::get_current();
-        if MILLIS.load(Ordering::Acquire) == before {
-            return u64::from(before) * u64::from(TICKS_PER_MS)
-                + u64::from(TICKS_PER_MS - 1 - current.min(TICKS_PER_MS - 1));
-        }
+/// The free-running 24-bit SysTick, extended to 64 bits by polling: each read adds the
+/// ticks since the previous read (modulo 2^24). One register read per call and no
+/// interrupt, so no read can race a wrap (an interrupt-counted millisecond plus the
+/// current count did: a step now and then came out 1 ms long or 4 × 10^9 short). The
+/// main loop reads it far more often than the 0.67 s the counter takes to wrap.
+struct BoardClock {
+    last: u32,
+    ticks: u64,
+}
+
+impl BoardClock {
+    fn ticks(&mut self) -> u64 {
+        let current = cortex_m::peripheral::SYST::get_current() & SYSTICK_MASK;
+        // A down counter: elapsed = previous − current (mod 2^24).
+        self.ticks += u64::from(self.last.wrapping_sub(current) & SYSTICK_MASK);
+        self.last = current;
+        self.ticks
     }
 }
 
-struct BoardClock;
-
 impl Clock for BoardClock {
     fn now_us(&mut self) -> u64 {
-        ticks() / u64::from(TICKS_PER_MS / 1000)
+        self.ticks() / u64::from(SYSTICK_HZ / 1_000_000)
     }
 
     fn cycles(&mut self) -> u32 {
-        (ticks() as u32).wrapping_mul(INSTRUCTIONS_PER_TICK)
+        (self.ticks() as u32).wrapping_mul(INSTRUCTIONS_PER_TICK)
     }
 }
 
@@ -117,20 +115,23 @@ fn stack_used() -> u32 {
 }
 
 #[cfg(feature = "inject-panic")]
+use core::sync::atomic::{AtomicU32, Ordering};
+
+#[cfg(feature = "inject-panic")]
 static POSES: AtomicU32 = AtomicU32::new(0);
 
 #[entry]
 fn main() -> ! {
     let Some(mut core) = cortex_m::Peripherals::take() else { exit(debug::EXIT_FAILURE) };
     core.SYST.set_clock_source(SystClkSource::Core);
-    core.SYST.set_reload(TICKS_PER_MS - 1);
+    core.SYST.set_reload(SYSTICK_MASK);
     core.SYST.clear_current();
-    core.SYST.enable_interrupt();
     core.SYST.enable_counter();
+    let clock = BoardClock { last: cortex_m::peripheral::SYST::get_current() & SYSTICK_MASK, ticks: 0 };
 
     // In a static, not in main's frame: the stack measures what the control loop uses.
     let Some(fw) = cortex_m::singleton!(: Firmware<SerialLink<uart::Uart>, BoardClock> =
-        Firmware::new(SerialLink::new(uart::Uart::uart0()), BoardClock))
+        Firmware::new(SerialLink::new(uart::Uart::uart0()), clock))
     else {
         exit(debug::EXIT_FAILURE)
     };
@@ -141,12 +142,10 @@ fn main() -> ! {
     loop {
         let Ok(()) = fw.poll();
         #[cfg(feature = "inject-panic")]
-        if fw.app().state() == protocol::State::Running {
-            if POSES.fetch_add(1, Ordering::Relaxed) > 5_000 {
-                panic!("injected panic (feature inject-panic)");
-            }
+        if fw.app().state() == protocol::State::Running && POSES.fetch_add(1, Ordering::Relaxed) > 5_000 {
+            panic!("injected panic (feature inject-panic)");
         }
-        let now = BoardClock.now_us();
+        let now = fw.clock_mut().now_us();
         if let Some(period) = fw.app().period_us()
             && now >= next_tick_us
         {
