@@ -6,8 +6,8 @@ use host_sim::scenario::paper_initial_pose;
 use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_message};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::{
-    DeviceMessage, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PathPoints, PathProblem, PoseMsg,
-    SCHEMA_HASH, State, What,
+    DeviceMessage, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PROTOCOL_VERSION, PathPoints, PathProblem,
+    PoseMsg, SCHEMA_HASH, State, What,
 };
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
@@ -26,7 +26,7 @@ fn open(kind: LinkKind, sup: Supervision) -> Session {
 fn approach_pose(seq: u32, t_us: u64) -> PoseMsg {
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
-    PoseMsg { seq, t_us, position_m, orientation_wxyz }
+    PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz }
 }
 
 /// A pose with E placed for a tool axis through R along world −z and the tip `depth`
@@ -38,7 +38,7 @@ fn aligned_pose(seq: u32, t_us: u64, depth: f32, tilt: f32) -> PoseMsg {
     let e = c.incision_point_world_m + (straight * Vector3::y()) * (depth - c.tool_length_m);
     let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * straight;
     let q = q.quaternion();
-    PoseMsg { seq, t_us, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+    PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
 }
 
 fn is_zero(t: &protocol::TwistMsg) -> bool {
@@ -57,7 +57,10 @@ fn handshake_with_another_schema_or_version_is_refused() {
         let old = Hello { protocol_version: 0, ..HELLO };
         assert_eq!(
             s.request(&HostMessage::Hello(old), What::Hello),
-            Err(SessionError::Nack { what: What::Hello, reason: NackReason::ProtocolVersionMismatch { device: 1 } })
+            Err(SessionError::Nack {
+                what: What::Hello,
+                reason: NackReason::ProtocolVersionMismatch { device: PROTOCOL_VERSION }
+            })
         );
         // Nothing else is accepted before a good Hello.
         let configure = configure_message(&Config::default(), &Supervision::default());

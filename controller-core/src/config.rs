@@ -3,6 +3,8 @@
 
 use nalgebra::Vector3;
 
+use crate::estimator::EstimatorConfig;
+
 /// Which control laws the controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
@@ -44,6 +46,14 @@ pub enum Field {
     MaxAngularSpeed,
     /// [`Config::min_lever_arm_m`].
     MinLeverArm,
+    /// [`EstimatorConfig::gain`].
+    EstimatorGain,
+    /// [`EstimatorConfig::gate_position_m`].
+    EstimatorGatePosition,
+    /// [`EstimatorConfig::gate_rotation_rad`].
+    EstimatorGateRotation,
+    /// [`EstimatorConfig::max_prediction_s`].
+    EstimatorMaxPrediction,
 }
 
 /// Why a configuration was refused.
@@ -85,6 +95,16 @@ pub enum ConfigError {
         /// Which field.
         field: Field,
     },
+    /// The estimator gain must lie in (0, 1].
+    GainOutOfRange {
+        /// Which field.
+        field: Field,
+    },
+    /// The estimator must be allowed to predict for at least one period.
+    ShorterThanPeriod {
+        /// Which field.
+        field: Field,
+    },
 }
 
 impl Field {
@@ -103,6 +123,10 @@ impl Field {
             Self::MaxLinearSpeed => "max_linear_speed_m_s",
             Self::MaxAngularSpeed => "max_angular_speed_rad_s",
             Self::MinLeverArm => "min_lever_arm_m",
+            Self::EstimatorGain => "estimator.gain",
+            Self::EstimatorGatePosition => "estimator.gate_position_m",
+            Self::EstimatorGateRotation => "estimator.gate_rotation_rad",
+            Self::EstimatorMaxPrediction => "estimator.max_prediction_s",
         }
     }
 }
@@ -122,6 +146,8 @@ impl core::fmt::Display for ConfigError {
             Self::ToleranceTooLarge { field } => {
                 write!(f, "{} must be below tool_length_m", field.name())
             }
+            Self::GainOutOfRange { field } => write!(f, "{} must lie in (0, 1]", field.name()),
+            Self::ShorterThanPeriod { field } => write!(f, "{} must be at least period_s", field.name()),
         }
     }
 }
@@ -154,6 +180,9 @@ pub struct Config {
     pub max_angular_speed_rad_s: f32,
     /// While ‖TR‖ is below this the tool is not rotated (erratum 9), m.
     pub min_lever_arm_m: f32,
+    /// The pose estimator ([`crate::estimator`]); `None` (default) uses each measured
+    /// pose as it is, which is right for an exact pose and wrong for a noisy tracker.
+    pub estimator: Option<EstimatorConfig>,
 }
 
 impl Default for Config {
@@ -179,6 +208,7 @@ impl Config {
         max_linear_speed_m_s: 0.1,
         max_angular_speed_rad_s: 1.0,
         min_lever_arm_m: 1e-4,
+        estimator: None,
     };
 }
 
@@ -232,6 +262,41 @@ impl Config {
             if value >= self.tool_length_m {
                 return Err(ConfigError::ToleranceTooLarge { field });
             }
+        }
+        if let Some(e) = &self.estimator {
+            e.validate(self.period_s)?;
+        }
+        Ok(())
+    }
+}
+
+impl EstimatorConfig {
+    /// Checks every field against the control period `period_s`.
+    ///
+    /// # Errors
+    /// The first [`ConfigError`] found, in field order.
+    pub fn validate(&self, period_s: f32) -> Result<(), ConfigError> {
+        let fields = [
+            (Field::EstimatorGain, self.gain),
+            (Field::EstimatorGatePosition, self.gate_position_m),
+            (Field::EstimatorGateRotation, self.gate_rotation_rad),
+            (Field::EstimatorMaxPrediction, self.max_prediction_s),
+        ];
+        for (field, value) in fields {
+            if !value.is_finite() {
+                return Err(ConfigError::NonFinite { field });
+            }
+        }
+        if !(self.gain > 0.0 && self.gain <= 1.0) {
+            return Err(ConfigError::GainOutOfRange { field: Field::EstimatorGain });
+        }
+        for (field, value) in fields.iter().skip(1) {
+            if !(*value > 0.0) {
+                return Err(ConfigError::NotPositive { field: *field });
+            }
+        }
+        if self.max_prediction_s < period_s {
+            return Err(ConfigError::ShorterThanPeriod { field: Field::EstimatorMaxPrediction });
         }
         Ok(())
     }
@@ -301,5 +366,27 @@ mod tests {
             Err(E::ToleranceTooLarge { field: F::PhaseSwitchTolerance })
         );
         assert_eq!(with(|c| c.min_lever_arm_m = 0.2), Err(E::ToleranceTooLarge { field: F::MinLeverArm }));
+    }
+
+    #[test]
+    fn every_estimator_error() {
+        use ConfigError as E;
+        use Field as F;
+        let est = |f: fn(&mut EstimatorConfig)| {
+            with(|c| {
+                let mut e = EstimatorConfig::OPTICAL_TRACKER;
+                f(&mut e);
+                c.estimator = Some(e);
+            })
+        };
+        assert_eq!(est(|_| {}), Ok(()));
+        assert_eq!(est(|e| e.gain = 1.0), Ok(()));
+        assert_eq!(est(|e| e.gain = f32::NAN), Err(E::NonFinite { field: F::EstimatorGain }));
+        assert_eq!(est(|e| e.gain = 0.0), Err(E::GainOutOfRange { field: F::EstimatorGain }));
+        assert_eq!(est(|e| e.gain = 1.5), Err(E::GainOutOfRange { field: F::EstimatorGain }));
+        assert_eq!(est(|e| e.gate_position_m = 0.0), Err(E::NotPositive { field: F::EstimatorGatePosition }));
+        assert_eq!(est(|e| e.gate_rotation_rad = f32::INFINITY), Err(E::NonFinite { field: F::EstimatorGateRotation }));
+        assert_eq!(est(|e| e.max_prediction_s = 0.05), Err(E::ShorterThanPeriod { field: F::EstimatorMaxPrediction }));
+        assert_eq!(format!("{}", est(|e| e.gain = 0.0).unwrap_err()), "estimator.gain must lie in (0, 1]");
     }
 }

@@ -11,12 +11,17 @@
 //! Positions are taken relative to R before anything else, which keeps f32 round-off
 //! near 1e-8 m.
 //!
-//! On an error the controller's state is unchanged and the caller must command
-//! [`Twist::ZERO`]: no error path produces motion.
+//! With [`Config::estimator`] set, the step works from the pose estimator's belief
+//! ([`crate::estimator`]) instead of the raw measurement.
+//!
+//! On an error the controller's state is unchanged (but for the pose estimate, which is
+//! dropped: the robot holds still from then on, which the estimate could not know) and
+//! the caller must command [`Twist::ZERO`]: no error path produces motion.
 
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ConfigError, Method};
+use crate::estimator::{Estimate, MeasurementUse, PoseEstimator, PoseRelative};
 use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
 use crate::path::{Path, PathError, WINDOW_AHEAD};
@@ -55,6 +60,9 @@ pub struct Telemetry {
     pub arc_length_m: f32,
     /// Whether the twist was scaled down to the velocity limits.
     pub saturated: bool,
+    /// What the pose estimator did with the measurement ([`MeasurementUse::Direct`]
+    /// without one).
+    pub measurement: MeasurementUse,
 }
 
 /// One period's result.
@@ -92,6 +100,12 @@ pub enum StepError {
     TargetUnreachable,
     /// The controller has no path loaded ([`Controller::unarmed`]).
     NoPath,
+    /// The pose estimator has accepted no measurement for longer than its
+    /// `max_prediction_s` (dropouts, outliers or stale frames).
+    TrackingLost {
+        /// Time since the last accepted measurement, µs.
+        since_us: u64,
+    },
 }
 
 /// Why a controller could not be made.
@@ -132,6 +146,7 @@ impl core::fmt::Display for StepError {
             Self::NonFiniteTwist => f.write_str("computed twist is not finite"),
             Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
             Self::NoPath => f.write_str("no path loaded"),
+            Self::TrackingLost { since_us } => write!(f, "no tracker measurement accepted for {since_us} us"),
         }
     }
 }
@@ -160,6 +175,7 @@ pub struct Controller<const N: usize> {
     insertion_frame: Matrix3<f32>,
     segment_hint: usize,
     last_t_us: Option<u64>,
+    estimator: PoseEstimator,
 }
 
 impl<const N: usize> Controller<N> {
@@ -177,6 +193,7 @@ impl<const N: usize> Controller<N> {
             insertion_frame: Matrix3::identity(),
             segment_hint: 0,
             last_t_us: None,
+            estimator: PoseEstimator::new(),
         })
     }
 
@@ -210,6 +227,7 @@ impl<const N: usize> Controller<N> {
             insertion_frame: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
             segment_hint: 0,
             last_t_us: None,
+            estimator: PoseEstimator::new(),
         }
     }
 
@@ -247,6 +265,7 @@ impl<const N: usize> Controller<N> {
         self.insertion_frame = Matrix3::identity();
         self.segment_hint = 0;
         self.last_t_us = None;
+        self.estimator.reset();
     }
 
     /// The configuration.
@@ -273,11 +292,30 @@ impl<const N: usize> Controller<N> {
         self.insertion_frame
     }
 
-    /// One control period: the measured pose at time `t_us` (µs, strictly increasing).
+    /// One control period: the pose measured at time `t_us` (µs, strictly increasing).
     ///
     /// # Errors
     /// [`StepError`]; the state is then unchanged and the caller must hold still.
     pub fn step(&mut self, pose: &Pose, t_us: u64) -> Result<Output, StepError> {
+        self.step_measured(pose, t_us, 0)
+    }
+
+    /// One control period at time `t_us` (µs, strictly increasing) from a pose acquired
+    /// `age_us` before it (tracker latency plus the time since its last frame). Without
+    /// an estimator the age is not used; with one it places the measurement in time.
+    ///
+    /// # Errors
+    /// [`StepError`]; the state is then unchanged (the pose estimate is dropped) and the
+    /// caller must hold still.
+    pub fn step_measured(&mut self, pose: &Pose, t_us: u64, age_us: u32) -> Result<Output, StepError> {
+        let result = self.step_inner(pose, t_us, age_us);
+        if result.is_err() {
+            self.estimator.reset();
+        }
+        result
+    }
+
+    fn step_inner(&mut self, pose: &Pose, t_us: u64, age_us: u32) -> Result<Output, StepError> {
         if self.path.is_empty() {
             return Err(StepError::NoPath);
         }
@@ -287,10 +325,23 @@ impl<const N: usize> Controller<N> {
             return Err(StepError::TimeNotIncreasing { previous_us, given_us: t_us });
         }
         let c = &self.config;
-        let rot = pose.rotation_world_ee();
-        let y_world = rot.column(1).into_owned();
         // E relative to R, world frame: small numbers, little round-off.
-        let e_rel = pose.position_world_m - c.incision_point_world_m;
+        let measured = PoseRelative {
+            e_rel_world_m: pose.position_world_m - c.incision_point_world_m,
+            orientation_world: pose.orientation_world,
+        };
+        let estimate = match &c.estimator {
+            None => None,
+            Some(e) => Some(
+                self.estimator
+                    .estimate(e, &measured, t_us, age_us)
+                    .map_err(|since_us| StepError::TrackingLost { since_us })?,
+            ),
+        };
+        let used = estimate.as_ref().map_or(&measured, |e: &Estimate| &e.pose);
+        let rot = used.orientation_world.to_rotation_matrix().into_inner();
+        let y_world = rot.column(1).into_owned();
+        let e_rel = used.e_rel_world_m;
         let er = rot.transpose() * -e_rel;
         let dist = er.norm();
         if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
@@ -310,6 +361,7 @@ impl<const N: usize> Controller<N> {
             path_error_m: 0.0,
             arc_length_m: 0.0,
             saturated: false,
+            measurement: estimate.as_ref().map_or(MeasurementUse::Direct, |e| e.used),
         };
 
         let mut phase = self.phase;
@@ -373,6 +425,9 @@ impl<const N: usize> Controller<N> {
         self.insertion_frame = frame;
         self.segment_hint = hint;
         self.last_t_us = Some(t_us);
+        if let Some(e) = &estimate {
+            self.estimator.commit(e, t_us, twist);
+        }
         Ok(Output { twist_ee: twist, phase, telemetry })
     }
 }

@@ -17,6 +17,7 @@
 //! | [`path`] | the validated polyline, windowed projection, tangent, curvature |
 //! | [`generators`] | line, helix, the paper's line-then-helix |
 //! | [`following`] | Algorithm 2 (tip velocity) and its exact discrete target |
+//! | [`estimator`] | the pose estimator: prediction by the commanded twist, gated correction |
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
 //!
@@ -34,6 +35,7 @@
 
 pub mod config;
 pub mod controller;
+pub mod estimator;
 pub mod following;
 pub mod generators;
 pub mod geometry;
@@ -42,6 +44,7 @@ pub mod rcm;
 
 pub use config::{Config, ConfigError, Field, Method};
 pub use controller::{Controller, ControllerError, Output, Phase, StepError, Telemetry};
+pub use estimator::{EstimatorConfig, MeasurementUse};
 pub use generators::{Helix, PaperPath};
 pub use geometry::{Pose, PoseError, Twist};
 pub use path::{Path, PathError, Projection};

@@ -46,7 +46,27 @@ struct Upload<const N: usize> {
 struct LatestPose {
     pose: Pose,
     seq: u32,
+    /// When it arrived, device clock, µs.
+    rx_us: u64,
+    /// Its age on arrival, µs.
+    age_us: u32,
+}
+
+/// A pose to control on: its sequence number, the control instant and its age, µs.
+#[derive(Debug, Clone, Copy)]
+struct Measurement {
+    pose: Pose,
+    seq: u32,
     t_us: u64,
+    age_us: u32,
+}
+
+impl LatestPose {
+    /// Its age at `now_us` (device clock): a difference of device times plus the age it
+    /// came with, so host and device clocks never mix.
+    fn age_at(&self, now_us: u64) -> u64 {
+        now_us.saturating_sub(self.rx_us).saturating_add(u64::from(self.age_us))
+    }
 }
 
 /// The firmware application for paths of at most `N` points.
@@ -375,34 +395,28 @@ impl<const N: usize> App<N> {
             }
             Err(_) => return refuse(self, out, NackReason::NonFinitePose),
         };
-        if now_us.saturating_sub(p.t_us) > u64::from(sup.pose_timeout_us) {
+        if now_us.saturating_sub(p.t_us).saturating_add(u64::from(p.age_us)) > u64::from(sup.pose_timeout_us) {
             return refuse(self, out, NackReason::StalePose);
         }
         self.last_seq = Some(p.seq);
         if lockstep {
-            self.control(&pose, p.seq, p.t_us, sup, clock, out);
+            self.control(&Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us }, sup, clock, out);
         } else {
-            self.latest = Some(LatestPose { pose, seq: p.seq, t_us: p.t_us });
+            self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us });
         }
     }
 
     /// One control step on an accepted pose: the twist (saturated), a latched Fault if
     /// the RCM error is past the limit, telemetry when due.
-    fn control<C: Clock>(
-        &mut self,
-        pose: &Pose,
-        seq: u32,
-        t_us: u64,
-        sup: Supervision,
-        clock: &mut C,
-        out: &mut Outbox,
-    ) {
+    fn control<C: Clock>(&mut self, m: &Measurement, sup: Supervision, clock: &mut C, out: &mut Outbox) {
         if !self.armed {
             return;
         }
+        let Measurement { pose, seq, t_us, age_us } = *m;
+        let pose = &pose;
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
-        let result = ctl.step(pose, t_us);
+        let result = ctl.step_measured(pose, t_us, age_us);
         let step_cycles = clock.cycles().wrapping_sub(c0);
         let out_step = match result {
             Ok(o) => o,
@@ -465,8 +479,9 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest {
-            Some(l) if now_us.saturating_sub(l.t_us) <= u64::from(sup.pose_timeout_us) => {
-                self.control(&l.pose, l.seq, now_us, sup, clock, out);
+            Some(l) if l.age_at(now_us) <= u64::from(sup.pose_timeout_us) => {
+                let age_us = u32::try_from(l.age_at(now_us)).unwrap_or(u32::MAX);
+                self.control(&Measurement { pose: l.pose, seq: l.seq, t_us: now_us, age_us }, sup, clock, out);
             }
             _ => {
                 self.state = State::Hold;

@@ -1,9 +1,9 @@
 //! Mapping between the wire messages and the controller's types: checks once, at the
 //! boundary, and names what is wrong in a `Nack` a user can act on.
 
-use controller_core::{Config, ConfigError, ControllerError, Field, Method, PathError, Phase};
+use controller_core::{Config, ConfigError, ControllerError, EstimatorConfig, Field, Method, PathError, Phase};
 use nalgebra::Vector3;
-use protocol::{ConfigField, ConfigProblem, Configure, Mode, NackReason, PathProblem};
+use protocol::{ConfigField, ConfigProblem, Configure, EstimatorMsg, Mode, NackReason, PathProblem};
 
 /// The supervisor's own limits, from `Configure`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +46,10 @@ fn field(f: Field) -> ConfigField {
         Field::MaxLinearSpeed => ConfigField::MaxLinearSpeed,
         Field::MaxAngularSpeed => ConfigField::MaxAngularSpeed,
         Field::MinLeverArm => ConfigField::MinLeverArm,
+        Field::EstimatorGain => ConfigField::EstimatorGain,
+        Field::EstimatorGatePosition => ConfigField::EstimatorGatePosition,
+        Field::EstimatorGateRotation => ConfigField::EstimatorGateRotation,
+        Field::EstimatorMaxPrediction => ConfigField::EstimatorMaxPrediction,
     }
 }
 
@@ -59,6 +63,9 @@ pub fn config_error(e: ConfigError) -> NackReason {
         ConfigError::BetaOutOfRange { .. } => (Field::Beta, ConfigProblem::OutOfRange),
         ConfigError::GainTooLarge { field, .. } => (field, ConfigProblem::OutOfRange),
         ConfigError::ToleranceTooLarge { field } => (field, ConfigProblem::TooLarge),
+        ConfigError::GainOutOfRange { field } | ConfigError::ShorterThanPeriod { field } => {
+            (field, ConfigProblem::OutOfRange)
+        }
     };
     NackReason::InvalidConfig { field: field(f), problem }
 }
@@ -111,6 +118,12 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
         max_linear_speed_m_s: c.max_linear_speed_m_s,
         max_angular_speed_rad_s: c.max_angular_speed_rad_s,
         min_lever_arm_m: c.min_lever_arm_m,
+        estimator: c.estimator.map(|e| EstimatorConfig {
+            gain: e.gain,
+            gate_position_m: e.gate_position_m,
+            gate_rotation_rad: e.gate_rotation_rad,
+            max_prediction_s: e.max_prediction_s,
+        }),
     };
     config.validate().map_err(config_error)?;
     let bad = |field, problem| NackReason::InvalidConfig { field, problem };
@@ -161,6 +174,12 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
         link_timeout_us: s.link_timeout_us,
         mode: s.mode,
         telemetry_every: s.telemetry_every,
+        estimator: c.estimator.map(|e| EstimatorMsg {
+            gain: e.gain,
+            gate_position_m: e.gate_position_m,
+            gate_rotation_rad: e.gate_rotation_rad,
+            max_prediction_s: e.max_prediction_s,
+        }),
     }
 }
 
@@ -181,8 +200,8 @@ mod tests {
     /// Both directions of the mapping agree: what a host sends is what the device reads.
     #[test]
     fn configure_round_trips() {
-        for method in [Method::Paper, Method::Precise] {
-            let config = Config { method, beta_per_s: -7.0, v_tissue_m_s: 0.004, ..Config::default() };
+        for (method, estimator) in [(Method::Paper, None), (Method::Precise, Some(EstimatorConfig::OPTICAL_TRACKER))] {
+            let config = Config { method, beta_per_s: -7.0, v_tissue_m_s: 0.004, estimator, ..Config::default() };
             let sup = Supervision { mode: Mode::FreeRunning, telemetry_every: 5, ..Supervision::default() };
             assert_eq!(configure(&configure_message(&config, &sup)), Ok((config, sup)));
         }

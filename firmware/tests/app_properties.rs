@@ -35,6 +35,7 @@ fn configure(v_tissue: f32, beta: f32) -> Configure {
         link_timeout_us: 1_000_000,
         mode: Mode::Lockstep,
         telemetry_every: 3,
+        estimator: None,
     }
 }
 
@@ -69,7 +70,7 @@ fn pose() -> impl Strategy<Value = PoseMsg> {
             if !junk.is_finite() {
                 p[1] = junk;
             }
-            PoseMsg { seq, t_us, position_m: p, orientation_wxyz: q }
+            PoseMsg { seq, t_us, age_us: 0, position_m: p, orientation_wxyz: q }
         })
 }
 
@@ -105,7 +106,7 @@ fn good_pose(seq: u32, t_us: u64, jitter: [f32; 3]) -> PoseMsg {
     let e = r - u * 0.26 + Vector3::from(jitter);
     let q = UnitQuaternion::rotation_between(&Vector3::y(), &u).unwrap_or_else(UnitQuaternion::identity);
     let q = q.quaternion();
-    PoseMsg { seq, t_us, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+    PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
 }
 
 fn straight(n: usize) -> Vec<[f32; 3]> {

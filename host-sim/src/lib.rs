@@ -6,8 +6,14 @@
 //!
 //! | module | what it holds |
 //! |---|---|
-//! | [`robot`] | the emulated robot: exact SE(3) integration of the commanded twist |
-//! | [`scenario`] | the built-in scenarios (the paper's) |
+//! | [`robot`] | the emulated robot: exact SE(3) integration, latency, lag, limits |
+//! | [`tracker`] | the emulated tracker: rate, noise, latency, dropouts, outliers |
+//! | [`paths`] | line-helix, CSV polyline, smooth curve through waypoints |
+//! | [`scenario`] | the scenario type and the built-in scenarios |
+//! | [`scenario_file`] | scenario files (TOML): parse with named errors, print |
+//! | [`output`] | `--out DIR`: the time series as CSV |
+//! | [`plots`] | the figures (PNG and SVG): 3D tip and path, errors over time, heatmaps |
+//! | [`sweep`] | parameter sweeps in parallel, as CSV and heatmaps |
 //! | [`metrics`] | RCM and path errors against the true pose, statistics |
 //! | [`sim`] | the closed loop, in process or through the firmware over a link |
 //! | [`session`] | the host's session with the firmware: handshake, upload, pose/twist |
@@ -17,9 +23,15 @@
 pub mod hil;
 pub mod link;
 pub mod metrics;
+pub mod output;
+pub mod paths;
+pub mod plots;
 pub mod remote;
 pub mod report;
 pub mod robot;
 pub mod scenario;
+pub mod scenario_file;
 pub mod session;
 pub mod sim;
+pub mod sweep;
+pub mod tracker;

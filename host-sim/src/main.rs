@@ -7,9 +7,11 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use controller_core::Method;
 use host_sim::hil;
 use host_sim::report::{grid, grid_markdown, table};
-use host_sim::scenario::Scenario;
+use host_sim::scenario::{BUILT_IN, Scenario};
+use host_sim::scenario_file;
 use host_sim::session::LinkKind;
-use host_sim::sim::run_with;
+use host_sim::sim::simulate;
+use host_sim::sweep::{Axis, Metric, sweep, write as write_sweep};
 
 /// Closed-loop simulator for the RCM-constrained path-following controller.
 #[derive(Debug, Parser)]
@@ -35,6 +37,81 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Built-in scenarios: list them, or print one as a file to start from.
+    #[command(subcommand)]
+    Scenario(ScenarioCommand),
+    /// Run a scenario over a grid of two parameters in parallel; write the grid as CSV
+    /// and a heatmap.
+    Sweep(SweepArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum ScenarioCommand {
+    /// The built-in scenarios' names.
+    List,
+    /// Write a built-in scenario as a TOML file (to stdout), every field commented.
+    Print {
+        /// One of `host-sim scenario list`.
+        name: String,
+    },
+}
+
+#[derive(Debug, Args)]
+struct SweepArgs {
+    /// A scenario file, or a built-in scenario's name.
+    #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
+    scenario: String,
+    /// x axis: NAME=START:END:COUNT; NAME is beta, v_tissue, lambda, gamma, ts,
+    /// estimator_gain or position_noise (SI units).
+    #[arg(long, allow_hyphen_values = true)]
+    x: Axis,
+    /// y axis, as --x.
+    #[arg(long, allow_hyphen_values = true)]
+    y: Axis,
+    /// What the heatmap shows.
+    #[arg(long, value_enum, default_value = "path-rms")]
+    metric: Metric,
+    /// Directory for sweep.csv and the heatmap (SVG and PNG).
+    #[arg(long, value_name = "DIR", default_value = "sweep-out")]
+    out: std::path::PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// A built-in scenario's name, or a scenario file.
+fn load_scenario(name_or_file: &str) -> Result<Scenario, String> {
+    if let Some(s) = Scenario::built_in(name_or_file) {
+        return Ok(s);
+    }
+    let path = std::path::Path::new(name_or_file);
+    if !path.exists() {
+        return Err(format!("`{name_or_file}` is neither a built-in scenario ({}) nor a file", BUILT_IN.join(", ")));
+    }
+    scenario_file::load(path).map_err(|e| e.to_string())
+}
+
+fn run_sweep(args: &SweepArgs) -> Result<(), String> {
+    let base = load_scenario(&args.scenario)?;
+    let result = sweep(&base, &args.x, &args.y, args.metric, !args.quiet);
+    let files = write_sweep(&args.out, &result)?;
+    let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
+    println!(
+        "sweep of `{}`: {} runs ({} ok, {} diverged, {} fault, {} invalid) in {:.2} s wall time, {} threads",
+        base.name,
+        result.cells.len(),
+        count("ok"),
+        count("diverged"),
+        count("fault"),
+        count("invalid"),
+        result.wall_s,
+        rayon::current_num_threads()
+    );
+    println!("closed-loop steps: {} in all, {:.0} per second (in process)", result.steps, result.steps_per_s());
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -64,13 +141,20 @@ struct HilArgs {
     scenario: ScenarioArgs,
 }
 
-/// What the paper scenario is run with, and how the result is printed (shared by `run`
-/// and `hil`).
+/// What scenario is run, with what changes, and how the result is printed (shared by
+/// `run` and `hil`).
 #[derive(Debug, Args)]
 struct ScenarioArgs {
-    /// Control laws.
-    #[arg(long, value_enum, default_value = "precise")]
-    method: MethodArg,
+    /// A scenario file (TOML, see `host-sim scenario print paper`), or a built-in
+    /// scenario's name.
+    #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
+    scenario: String,
+    /// Control laws (default: the scenario's).
+    #[arg(long, value_enum)]
+    method: Option<MethodArg>,
+    /// Seed of the tracker's noise (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Control period, s.
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     ts: Option<f32>,
@@ -83,17 +167,21 @@ struct ScenarioArgs {
 }
 
 impl ScenarioArgs {
-    fn scenario(&self) -> Scenario {
-        let method = match self.method {
+    fn scenario(&self) -> Result<Scenario, String> {
+        let method = self.method.map(|m| match m {
             MethodArg::Paper => Method::Paper,
             MethodArg::Precise => Method::Precise,
-        };
-        Scenario::paper().with(Some(method), self.ts, self.v_tissue)
+        });
+        let mut s = load_scenario(&self.scenario)?.with(method, self.ts, self.v_tissue);
+        if let Some(seed) = self.seed {
+            s.seed = seed;
+        }
+        Ok(s)
     }
 }
 
 fn run_hil(args: &HilArgs) -> Result<(), String> {
-    let scenario = args.scenario.scenario();
+    let scenario = args.scenario.scenario()?;
     let report = if let Some(port) = &args.serial {
         hil::run_serial(&scenario, port, args.baud)
     } else {
@@ -145,25 +233,36 @@ enum LinkArg {
 
 #[derive(Debug, Args)]
 struct RunArgs {
-    /// How the controller is reached.
-    #[arg(long, value_enum, default_value = "direct")]
-    link: LinkArg,
+    /// How the controller is reached (default: the scenario's).
+    #[arg(long, value_enum)]
+    link: Option<LinkArg>,
+    /// Write the time series (CSV), the report (JSON) and the figures (SVG, PNG) here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<std::path::PathBuf>,
     #[command(flatten)]
     scenario: ScenarioArgs,
 }
 
 fn run_once(args: &RunArgs) -> Result<(), String> {
+    let scenario = args.scenario.scenario()?;
     let link = match args.link {
-        LinkArg::Direct => LinkKind::Direct,
-        LinkArg::Serial => LinkKind::Serial,
-        LinkArg::Can => LinkKind::Can,
-        LinkArg::Canfd => LinkKind::CanFd,
+        None => scenario.link,
+        Some(LinkArg::Direct) => LinkKind::Direct,
+        Some(LinkArg::Serial) => LinkKind::Serial,
+        Some(LinkArg::Can) => LinkKind::Can,
+        Some(LinkArg::Canfd) => LinkKind::CanFd,
     };
-    let report = run_with(&args.scenario.scenario(), link).map_err(|e| e.to_string())?;
+    let out = simulate(&scenario, link, args.out.is_some()).map_err(|e| e.to_string())?;
+    let report = &out.report;
     if args.scenario.json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+        println!("{}", serde_json::to_string_pretty(report).map_err(|e| e.to_string())?);
     } else {
-        print!("{}", table(&report));
+        print!("{}", table(report));
+    }
+    if let Some(dir) = &args.out {
+        for f in host_sim::output::write_run(dir, &out)? {
+            eprintln!("wrote {}", f.display());
+        }
     }
     if let Some(f) = &report.fault {
         return Err(format!("the run stopped on a fault: {f}"));
@@ -177,6 +276,20 @@ fn main() -> ExitCode {
         None => run_once(&cli.run),
         Some(Command::Run(args)) => run_once(args),
         Some(Command::Hil(args)) => run_hil(args),
+        Some(Command::Scenario(ScenarioCommand::List)) => {
+            for name in BUILT_IN {
+                println!("{name}");
+            }
+            Ok(())
+        }
+        Some(Command::Scenario(ScenarioCommand::Print { name })) => match Scenario::built_in(name) {
+            Some(s) => {
+                print!("{}", scenario_file::to_toml(&s));
+                Ok(())
+            }
+            None => Err(format!("no built-in scenario `{name}`: one of {}", BUILT_IN.join(", "))),
+        },
+        Some(Command::Sweep(args)) => run_sweep(args),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
                 println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);

@@ -4,7 +4,8 @@
 //! - Path error to the sampled path: distance from the tip to the nearest segment of
 //!   the polyline the controller follows (searched over the whole path).
 //! - Path error to the continuous curve: distance from the tip to the analytic line and
-//!   helix the polyline samples; it adds the chord error `Δs²/(8·radius)`.
+//!   helix the polyline samples (it adds the chord error `Δs²/(8·radius)`), to a user
+//!   polyline itself, or to the densely sampled smooth curve through waypoints.
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -81,6 +82,15 @@ pub fn distance_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>)
     (p - (a + d * t)).norm()
 }
 
+/// The continuous curve a path samples (insertion frame).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Continuous {
+    /// The paper's line then helix, in closed form.
+    LineHelix(PaperPath),
+    /// A polyline (a user polyline itself, or a smooth curve sampled densely), m.
+    Polyline(Vec<Vector3<f64>>),
+}
+
 /// The desired path in the world, as the metrics see it: the sampled polyline the
 /// controller follows and the continuous curve it samples, both placed by the
 /// insertion frame (origin R, world ← insertion rotation `frame`).
@@ -89,7 +99,7 @@ pub struct PathTruth {
     origin: Vector3<f64>,
     frame: Matrix3<f64>,
     polyline_insertion: Vec<Vector3<f64>>,
-    spec: PaperPath,
+    spec: Continuous,
 }
 
 impl PathTruth {
@@ -99,9 +109,15 @@ impl PathTruth {
         origin: Vector3<f64>,
         frame: Matrix3<f64>,
         points: impl Iterator<Item = Vector3<f32>>,
-        spec: PaperPath,
+        spec: Continuous,
     ) -> Self {
         Self { origin, frame, polyline_insertion: points.map(|p| p.cast()).collect(), spec }
+    }
+
+    /// The controller's path points in the world frame, m.
+    #[must_use]
+    pub fn path_world(&self) -> Vec<Vector3<f64>> {
+        self.polyline_insertion.iter().map(|p| self.origin + self.frame * p).collect()
     }
 
     /// A world point in the insertion frame.
@@ -123,47 +139,52 @@ impl PathTruth {
         self.polyline_insertion.windows(2).map(|w| distance_to_segment(&p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
     }
 
-    /// Distance to the continuous line-then-helix, m.
+    /// Distance to the continuous curve, m.
     #[must_use]
     pub fn distance_continuous(&self, p_world: &Vector3<f64>) -> f64 {
         let p = self.to_insertion(p_world);
-        let s = &self.spec;
-        let d_line = f64::from(s.line_length_m);
-        let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, d_line, 0.0));
-        line.min(self.distance_helix(&p))
-    }
-
-    fn distance_helix(&self, p: &Vector3<f64>) -> f64 {
-        let s = &self.spec;
-        let (r, d0) = (f64::from(s.helix_radius_m), f64::from(s.line_length_m));
-        let c = f64::from(s.helix_pitch_m) / std::f64::consts::TAU;
-        let phi_end = f64::from(s.helix_turns) * std::f64::consts::TAU;
-        let h = |phi: f64| Vector3::new(r - r * phi.cos(), d0 + c * phi, r * phi.sin());
-        let dh = |phi: f64| Vector3::new(r * phi.sin(), c, r * phi.cos());
-        let ddh = |phi: f64| Vector3::new(r * phi.cos(), 0.0, -r * phi.sin());
-        // Start from the point's angle about the helix axis, on the turn nearest in depth.
-        let angle = p.z.atan2(r - p.x);
-        let turns = ((p.y - d0) / c - angle) / std::f64::consts::TAU;
-        let mut best = f64::INFINITY;
-        for k in [turns.floor(), turns.ceil()] {
-            let mut phi = (angle + k * std::f64::consts::TAU).clamp(0.0, phi_end);
-            for _ in 0..20 {
-                let diff = h(phi) - p;
-                let g = diff.dot(&dh(phi));
-                let gp = dh(phi).norm_squared() + diff.dot(&ddh(phi));
-                if gp <= 0.0 {
-                    break;
-                }
-                let next = (phi - g / gp).clamp(0.0, phi_end);
-                if (next - phi).abs() < 1e-15 {
-                    break;
-                }
-                phi = next;
+        match &self.spec {
+            Continuous::LineHelix(s) => {
+                let d_line = f64::from(s.line_length_m);
+                let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, d_line, 0.0));
+                line.min(distance_helix(s, &p))
             }
-            best = best.min((h(phi) - p).norm());
+            Continuous::Polyline(points) => {
+                points.windows(2).map(|w| distance_to_segment(&p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
+            }
         }
-        best.min((h(0.0) - p).norm()).min((h(phi_end) - p).norm())
     }
+}
+
+fn distance_helix(s: &PaperPath, p: &Vector3<f64>) -> f64 {
+    let (r, d0) = (f64::from(s.helix_radius_m), f64::from(s.line_length_m));
+    let c = f64::from(s.helix_pitch_m) / std::f64::consts::TAU;
+    let phi_end = f64::from(s.helix_turns) * std::f64::consts::TAU;
+    let h = |phi: f64| Vector3::new(r - r * phi.cos(), d0 + c * phi, r * phi.sin());
+    let dh = |phi: f64| Vector3::new(r * phi.sin(), c, r * phi.cos());
+    let ddh = |phi: f64| Vector3::new(r * phi.cos(), 0.0, -r * phi.sin());
+    // Start from the point's angle about the helix axis, on the turn nearest in depth.
+    let angle = p.z.atan2(r - p.x);
+    let turns = ((p.y - d0) / c - angle) / std::f64::consts::TAU;
+    let mut best = f64::INFINITY;
+    for k in [turns.floor(), turns.ceil()] {
+        let mut phi = (angle + k * std::f64::consts::TAU).clamp(0.0, phi_end);
+        for _ in 0..20 {
+            let diff = h(phi) - p;
+            let g = diff.dot(&dh(phi));
+            let gp = dh(phi).norm_squared() + diff.dot(&ddh(phi));
+            if gp <= 0.0 {
+                break;
+            }
+            let next = (phi - g / gp).clamp(0.0, phi_end);
+            if (next - phi).abs() < 1e-15 {
+                break;
+            }
+            phi = next;
+        }
+        best = best.min((h(phi) - p).norm());
+    }
+    best.min((h(0.0) - p).norm()).min((h(phi_end) - p).norm())
 }
 
 #[cfg(test)]
@@ -187,7 +208,7 @@ mod tests {
     fn helix_distance() {
         let spec = PaperPath::default();
         let path = spec.build::<512>().unwrap();
-        let truth = PathTruth::new(Vector3::zeros(), Matrix3::identity(), path.points(), spec);
+        let truth = PathTruth::new(Vector3::zeros(), Matrix3::identity(), path.points(), Continuous::LineHelix(spec));
         // Points on the curve: zero; sampled points are on it too (f32 rounding).
         for phi in [0.0, 1.0, 7.0, 18.0] {
             let r = f64::from(spec.helix_radius_m);

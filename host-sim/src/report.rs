@@ -58,6 +58,19 @@ pub fn table(r: &RunReport) -> String {
     let _ = writeln!(out, "  approach ({} samples)", r.approach_steps);
     row(&mut out, "RCM error (R to tool axis)", &r.approach_rcm_error_mm, None);
     row(&mut out, "tip to R", &r.approach_tip_to_incision_mm, None);
+    let _ = writeln!(out, "  measured vs true (control instants, whole run)");
+    row(&mut out, "position of E", &r.measured_vs_true_position_mm, None);
+    let m = &r.measured_vs_true_rotation_mrad;
+    let _ = writeln!(
+        out,
+        "  {:<34} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}   (mrad)",
+        "orientation of E", m.mean, m.std, m.rms, m.max
+    );
+    let _ = writeln!(
+        out,
+        "  tracker: {} samples lost to dropouts, {} outliers; seed {}; path `{}`",
+        r.tracker_samples_lost, r.tracker_outliers, r.seed, r.path_kind
+    );
     let _ = writeln!(out, "\n  twist digest: {}", r.twist_digest);
     out
 }

@@ -1,19 +1,39 @@
-//! Built-in scenarios. For now the paper's (Section 3.2 and issue 2), exactly:
+//! Scenarios: everything a closed-loop run needs, and the built-in ones.
 //!
-//! - World = robot base. R = (0.45, 0.05, 0.10) m. Tool length 0.20 m along +y of E.
-//! - Initial pose: `u0 = normalize(0.3, −0.2, −1)` is the direction E→R and
-//!   `E = R − 0.26·u0`; the tool axis `y0` is `u0` rotated by 25° about
-//!   `normalize(u0 × x_world)`; `x0 = normalize(x_world − (x_world·y0) y0)`,
-//!   `z0 = x0 × y0`.
-//! - The path (in the insertion frame): 15 mm line from R, then a helix of radius 5 mm,
-//!   pitch 2 mm, 3 turns, sampled every 0.5 mm.
-//! - λ = 0.3, γ = 0.3, β = −10 s⁻¹, v_tissue = 1 mm/s, Ts = 0.1 s.
+//! - `paper` (the default), exactly as in Section 3.2:
+//!   - World = robot base. R = (0.45, 0.05, 0.10) m. Tool length 0.20 m along +y of E.
+//!   - Initial pose: `u0 = normalize(0.3, −0.2, −1)` is the direction E→R and
+//!     `E = R − 0.26·u0`; the tool axis `y0` is `u0` rotated by 25° about
+//!     `normalize(u0 × x_world)`; `x0 = normalize(x_world − (x_world·y0) y0)`,
+//!     `z0 = x0 × y0`.
+//!   - The path (in the insertion frame): 15 mm line from R, then a helix of radius
+//!     5 mm, pitch 2 mm, 3 turns, sampled every 0.5 mm.
+//!   - λ = 0.3, γ = 0.3, β = −10 s⁻¹, v_tissue = 1 mm/s, Ts = 0.1 s.
+//!   - Ideal tracker and robot.
+//! - `noisy-tracker`: the paper's, seen by an optical tracker of the Polaris class
+//!   ([`TrackerModel::OPTICAL`]), with the controller's pose estimator on.
+//! - `fast`: the paper's at 10 mm/s.
+//! - `polyline`: a path with corners, read from the shipped `scenarios/polyline.csv`.
+//!
+//! Files: see [`crate::scenario_file`].
 
 use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
 
-use controller_core::{Config, Method, PaperPath};
+use controller_core::{Config, EstimatorConfig, Method, PaperPath};
 
-use crate::robot::RobotPose;
+use crate::paths::{PathSpec, parse_csv_points};
+use crate::robot::{RobotModel, RobotPose};
+use crate::session::LinkKind;
+use crate::tracker::TrackerModel;
+
+/// The shipped polyline of the `polyline` scenario.
+pub const POLYLINE_CSV: &str = include_str!("../../scenarios/polyline.csv");
+
+/// Where the shipped polyline is in the source tree (for `scenario print polyline`).
+pub const POLYLINE_CSV_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/polyline.csv");
+
+/// The names of the built-in scenarios, the default first.
+pub const BUILT_IN: [&str; 4] = ["paper", "noisy-tracker", "fast", "polyline"];
 
 /// Everything a closed-loop run needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,11 +43,19 @@ pub struct Scenario {
     /// Controller configuration (its incision point and tool length are the scene's).
     pub config: Config,
     /// The path, in the insertion frame.
-    pub path: PaperPath,
+    pub path: PathSpec,
     /// Where the robot starts.
     pub initial_pose: RobotPose,
     /// The run stops after this much simulated time, s.
     pub max_duration_s: f64,
+    /// The tracker that measures the pose.
+    pub tracker: TrackerModel,
+    /// How the robot executes commands.
+    pub robot: RobotModel,
+    /// How the host reaches the controller.
+    pub link: LinkKind,
+    /// Seed of the tracker's noise.
+    pub seed: u64,
 }
 
 impl Scenario {
@@ -39,9 +67,37 @@ impl Scenario {
         Self {
             name: "paper".into(),
             config,
-            path: PaperPath::default(),
+            path: PathSpec::LineHelix(PaperPath::default()),
             initial_pose: paper_initial_pose(&r),
             max_duration_s: 1000.0,
+            tracker: TrackerModel::IDEAL,
+            robot: RobotModel::IDEAL,
+            link: LinkKind::Direct,
+            seed: 1,
+        }
+    }
+
+    /// A built-in scenario by name ([`BUILT_IN`]).
+    #[must_use]
+    pub fn built_in(name: &str) -> Option<Self> {
+        let paper = Self::paper();
+        let named = |mut s: Self| {
+            s.name = name.into();
+            s
+        };
+        match name {
+            "paper" => Some(paper),
+            "noisy-tracker" => Some(named(Self {
+                config: Config { estimator: Some(EstimatorConfig::OPTICAL_TRACKER), ..paper.config },
+                tracker: TrackerModel::OPTICAL,
+                ..paper
+            })),
+            "fast" => Some(named(paper.with(None, None, Some(0.01)))),
+            "polyline" => {
+                let points_m = parse_csv_points(POLYLINE_CSV).ok()?;
+                Some(named(Self { path: PathSpec::Polyline { source: POLYLINE_CSV_PATH.into(), points_m }, ..paper }))
+            }
+            _ => None,
         }
     }
 
@@ -84,6 +140,17 @@ pub fn paper_initial_pose(r: &Vector3<f64>) -> RobotPose {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_built_in_exists_and_its_path_is_valid() {
+        for name in BUILT_IN {
+            let s = Scenario::built_in(name).unwrap();
+            assert_eq!(s.name, name);
+            assert!(s.path.points().is_ok(), "{name}");
+        }
+        assert!(Scenario::built_in("nope").is_none());
+        assert_eq!(Scenario::built_in("paper"), Some(Scenario::paper()));
+    }
 
     #[test]
     fn initial_pose_is_as_specified() {

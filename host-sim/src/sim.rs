@@ -1,20 +1,27 @@
-//! The in-process closed loop: robot → measured pose (f32, validated) → controller →
-//! twist → robot, in lockstep, one period at a time. Simulated time only: the loop
-//! runs as fast as the machine allows and gives the same bits on every run.
+//! The closed loop: robot → tracker (samples, noise, latency) → measured pose (f32,
+//! validated) → controller → twist → robot, in lockstep, one period at a time.
+//! Simulated time only: the loop runs as fast as the machine allows and gives the same
+//! bits on every run with the same seed.
+//!
+//! Within a period the robot moves from one tracker sample instant to the next, so
+//! every sample is the true pose at its own instant. The metrics always use the true
+//! pose at the control instants; the measured-versus-true difference is reported too.
 
 use std::hash::Hasher;
 
 use fnv::FnvHasher;
 use serde::Serialize;
 
-use controller_core::{Controller, ControllerError, Method, PathError, Phase, Twist};
-use nalgebra::Vector3;
+use controller_core::{Controller, ControllerError, Method, Phase, Pose, Twist};
+use nalgebra::{UnitQuaternion, Vector3};
 use protocol::PoseMsg;
 
-use crate::metrics::{PathTruth, Stats, Summary};
-use crate::robot::{Robot, RobotPose};
+use crate::metrics::{Continuous, PathTruth, Stats, Summary};
+use crate::paths::PathSpecError;
+use crate::robot::Robot;
 use crate::scenario::Scenario;
 use crate::session::{LinkKind, Session, SessionError, Supervision, configure_message};
+use crate::tracker::{Sample, Tracker};
 
 /// Path capacity of the simulated controller, points.
 pub const PATH_CAPACITY: usize = 1024;
@@ -28,6 +35,10 @@ pub struct RunReport {
     pub method: &'static str,
     /// `direct`, `serial`, `can` or `canfd`.
     pub link: &'static str,
+    /// Seed of the tracker's noise.
+    pub seed: u64,
+    /// `line-helix`, `polyline` or `waypoints`.
+    pub path_kind: &'static str,
     /// Control period, s.
     pub ts: f64,
     /// Tissue speed, m/s.
@@ -52,6 +63,15 @@ pub struct RunReport {
     pub approach_tip_to_incision_mm: Summary,
     /// Periods whose twist was scaled down to the velocity limits.
     pub saturated_steps: u64,
+    /// Measured minus true position of E at the control instants (what the controller
+    /// was given against where the robot was), whole run, mm.
+    pub measured_vs_true_position_mm: Summary,
+    /// The same for the orientation: the angle between them, whole run, mrad.
+    pub measured_vs_true_rotation_mrad: Summary,
+    /// Tracker samples lost to dropouts.
+    pub tracker_samples_lost: u64,
+    /// Tracker samples that were outliers.
+    pub tracker_outliers: u64,
     /// FNV-1a 64 of the little-endian bits of every commanded twist `[v; ω]`, in order.
     pub twist_digest: String,
     /// Why the run stopped early, if it did.
@@ -62,7 +82,7 @@ pub struct RunReport {
 #[derive(Debug, Clone, PartialEq)]
 pub enum SimError {
     /// The scenario's path is invalid.
-    Path(PathError),
+    Path(PathSpecError),
     /// The controller refused the configuration or the path.
     Controller(ControllerError),
     /// The firmware refused the session.
@@ -94,11 +114,12 @@ enum Stepper {
 }
 
 impl Stepper {
-    fn step(&mut self, pose: &RobotPose, seq: u32, t_us: u64) -> Result<StepOutcome, String> {
+    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32) -> Result<StepOutcome, String> {
         match self {
             Self::Direct(ctl) => {
-                let measured = pose.measured().map_err(|e| format!("pose refused: {e}"))?;
-                let out = ctl.step(&measured, t_us).map_err(|e| format!("step {seq} refused: {e}"))?;
+                let measured = Pose::from_raw(sample.position_m, sample.orientation_wxyz)
+                    .map_err(|e| format!("pose refused: {e}"))?;
+                let out = ctl.step_measured(&measured, t_us, age_us).map_err(|e| format!("step {seq} refused: {e}"))?;
                 Ok(StepOutcome {
                     twist: out.twist_ee,
                     phase: out.phase,
@@ -107,9 +128,10 @@ impl Stepper {
                 })
             }
             Self::Link(session) => {
-                let (position_m, orientation_wxyz) = pose.measured_raw();
-                let reply =
-                    session.pose(PoseMsg { seq, t_us, position_m, orientation_wxyz }).map_err(|e| e.to_string())?;
+                let (position_m, orientation_wxyz) = (sample.position_m, sample.orientation_wxyz);
+                let reply = session
+                    .pose(PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz })
+                    .map_err(|e| e.to_string())?;
                 if let Some(other) = reply.others.first() {
                     return Err(format!("step {seq}: device answered {other:?}"));
                 }
@@ -174,15 +196,65 @@ pub fn run(scenario: &Scenario) -> Result<RunReport, SimError> {
 /// [`SimError`] when the configuration or path is invalid, or the firmware refuses the
 /// session.
 pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimError> {
+    simulate(scenario, link, false).map(|r| r.report)
+}
+
+/// A run's report and, if asked for, its time series.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// The report.
+    pub report: RunReport,
+    /// One row per control period (empty unless recorded).
+    pub rows: Vec<Row>,
+    /// The controller's path points in the world frame, m (empty if insertion never
+    /// began: the path is placed when it does).
+    pub path_world_m: Vec<Vector3<f64>>,
+}
+
+/// One control period of a recorded run. World frame, SI units.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Row {
+    /// Time, s.
+    pub t_s: f64,
+    /// `approach`, `insertion` or `done`.
+    pub phase: &'static str,
+    /// True position of E, m.
+    pub true_position_m: [f64; 3],
+    /// True orientation world ← E, `[w, x, y, z]`.
+    pub true_orientation_wxyz: [f64; 4],
+    /// Measured position of E sent to the controller, m.
+    pub measured_position_m: [f64; 3],
+    /// Measured orientation, `[w, x, y, z]`.
+    pub measured_orientation_wxyz: [f64; 4],
+    /// Age of the measurement, s.
+    pub measured_age_s: f64,
+    /// True tool tip, m.
+    pub tip_m: [f64; 3],
+    /// Distance from R to the true tool axis, m.
+    pub rcm_error_m: f64,
+    /// Tip to the sampled path (insertion), m; NaN in the approach.
+    pub path_error_m: f64,
+    /// Tip to R, m.
+    pub tip_to_incision_m: f64,
+    /// Commanded twist, E frame: v (m/s) then ω (rad/s).
+    pub twist_ee: [f64; 6],
+}
+
+/// Runs a scenario over `link`, recording the time series if `record`.
+///
+/// # Errors
+/// As [`run_with`].
+pub fn simulate(scenario: &Scenario, link: LinkKind, record: bool) -> Result<RunOutput, SimError> {
     let config = scenario.config;
-    let path = scenario.path.build::<PATH_CAPACITY>().map_err(SimError::Path)?;
+    let points = scenario.path.points().map_err(SimError::Path)?;
+    let path = controller_core::Path::<PATH_CAPACITY>::from_points(&points)
+        .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     Controller::check(&config, &path).map_err(SimError::Controller)?;
-    let points: Vec<Vector3<f32>> = path.points().collect();
     let stepper = match link {
         LinkKind::Direct => Stepper::Direct(Box::new(Controller::new(config, path).map_err(SimError::Controller)?)),
         other => Stepper::Link(Box::new(Session::connect(other).map_err(SimError::Session)?)),
     };
-    run_loop(scenario, stepper, link.name(), &points).map(|(report, _, _)| report)
+    run_loop(scenario, stepper, link.name(), &points, record).map(|(out, _, _)| out)
 }
 
 /// Runs a scenario against a device already wired to `session` (the firmware binary
@@ -197,12 +269,13 @@ pub fn run_on_device(
     session: Session,
     link_name: &'static str,
 ) -> Result<(RunReport, DeviceFigures, Session), SimError> {
-    let path = scenario.path.build::<PATH_CAPACITY>().map_err(SimError::Path)?;
+    let points = scenario.path.points().map_err(SimError::Path)?;
+    let path = controller_core::Path::<PATH_CAPACITY>::from_points(&points)
+        .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     Controller::check(&scenario.config, &path).map_err(SimError::Controller)?;
-    let points: Vec<Vector3<f32>> = path.points().collect();
-    let (report, figures, session) = run_loop(scenario, Stepper::Link(Box::new(session)), link_name, &points)?;
+    let (out, figures, session) = run_loop(scenario, Stepper::Link(Box::new(session)), link_name, &points, false)?;
     match session {
-        Some(s) => Ok((report, figures, s)),
+        Some(s) => Ok((out.report, figures, s)),
         None => Err(SimError::Session(SessionError::NoAnswer { what: protocol::What::Stop })),
     }
 }
@@ -212,7 +285,8 @@ fn run_loop(
     mut stepper: Stepper,
     link_name: &'static str,
     points: &[Vector3<f32>],
-) -> Result<(RunReport, DeviceFigures, Option<Session>), SimError> {
+    record: bool,
+) -> Result<(RunOutput, DeviceFigures, Option<Session>), SimError> {
     let config = scenario.config;
     if let Stepper::Link(session) = &mut stepper {
         let configure = configure_message(&config, &Supervision::default());
@@ -220,25 +294,40 @@ fn run_loop(
     }
     let started = std::time::Instant::now();
     let (mut cycles_app, mut cycles_ins) = (Stats::default(), Stats::default());
-    let mut robot = Robot::new(scenario.initial_pose);
+    let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
+    let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
+    tracker.prime(robot.pose());
     let r = scenario.incision_point();
     let tool = f64::from(config.tool_length_m);
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
+    let continuous = match scenario.path.line_helix() {
+        Some(p) => Continuous::LineHelix(p),
+        None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
+    };
 
     let mut digest = FnvHasher::default();
     let (mut approach_steps, mut insertion_steps, mut saturated_steps) = (0u64, 0u64, 0u64);
     let (mut rcm, mut path_err, mut path_true) = (Stats::default(), Stats::default(), Stats::default());
     let (mut app_rcm, mut app_tip) = (Stats::default(), Stats::default());
+    let (mut meas_pos, mut meas_rot) = (Stats::default(), Stats::default());
     let mut truth: Option<PathTruth> = None;
     let mut reached_end = false;
     let mut fault = None;
+    let mut rows = Vec::new();
 
     for k in 0..max_steps {
         let pose = *robot.pose();
-        let t_us = (k as f64 * ts * 1e6).round() as u64;
+        let t_s = k as f64 * ts;
+        let t_us = (t_s * 1e6).round() as u64;
         let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
-        let out = match stepper.step(&pose, seq, t_us) {
+        let Some(sample) = tracker.newest(t_s, &pose) else {
+            fault = Some(format!("step {seq}: no tracker sample has arrived"));
+            break;
+        };
+        let age_s = (t_s - sample.t_s).max(0.0);
+        let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
+        let out = match stepper.step(&sample, seq, t_us, age_us) {
             Ok(o) => o,
             Err(e) => {
                 fault = Some(e);
@@ -254,9 +343,15 @@ fn run_loop(
             Phase::Insertion => cycles_ins.push(f64::from(out.step_cycles)),
             Phase::Done => {}
         }
+        let measured_position = Vector3::from(sample.position_m).cast::<f64>();
+        let [qw, qx, qy, qz] = sample.orientation_wxyz.map(f64::from);
+        let measured_orientation = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
+        meas_pos.push((measured_position - pose.position_world_m).norm());
+        meas_rot.push(measured_orientation.angle_to(&pose.orientation_world));
         let axis = pose.tool_axis_world();
         let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
         let tip = pose.position_world_m + axis * tool;
+        let mut path_error_m = f64::NAN;
         match out.phase {
             Phase::Approach => {
                 approach_steps += 1;
@@ -265,20 +360,51 @@ fn run_loop(
             }
             Phase::Insertion => {
                 insertion_steps += 1;
-                let truth = truth
-                    .get_or_insert_with(|| PathTruth::new(r, pose.rotation(), points.iter().copied(), scenario.path));
+                let truth = truth.get_or_insert_with(|| {
+                    PathTruth::new(r, pose.rotation(), points.iter().copied(), continuous.clone())
+                });
+                let d = truth.distance_sampled(&tip);
+                path_error_m = d;
                 if truth.depth(&tip) > 0.0 {
                     rcm.push(rcm_m);
-                    path_err.push(truth.distance_sampled(&tip));
+                    path_err.push(d);
                     path_true.push(truth.distance_continuous(&tip));
                 }
             }
-            Phase::Done => {
-                reached_end = true;
-                break;
-            }
+            Phase::Done => reached_end = true,
         }
-        robot.apply(&out.twist, ts);
+        if record {
+            let q = pose.orientation_world.quaternion();
+            let v = out.twist.v_ee.cast::<f64>();
+            let w = out.twist.w_ee.cast::<f64>();
+            rows.push(Row {
+                t_s,
+                phase: phase_name(out.phase),
+                true_position_m: pose.position_world_m.into(),
+                true_orientation_wxyz: [q.w, q.i, q.j, q.k],
+                measured_position_m: measured_position.into(),
+                measured_orientation_wxyz: [qw, qx, qy, qz],
+                measured_age_s: age_s,
+                tip_m: tip.into(),
+                rcm_error_m: rcm_m,
+                path_error_m,
+                tip_to_incision_m: (tip - r).norm(),
+                twist_ee: [v.x, v.y, v.z, w.x, w.y, w.z],
+            });
+        }
+        if reached_end {
+            break;
+        }
+        // Through the period: the robot moves to each tracker sample instant in turn.
+        robot.command(&out.twist);
+        let mut offset = 0.0;
+        for t_sample in tracker.due_in(t_s, t_s + ts) {
+            let o = t_sample - t_s;
+            robot.advance(o - offset);
+            offset = o;
+            tracker.take(t_sample, robot.pose());
+        }
+        robot.advance(ts - offset);
     }
     let elapsed = started.elapsed().as_secs_f64();
     let steps = approach_steps + insertion_steps + u64::from(reached_end);
@@ -297,6 +423,8 @@ fn run_loop(
         scenario: scenario.name.clone(),
         method: method_name(config.method),
         link: link_name,
+        seed: scenario.seed,
+        path_kind: scenario.path.kind(),
         ts,
         v_tissue: f64::from(config.v_tissue_m_s),
         approach_steps,
@@ -309,10 +437,25 @@ fn run_loop(
         approach_rcm_error_mm: app_rcm.summary(1e3),
         approach_tip_to_incision_mm: app_tip.summary(1e3),
         saturated_steps,
+        measured_vs_true_position_mm: meas_pos.summary(1e3),
+        measured_vs_true_rotation_mrad: meas_rot.summary(1e3),
+        tracker_samples_lost: tracker.lost,
+        tracker_outliers: tracker.outliers,
         twist_digest: format!("{:016x}", digest.finish()),
         fault,
     };
-    Ok((report, figures, session))
+    let path_world_m = truth.map(|t| t.path_world()).unwrap_or_default();
+    Ok((RunOutput { report, rows, path_world_m }, figures, session))
+}
+
+/// The CSV name of a phase.
+#[must_use]
+pub fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::Approach => "approach",
+        Phase::Insertion => "insertion",
+        Phase::Done => "done",
+    }
 }
 
 /// The CLI name of a method.

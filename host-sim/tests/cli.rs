@@ -1,64 +1,150 @@
-//! The command line as a user meets it.
+//! The command line as a user drives it: print a scenario, edit it, run it; a broken
+//! file; the output directory and its figures; a small sweep.
 
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn host_sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_host-sim")).args(args).output().expect("host-sim runs")
+    Command::new(env!("CARGO_BIN_EXE_host-sim")).args(args).output().unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rcm-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]
-fn default_run_prints_the_table() {
-    let out = host_sim(&[]);
-    assert!(out.status.success());
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("method `precise`"), "{text}");
-    assert!(text.contains("reached end: yes"), "{text}");
-    assert!(text.contains("paper std"), "{text}");
+fn print_edit_run_round_trips() {
+    let dir = temp_dir("roundtrip");
+    let printed = host_sim(&["scenario", "print", "paper"]);
+    assert!(printed.status.success());
+    let text = String::from_utf8(printed.stdout).unwrap();
+    let file = dir.join("mine.toml");
+    // Unedited: the same run as the built-in.
+    std::fs::write(&file, &text).unwrap();
+    let from_file = json(&host_sim(&["run", "--scenario", file.to_str().unwrap(), "--json"]));
+    let built_in = json(&host_sim(&["run", "--json"]));
+    assert_eq!(from_file["twist_digest"], built_in["twist_digest"]);
+    // Edited: twice the speed, another name.
+    let edited = text.replace("name = \"paper\"", "name = \"mine\"").replacen(
+        "v_tissue_m_s = 0.0010000000474974513",
+        "v_tissue_m_s = 0.002",
+        1,
+    );
+    assert_ne!(edited, text, "the fields to edit are in the printed file");
+    std::fs::write(&file, edited).unwrap();
+    let r = json(&host_sim(&["run", "--scenario", file.to_str().unwrap(), "--json"]));
+    assert_eq!(r["scenario"], "mine");
+    assert!((r["v_tissue"].as_f64().unwrap() - 0.002).abs() < 1e-9);
+    assert_eq!(r["reached_end"], true);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
-fn json_has_the_documented_fields() {
-    for method in ["paper", "precise"] {
-        let out = host_sim(&["run", "--method", method, "--json"]);
-        assert!(out.status.success());
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
-        assert_eq!(v["method"], method);
-        assert_eq!(v["ts"].as_f64().map(|t| (t - 0.1).abs() < 1e-6), Some(true));
-        assert!(v["approach_steps"].as_u64().unwrap() > 0);
-        assert!(v["insertion_steps"].as_u64().unwrap() > 0);
-        assert_eq!(v["reached_end"], true);
-        for key in ["rcm_error_mm", "path_error_mm", "path_error_true_mm"] {
-            for stat in ["mean", "std", "rms", "max"] {
-                assert!(v[key][stat].is_f64(), "{key}.{stat}");
-            }
-        }
-        assert_eq!(v["twist_digest"].as_str().map(str::len), Some(16));
+fn every_built_in_prints_and_runs_from_its_file() {
+    let dir = temp_dir("builtins");
+    let list = host_sim(&["scenario", "list"]);
+    let names = String::from_utf8(list.stdout).unwrap();
+    assert_eq!(names.lines().count(), 4);
+    for name in names.lines() {
+        let text = host_sim(&["scenario", "print", name]).stdout;
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let a = json(&host_sim(&["run", "--scenario", file.to_str().unwrap(), "--json"]));
+        let b = json(&host_sim(&["run", "--scenario", name, "--json"]));
+        assert_eq!(a["twist_digest"], b["twist_digest"], "{name}");
+        assert_eq!(a["reached_end"], true, "{name}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
-fn flags_change_the_run() {
-    let out = host_sim(&["--ts", "0.01", "--v-tissue", "0.005", "--json"]);
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!((v["ts"].as_f64().unwrap() - 0.01).abs() < 1e-9);
-    assert!((v["v_tissue"].as_f64().unwrap() - 0.005).abs() < 1e-9);
+fn a_malformed_file_names_the_field() {
+    let dir = temp_dir("malformed");
+    let text = String::from_utf8(host_sim(&["scenario", "print", "paper"]).stdout).unwrap();
+    for (from, to, expect) in [
+        ("gamma = 0.30000001192092896", "gamma = \"high\"", "gamma"),
+        ("gamma = 0.30000001192092896", "gama = 0.3", "unknown field `gama`"),
+        ("beta_per_s = -10.0", "beta_per_s = 1.0", "controller.beta_per_s"),
+        ("[link]", "[tracker]\nrate_hz = -60.0\n\n[link]", "tracker.rate_hz"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let file = dir.join("bad.toml");
+        std::fs::write(&file, text.replacen(from, to, 1)).unwrap();
+        let out = host_sim(&["run", "--scenario", file.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(expect), "expected `{expect}` in: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn assert_png(path: &Path) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert!(info.width >= 800 && info.height >= 600, "{path:?}");
+    // Not blank: the figure has more than the background colour.
+    let white = buf.chunks(3).filter(|p| p == &[255, 255, 255]).count();
+    assert!(white < buf.len() / 3, "{path:?} is blank");
+}
+
+fn assert_svg(path: &Path) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    assert_eq!(doc.root_element().tag_name().name(), "svg");
+    assert!(doc.descendants().filter(|n| n.is_element()).count() > 20, "{path:?}");
 }
 
 #[test]
-fn bad_values_get_a_clear_error_and_no_run() {
-    let out = host_sim(&["--v-tissue", "-0.001"]);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("v_tissue_m_s must be > 0"), "{err}");
-    assert!(out.stdout.is_empty());
+fn out_writes_the_time_series_and_figures() {
+    let dir = temp_dir("out");
+    let out = host_sim(&["run", "--scenario", "noisy-tracker", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("timeseries.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("t_s,phase,true_x_m") && header.contains("measured_x_m"), "{header}");
+    assert!(lines.count() > 1700);
+    for stem in ["tip_path_3d", "errors"] {
+        assert_png(&dir.join(format!("{stem}.png")));
+        assert_svg(&dir.join(format!("{stem}.svg")));
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["seed"], 1);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
 
-    // β = −10 needs Ts < 0.2 s.
-    let out = host_sim(&["--ts", "0.25"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("beta_per_s"), "{}", String::from_utf8_lossy(&out.stderr));
-
-    let out = host_sim(&["--ts", "nan"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("period_s is NaN"));
+#[test]
+fn a_sweep_writes_its_grid_and_marks_failures() {
+    let dir = temp_dir("sweep");
+    // β = −25 is outside (−2/Ts, 0) = (−20, 0): refused, and kept as `invalid`.
+    let out = host_sim(&[
+        "sweep",
+        "--x",
+        "beta=-25:-5:3",
+        "--y",
+        "v_tissue=0.001:0.003:2",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("6 runs (4 ok, 0 diverged, 0 fault, 2 invalid)"), "{stdout}");
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+    assert_eq!(csv.lines().filter(|l| l.contains(",invalid,")).count(), 2);
+    assert_png(&dir.join("heatmap_beta_v_tissue.png"));
+    assert_svg(&dir.join("heatmap_beta_v_tissue.svg"));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -66,7 +66,7 @@ pub struct Configure {
     pub min_lever_arm_m: f32,
     /// Fault when the measured RCM error exceeds this during insertion, m.
     pub rcm_fault_limit_m: f32,
-    /// A pose older than this (device clock − `t_us`) is stale: Hold, µs.
+    /// A pose older than this (device clock − `t_us` + `age_us`) is stale: Hold, µs.
     pub pose_timeout_us: u32,
     /// No message for this long while running: Fault, µs.
     pub link_timeout_us: u32,
@@ -74,6 +74,21 @@ pub struct Configure {
     pub mode: Mode,
     /// Send a `Telemetry` every this many control steps (0: never).
     pub telemetry_every: u16,
+    /// The pose estimator; `None` uses each measured pose as it is.
+    pub estimator: Option<EstimatorMsg>,
+}
+
+/// The pose estimator's settings (`controller_core::EstimatorConfig`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct EstimatorMsg {
+    /// Fraction of each measurement's innovation taken, in (0, 1].
+    pub gain: f32,
+    /// Position innovation beyond which a measurement is an outlier, m.
+    pub gate_position_m: f32,
+    /// Rotation innovation beyond which a measurement is an outlier, rad.
+    pub gate_rotation_rad: f32,
+    /// Longest time without an accepted measurement, s.
+    pub max_prediction_s: f32,
 }
 
 /// `PathPoints`: one chunk of the path upload.
@@ -92,9 +107,12 @@ pub struct PathPoints {
 pub struct PoseMsg {
     /// Strictly increasing sequence number.
     pub seq: u32,
-    /// When the pose was measured, µs, on the host's clock (the device's clock in
-    /// lockstep simulation).
+    /// The control instant this pose is for, µs, on the host's clock (the device's
+    /// clock in lockstep simulation).
     pub t_us: u64,
+    /// How long before `t_us` the pose was acquired, µs: the tracker's latency plus the
+    /// time since its last frame. A clock difference, so it needs no clock sync.
+    pub age_us: u32,
     /// Position of E, world frame, m.
     pub position_m: [f32; 3],
     /// Orientation world ← E, unit quaternion `[w, x, y, z]`.
@@ -197,6 +215,14 @@ pub enum ConfigField {
     PoseTimeout,
     /// Link timeout.
     LinkTimeout,
+    /// Estimator gain.
+    EstimatorGain,
+    /// Estimator position gate.
+    EstimatorGatePosition,
+    /// Estimator rotation gate.
+    EstimatorGateRotation,
+    /// Estimator prediction limit.
+    EstimatorMaxPrediction,
 }
 
 /// What is wrong with a configuration field.
@@ -208,7 +234,8 @@ pub enum ConfigProblem {
     NotPositive,
     /// Must be ≥ 0.
     Negative,
-    /// Outside its range for this period (β in (−2/Ts, 0), λ·Ts < 2, λγ·Ts < 2).
+    /// Outside its range (β in (−2/Ts, 0), λ·Ts < 2, λγ·Ts < 2, estimator gain in
+    /// (0, 1], estimator prediction limit at least Ts).
     OutOfRange,
     /// Must be below the tool length.
     TooLarge,

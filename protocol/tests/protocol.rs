@@ -42,6 +42,12 @@ fn configure() -> Configure {
         link_timeout_us: 500_000,
         mode: Mode::Lockstep,
         telemetry_every: 10,
+        estimator: Some(EstimatorMsg {
+            gain: 0.02,
+            gate_position_m: 1e-3,
+            gate_rotation_rad: 1e-2,
+            max_prediction_s: 1.0,
+        }),
     }
 }
 
@@ -49,6 +55,7 @@ fn pose(seq: u32) -> PoseMsg {
     PoseMsg {
         seq,
         t_us: u64::from(seq) * 100_000,
+        age_us: 15_000,
         position_m: [0.377, 0.102, 0.36],
         orientation_wxyz: [0.1, -0.9, 0.3, 0.2],
     }
@@ -348,6 +355,7 @@ fn schema_hash_follows_the_definitions() {
     struct PoseMsg {
         seq: u32,
         t_us: u64,
+        age_us: u32,
         position_m: [f32; 3],
         orientation_wxyz: [f32; 4],
     }
@@ -356,6 +364,7 @@ fn schema_hash_follows_the_definitions() {
     struct PoseMsgWithExtraField {
         seq: u32,
         t_us: u64,
+        age_us: u32,
         position_m: [f32; 3],
         orientation_wxyz: [f32; 4],
         quality: u8,
@@ -410,6 +419,7 @@ fn readme_example_frames() {
     let pose = HostMessage::Pose(PoseMsg {
         seq: 1,
         t_us: 100_000,
+        age_us: 15_000,
         position_m: [0.4, 0.1, 0.35],
         orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
     });
@@ -419,6 +429,7 @@ fn readme_example_frames() {
         0x09,                         // HostMessage::Pose (variant 9)
         0x01,                         // seq = 1 (varint)
         0xa0, 0x8d, 0x06,             // t_us = 100000 (varint)
+        0x98, 0x75,                   // age_us = 15000 (varint)
         0xcd, 0xcc, 0xcc, 0x3e,       // x = 0.4 (f32 LE)
         0xcd, 0xcc, 0xcc, 0x3d,       // y = 0.1
         0x33, 0x33, 0xb3, 0x3e,       // z = 0.35
@@ -426,8 +437,8 @@ fn readme_example_frames() {
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
     ]);
     let n = encode(&pose, &mut buf).unwrap();
-    assert_eq!(n, 40);
-    assert_eq!(&buf[n - 5..n], &[0x3d, 0xab, 0xc0, 0x9d, 0x00], "CRC-32 0x9dc0ab3d, then the delimiter");
+    assert_eq!(n, 42);
+    assert_eq!(&buf[n - 5..n], &[0x4c, 0xe2, 0x27, 0xfc, 0x00], "CRC-32 0xfc27e24c, then the delimiter");
 }
 
 /// The enum indices the README lists, checked on the wire.
@@ -464,4 +475,10 @@ fn readme_enum_indices() {
     assert_eq!(bytes(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, &mut buf), [6, 1]);
     assert_eq!(bytes(&DeviceMessage::Report { stack_used_bytes: 1, stack_size_bytes: 2 }, &mut buf), [7, 1, 2]);
     assert_eq!(postcard::to_slice(&HostMessage::Shutdown, &mut buf).unwrap(), [11]);
+}
+
+/// The longest frames, as the README gives them.
+#[test]
+fn readme_frame_limits() {
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 57));
 }

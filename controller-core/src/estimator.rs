@@ -1,0 +1,385 @@
+//! The pose estimator: what the controller believes the end-effector pose is, when the
+//! tracker is noisy, late, drops samples or now and then reports a wild one.
+//!
+//! Why it exists. The precise method is dead-beat: each period it commands the exact
+//! increment from the pose it is given to the pose it wants. Given the raw measurement,
+//! every bit of tracker noise becomes commanded motion, and the tool pivots about a
+//! point that jitters with the tracker (0.045 mm RMS of position noise gives about that
+//! much RCM error). But the controller knows something the tracker does not: the twist
+//! it commanded. So it *predicts* the pose from the last estimate and the twist held
+//! since (exact SE(3) exponential), and *corrects* the prediction by a small fraction
+//! `gain` of the measurement's innovation. This is a fixed-gain predictor–corrector (the
+//! steady state of a Kalman filter with an exact motion model): white measurement noise
+//! of variance σ² leaves an estimate error of variance `gain/(2 − gain)·σ²`, and a robot
+//! that does not do exactly what it was told is pulled back with time constant
+//! `Ts/gain`.
+//!
+//! Latency. A measurement carries its age (µs from acquisition to the control step). It
+//! is compared with the estimate *at its acquisition time*, rebuilt from the last
+//! [`HISTORY`] periods' estimates and twists, so a 15 ms old pose does not look like a
+//! 15 ms lag of the robot. A measurement older than the history is not used.
+//!
+//! Dropouts and outliers. A measurement acquired no later than the last one used is not
+//! new (a tracker repeats its last frame when it has none): the step predicts only. An
+//! innovation beyond `gate_position_m` or `gate_rotation_rad` is refused as an outlier.
+//! Without an accepted measurement for `max_prediction_s` the step fails with
+//! [`crate::StepError::TrackingLost`]: dead reckoning is never trusted for long.
+//!
+//! Everything is f32 through `libm`, positions relative to R, so host and target compute
+//! the same bits.
+
+use heapless::Deque;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use crate::geometry::{Twist, skew};
+
+/// Periods of estimates and twists kept to place a late measurement in time.
+pub const HISTORY: usize = 8;
+
+/// Estimator settings. All SI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorConfig {
+    /// Fraction of each accepted measurement's innovation taken into the estimate, in
+    /// (0, 1]. 1 follows the tracker; 0.02 averages about 100 measurements.
+    pub gain: f32,
+    /// A position innovation longer than this is an outlier, m.
+    pub gate_position_m: f32,
+    /// A rotation innovation larger than this is an outlier, rad.
+    pub gate_rotation_rad: f32,
+    /// Longest time without an accepted measurement before the step fails, s.
+    pub max_prediction_s: f32,
+}
+
+impl EstimatorConfig {
+    /// Settings for an optical tracker of the Polaris class at a 0.1 s period: averages
+    /// about 100 measurements, refuses jumps over 1 mm or 10 mrad, gives up after 1 s
+    /// without one.
+    pub const OPTICAL_TRACKER: Self =
+        Self { gain: 0.02, gate_position_m: 1e-3, gate_rotation_rad: 1e-2, max_prediction_s: 1.0 };
+}
+
+/// What the estimator did with this step's measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeasurementUse {
+    /// No estimator: the measurement is the pose.
+    Direct,
+    /// The first measurement: the estimate starts from it.
+    Initialised,
+    /// Taken into the estimate with the configured gain.
+    Accepted,
+    /// Its innovation was beyond a gate: not used.
+    Outlier,
+    /// Acquired no later than the last one used: not used.
+    NotNew,
+    /// Older than the history: not used.
+    TooOld,
+}
+
+/// The pose used by a control step: E relative to R (world frame) and the orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseRelative {
+    /// E − R, world frame, m.
+    pub e_rel_world_m: Vector3<f32>,
+    /// world ← E.
+    pub orientation_world: UnitQuaternion<f32>,
+}
+
+/// The estimate of one step, before it is committed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// The pose the step works from.
+    pub pose: PoseRelative,
+    /// What happened to the measurement.
+    pub used: MeasurementUse,
+    /// Measurement minus estimate at the measurement's time: position, m (world frame).
+    /// Zero when the measurement was not compared.
+    pub innovation_m: Vector3<f32>,
+    /// Acquisition time of the measurement, µs (control clock).
+    measured_at_us: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Knot {
+    t_us: u64,
+    pose: PoseRelative,
+    /// The twist held from `t_us` on (E frame).
+    twist_ee: Twist,
+}
+
+/// The predictor–corrector. See the module docs.
+#[derive(Debug, Clone)]
+pub struct PoseEstimator {
+    history: Deque<Knot, HISTORY>,
+    last_measured_at_us: u64,
+    last_accepted_us: u64,
+}
+
+impl Default for PoseEstimator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PoseEstimator {
+    /// An estimator with no estimate yet: the next measurement starts it.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self { history: Deque::new(), last_measured_at_us: 0, last_accepted_us: 0 }
+    }
+
+    /// Forgets the estimate.
+    pub fn reset(&mut self) {
+        self.history.clear();
+    }
+
+    /// The estimate at control time `t_us` from a measurement `age_us` old. Pure: the
+    /// estimator changes only on [`PoseEstimator::commit`]. `t_us` must be after the
+    /// last committed step (the controller checks it).
+    ///
+    /// # Errors
+    /// `Err(since_us)`: no measurement accepted for longer than `max_prediction_s`.
+    pub fn estimate(
+        &self,
+        config: &EstimatorConfig,
+        measured: &PoseRelative,
+        t_us: u64,
+        age_us: u32,
+    ) -> Result<Estimate, u64> {
+        let measured_at_us = t_us.saturating_sub(u64::from(age_us));
+        let Some(last) = self.history.back() else {
+            return Ok(Estimate {
+                pose: *measured,
+                used: MeasurementUse::Initialised,
+                innovation_m: Vector3::zeros(),
+                measured_at_us,
+            });
+        };
+        let predicted = advance(&last.pose, &last.twist_ee, t_us.saturating_sub(last.t_us));
+        let mut estimate =
+            Estimate { pose: predicted, used: MeasurementUse::NotNew, innovation_m: Vector3::zeros(), measured_at_us };
+        if measured_at_us > self.last_measured_at_us {
+            estimate.used = MeasurementUse::TooOld;
+            if let Some(knot) = self.history.iter().rev().find(|k| k.t_us <= measured_at_us) {
+                let then = advance(&knot.pose, &knot.twist_ee, measured_at_us - knot.t_us);
+                let dp = measured.e_rel_world_m - then.e_rel_world_m;
+                let dq = then.orientation_world.inverse() * measured.orientation_world;
+                let dphi = rotation_vector_of(&dq);
+                estimate.innovation_m = dp;
+                if dp.norm() > config.gate_position_m || dphi.norm() > config.gate_rotation_rad {
+                    estimate.used = MeasurementUse::Outlier;
+                } else {
+                    estimate.used = MeasurementUse::Accepted;
+                    estimate.pose = PoseRelative {
+                        e_rel_world_m: predicted.e_rel_world_m + dp * config.gain,
+                        orientation_world: compose(&predicted.orientation_world, &(dphi * config.gain)),
+                    };
+                }
+            }
+        } else {
+            estimate.measured_at_us = self.last_measured_at_us;
+        }
+        let since_us = t_us.saturating_sub(self.last_accepted_us);
+        if estimate.used != MeasurementUse::Accepted && since_us as f32 * 1e-6 > config.max_prediction_s {
+            return Err(since_us);
+        }
+        Ok(estimate)
+    }
+
+    /// Records the step: its estimate at `t_us` and the twist commanded from then on.
+    pub fn commit(&mut self, estimate: &Estimate, t_us: u64, twist_ee: Twist) {
+        if matches!(estimate.used, MeasurementUse::Initialised | MeasurementUse::Accepted) {
+            self.last_accepted_us = t_us;
+        }
+        self.last_measured_at_us = estimate.measured_at_us;
+        if self.history.is_full() {
+            let _ = self.history.pop_front();
+        }
+        // Cannot fail: a slot was just freed if there was none.
+        let _ = self.history.push_back(Knot { t_us, pose: estimate.pose, twist_ee });
+    }
+}
+
+/// The pose after holding the body twist `twist_ee` for `dt_us` µs: the exact SE(3)
+/// exponential, `p += R·V(φ)·v·dt`, `q = q·exp(φ)`, `φ = ω·dt`.
+#[must_use]
+pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelative {
+    let dt = dt_us as f32 * 1e-6;
+    let phi = twist_ee.w_ee * dt;
+    let rho = twist_ee.v_ee * dt;
+    let theta2 = phi.norm_squared();
+    // (1 − cos θ)/θ² and (θ − sin θ)/θ³, with their series near zero.
+    let (b1, b2) = if theta2 < 1e-4 {
+        (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
+    } else {
+        let theta = libm::sqrtf(theta2);
+        let half = libm::sinf(0.5 * theta);
+        (2.0 * half * half / theta2, (theta - libm::sinf(theta)) / (theta2 * theta))
+    };
+    let k = skew(&phi);
+    let translation_ee = rho + k * rho * b1 + k * (k * rho) * b2;
+    let rot = pose.orientation_world.to_rotation_matrix().into_inner();
+    PoseRelative {
+        e_rel_world_m: pose.e_rel_world_m + rot * translation_ee,
+        orientation_world: compose(&pose.orientation_world, &phi),
+    }
+}
+
+/// `q · exp(φ)` for a body rotation vector φ, renormalised.
+fn compose(q: &UnitQuaternion<f32>, phi: &Vector3<f32>) -> UnitQuaternion<f32> {
+    let theta2 = phi.norm_squared();
+    let (c, s) = if theta2 < 1e-6 {
+        (1.0 - theta2 / 8.0, 0.5 - theta2 / 48.0)
+    } else {
+        let theta = libm::sqrtf(theta2);
+        (libm::cosf(0.5 * theta), libm::sinf(0.5 * theta) / theta)
+    };
+    let inc = Quaternion::new(c, phi.x * s, phi.y * s, phi.z * s);
+    let r = q.quaternion() * inc;
+    let norm = libm::sqrtf(r.coords.norm_squared());
+    UnitQuaternion::new_unchecked(r / norm)
+}
+
+/// The rotation vector of a unit quaternion (the shorter way round).
+fn rotation_vector_of(q: &UnitQuaternion<f32>) -> Vector3<f32> {
+    let q = q.quaternion();
+    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let s = v.norm();
+    // θ/s with θ = 2·atan2(s, w); 2/w when s is tiny (relative error s²).
+    let ratio = if s < 1e-4 { 2.0 / w.max(1e-6) } else { 2.0 * libm::atan2f(s, w) / s };
+    v * ratio
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(x: f32, angle: f32) -> PoseRelative {
+        PoseRelative {
+            e_rel_world_m: Vector3::new(x, 0.1, -0.2),
+            orientation_world: compose(&UnitQuaternion::identity(), &Vector3::new(0.0, 0.0, angle)),
+        }
+    }
+
+    fn close(a: &PoseRelative, b: &PoseRelative, tol_m: f32, tol_rad: f32) -> bool {
+        (a.e_rel_world_m - b.e_rel_world_m).norm() < tol_m
+            && rotation_vector_of(&(a.orientation_world.inverse() * b.orientation_world)).norm() < tol_rad
+    }
+
+    #[test]
+    fn advance_is_the_exponential() {
+        // A pure rotation about E's z axis for 1 s at 0.5 rad/s with v = ω × r: E moves
+        // on a circle of radius 0.2 m about a point 0.2 m along its x axis.
+        let start = pose(0.0, 0.0);
+        let twist = Twist { v_ee: Vector3::new(0.0, -0.1, 0.0), w_ee: Vector3::new(0.0, 0.0, 0.5) };
+        let end = advance(&start, &twist, 1_000_000);
+        let centre = start.e_rel_world_m + Vector3::new(0.2, 0.0, 0.0);
+        assert!(((end.e_rel_world_m - centre).norm() - 0.2).abs() < 1e-6);
+        let turned = rotation_vector_of(&(start.orientation_world.inverse() * end.orientation_world));
+        assert!((turned - Vector3::new(0.0, 0.0, 0.5)).norm() < 1e-6);
+        // Ten tenths make one whole.
+        let mut stepped = start;
+        for _ in 0..10 {
+            stepped = advance(&stepped, &twist, 100_000);
+        }
+        assert!(close(&stepped, &end, 1e-6, 1e-6));
+    }
+
+    #[test]
+    fn rotation_vector_round_trips() {
+        for phi in [Vector3::new(1e-6, 0.0, 0.0), Vector3::new(0.3, -0.2, 0.1), Vector3::new(0.0, 2.5, 0.0)] {
+            let q = compose(&UnitQuaternion::identity(), &phi);
+            assert!((rotation_vector_of(&q) - phi).norm() < 1e-6 * (1.0 + phi.norm()), "{phi}");
+        }
+    }
+
+    const CONFIG: EstimatorConfig = EstimatorConfig::OPTICAL_TRACKER;
+
+    fn run(estimator: &mut PoseEstimator, measured: &PoseRelative, t_us: u64, age_us: u32) -> Estimate {
+        let e = estimator.estimate(&CONFIG, measured, t_us, age_us).unwrap();
+        estimator.commit(&e, t_us, Twist::ZERO);
+        e
+    }
+
+    #[test]
+    fn first_measurement_starts_it_and_a_gain_pulls_towards_the_next() {
+        let mut est = PoseEstimator::new();
+        let start = run(&mut est, &pose(0.0, 0.0), 100_000, 0);
+        assert_eq!(start.used, MeasurementUse::Initialised);
+        assert_eq!(start.pose, pose(0.0, 0.0));
+        let next = run(&mut est, &pose(1e-4, 0.0), 200_000, 0);
+        assert_eq!(next.used, MeasurementUse::Accepted);
+        assert!((next.pose.e_rel_world_m.x - CONFIG.gain * 1e-4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_repeated_frame_is_not_new_and_an_outlier_is_refused() {
+        let mut est = PoseEstimator::new();
+        run(&mut est, &pose(0.0, 0.0), 100_000, 0);
+        // The same frame, 0.1 s later (its age grew by as much).
+        let e = run(&mut est, &pose(5e-4, 0.0), 200_000, 100_000);
+        assert_eq!(e.used, MeasurementUse::NotNew);
+        assert_eq!(e.pose, pose(0.0, 0.0));
+        let e = run(&mut est, &pose(2e-3, 0.0), 300_000, 0);
+        assert_eq!(e.used, MeasurementUse::Outlier);
+        assert_eq!(e.pose, pose(0.0, 0.0));
+        let e = run(&mut est, &pose(0.0, 0.02), 400_000, 0);
+        assert_eq!(e.used, MeasurementUse::Outlier, "rotation gate");
+    }
+
+    #[test]
+    fn a_late_measurement_is_compared_with_the_estimate_of_its_time() {
+        // Moving at 1 mm/s along world x (E frame = world frame here).
+        let twist = Twist { v_ee: Vector3::new(1e-3, 0.0, 0.0), w_ee: Vector3::zeros() };
+        let mut est = PoseEstimator::new();
+        // Started from a frame acquired at 40 ms.
+        let e = est.estimate(&CONFIG, &pose(0.0, 0.0), 100_000, 60_000).unwrap();
+        est.commit(&e, 100_000, twist);
+        // At 0.2 s the tracker reports the true pose of 0.185 s (15 ms old): no innovation.
+        let measured = pose(0.085e-3, 0.0);
+        let e = est.estimate(&CONFIG, &measured, 200_000, 15_000).unwrap();
+        assert_eq!(e.used, MeasurementUse::Accepted);
+        assert!(e.innovation_m.norm() < 1e-8, "{}", e.innovation_m);
+        assert!((e.pose.e_rel_world_m.x - 0.1e-3).abs() < 1e-8);
+        // Newer than the last frame used (40 ms) but older than the history (100 ms).
+        let e = est.estimate(&CONFIG, &measured, 200_000, 150_000).unwrap();
+        assert_eq!(e.used, MeasurementUse::TooOld);
+    }
+
+    #[test]
+    fn noise_is_averaged_down() {
+        // White noise of ±0.1 mm (uniform, σ = 0.0577 mm) on a still pose.
+        let mut seed = 0x9E37_79B9_u32;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            (seed as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        let mut est = PoseEstimator::new();
+        let (mut sum2, mut n) = (0.0_f64, 0);
+        for k in 0..3000_u64 {
+            let e = run(&mut est, &pose(1e-4 * next(), 0.0), 100_000 * (k + 1), 0);
+            if k > 500 {
+                sum2 += f64::from(e.pose.e_rel_world_m.x).powi(2);
+                n += 1;
+            }
+        }
+        let rms = (sum2 / f64::from(n)).sqrt();
+        let expected = 0.0577e-3 * (f64::from(CONFIG.gain) / (2.0 - f64::from(CONFIG.gain))).sqrt();
+        assert!(rms < 1.5 * expected && rms > 0.5 * expected, "rms {rms} expected {expected}");
+    }
+
+    #[test]
+    fn dead_reckoning_gives_up() {
+        let mut est = PoseEstimator::new();
+        run(&mut est, &pose(0.0, 0.0), 100_000, 0);
+        // The same frame over and over.
+        for k in 2..=10_u64 {
+            let e = run(&mut est, &pose(0.0, 0.0), 100_000 * k, (100_000 * (k - 1)) as u32);
+            assert_eq!(e.used, MeasurementUse::NotNew);
+        }
+        assert_eq!(est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 1_000_001), Err(1_000_001));
+        // A fresh measurement brings it back.
+        assert_eq!(est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 0).map(|e| e.used), Ok(MeasurementUse::Accepted));
+    }
+}

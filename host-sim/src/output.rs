@@ -1,0 +1,104 @@
+//! `--out DIR`: what a run writes for a researcher to look at and post-process.
+//!
+//! - `timeseries.csv`: one row per control period (header names every column with its
+//!   unit; world frame; the twist in the E frame).
+//! - `report.json`: the summary, as `--json` prints it.
+//! - `path.csv`: the controller's path points in the world frame.
+//! - the figures of [`crate::plots`].
+
+use std::path::Path;
+
+use crate::sim::{Row, RunOutput};
+
+/// Columns of `timeseries.csv`.
+pub const TIMESERIES_HEADER: [&str; 29] = [
+    "t_s",
+    "phase",
+    "true_x_m",
+    "true_y_m",
+    "true_z_m",
+    "true_qw",
+    "true_qx",
+    "true_qy",
+    "true_qz",
+    "measured_x_m",
+    "measured_y_m",
+    "measured_z_m",
+    "measured_qw",
+    "measured_qx",
+    "measured_qy",
+    "measured_qz",
+    "measured_age_s",
+    "tip_x_m",
+    "tip_y_m",
+    "tip_z_m",
+    "rcm_error_m",
+    "path_error_m",
+    "tip_to_incision_m",
+    "v_x_m_s",
+    "v_y_m_s",
+    "v_z_m_s",
+    "w_x_rad_s",
+    "w_y_rad_s",
+    "w_z_rad_s",
+];
+
+fn row_fields(r: &Row) -> Vec<String> {
+    let mut f = vec![format!("{:?}", r.t_s), r.phase.to_string()];
+    let nums = r
+        .true_position_m
+        .iter()
+        .chain(&r.true_orientation_wxyz)
+        .chain(&r.measured_position_m)
+        .chain(&r.measured_orientation_wxyz)
+        .chain(std::iter::once(&r.measured_age_s))
+        .chain(&r.tip_m)
+        .chain([&r.rcm_error_m, &r.path_error_m, &r.tip_to_incision_m])
+        .chain(&r.twist_ee);
+    // NaN (no path error in the approach) as an empty field.
+    f.extend(nums.map(|x| if x.is_nan() { String::new() } else { format!("{x:e}") }));
+    f
+}
+
+/// Writes the time series to `path`.
+///
+/// # Errors
+/// I/O errors.
+pub fn write_timeseries(path: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record(TIMESERIES_HEADER)?;
+    for r in rows {
+        w.write_record(row_fields(r))?;
+    }
+    w.flush()
+}
+
+/// Writes everything of a run into `dir` (created if missing); returns the files.
+///
+/// # Errors
+/// I/O or plotting errors, as text.
+pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let mut files = Vec::new();
+    let ts = dir.join("timeseries.csv");
+    write_timeseries(&ts, &out.rows).map_err(|e| format!("{}: {e}", ts.display()))?;
+    files.push(ts);
+    let path_csv = dir.join("path.csv");
+    let mut w = csv::Writer::from_path(&path_csv).map_err(|e| format!("{}: {e}", path_csv.display()))?;
+    let mut write = || -> Result<(), csv::Error> {
+        w.write_record(["x_m", "y_m", "z_m"])?;
+        for p in &out.path_world_m {
+            w.write_record([format!("{:e}", p.x), format!("{:e}", p.y), format!("{:e}", p.z)])?;
+        }
+        w.flush()?;
+        Ok(())
+    };
+    write().map_err(|e| format!("{}: {e}", path_csv.display()))?;
+    files.push(path_csv);
+    let json = dir.join("report.json");
+    let text = serde_json::to_string_pretty(&out.report).map_err(|e| e.to_string())?;
+    std::fs::write(&json, text + "\n").map_err(|e| format!("{}: {e}", json.display()))?;
+    files.push(json);
+    files.extend(crate::plots::run_figures(dir, out)?);
+    Ok(files)
+}

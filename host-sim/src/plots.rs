@@ -1,0 +1,268 @@
+//! Figures, each written as SVG and PNG (plotters; the PNG encoded by `png`):
+//!
+//! - `tip_path_3d`: the tool tip during insertion against the desired path, with the
+//!   incision point, in mm from R (the paper's Figure 3);
+//! - `errors`: RCM error and path error (tip to R in the approach) over time, log scale,
+//!   per phase (its Figure 4);
+//! - `heatmap_*` of a sweep ([`crate::sweep`]; its Figure 5).
+//!
+//! Text is drawn with a TrueType font found on the system (`RCM_FONT` or the usual
+//! DejaVu/Liberation paths; Debian: `apt-get install fonts-dejavu-core`). Without one
+//! the figures cannot be drawn and the error says so.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+
+use crate::sim::RunOutput;
+
+/// Font files tried, in order, after `$RCM_FONT`.
+const FONT_CANDIDATES: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/Library/Fonts/Arial Unicode.ttf",
+];
+
+/// Registers the font once; the error says how to get one.
+fn ensure_font() -> Result<(), String> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let candidates = std::env::var("RCM_FONT").into_iter().chain(FONT_CANDIDATES.iter().map(|s| (*s).to_string()));
+        for path in candidates {
+            if let Ok(bytes) = std::fs::read(&path) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(format!(
+            "no TrueType font for the plots: set RCM_FONT to a .ttf file or install one \
+             (Debian: apt-get install fonts-dejavu-core); tried {}",
+            FONT_CANDIDATES.join(", ")
+        ))
+    })
+    .clone()
+}
+
+/// Something drawn on any backend.
+pub trait Figure {
+    /// File name without extension.
+    fn stem(&self) -> String;
+    /// Size in pixels.
+    fn size(&self) -> (u32, u32) {
+        (900, 700)
+    }
+    /// Draws on `root`.
+    ///
+    /// # Errors
+    /// The drawing error, as text.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+fn e<T: std::fmt::Display>(x: T) -> String {
+    x.to_string()
+}
+
+/// Writes `fig` as `dir/stem.svg` and `dir/stem.png`.
+///
+/// # Errors
+/// Font, drawing or I/O errors, as text.
+pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
+    ensure_font()?;
+    let (w, h) = fig.size();
+    let svg = dir.join(format!("{}.svg", fig.stem()));
+    {
+        let root = SVGBackend::new(&svg, (w, h)).into_drawing_area();
+        fig.draw(&root)?;
+        root.present().map_err(e)?;
+    }
+    let png_path = dir.join(format!("{}.png", fig.stem()));
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        fig.draw(&root)?;
+        root.present().map_err(e)?;
+    }
+    let file = std::fs::File::create(&png_path).map_err(|x| format!("{}: {x}", png_path.display()))?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Best);
+    let mut writer = enc.write_header().map_err(e)?;
+    writer.write_image_data(&buf).map_err(e)?;
+    writer.finish().map_err(e)?;
+    Ok(vec![svg, png_path])
+}
+
+/// The figures of one run, written into `dir`.
+///
+/// # Errors
+/// As [`render`].
+pub fn run_figures(dir: &Path, out: &RunOutput) -> Result<Vec<PathBuf>, String> {
+    let mut files = render(&TipPath3d { out }, dir)?;
+    files.extend(render(&Errors { out }, dir)?);
+    Ok(files)
+}
+
+/// Figure 3: the tip during insertion, the desired path, R.
+pub struct TipPath3d<'a> {
+    /// The run.
+    pub out: &'a RunOutput,
+}
+
+impl std::fmt::Debug for TipPath3d<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("TipPath3d")
+    }
+}
+
+impl Figure for TipPath3d<'_> {
+    fn stem(&self) -> String {
+        "tip_path_3d".into()
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(e)?;
+        let first = self.out.rows.first().ok_or("no samples to plot")?;
+        // R, from the first row: tip − R has length tip_to_incision; use the path's
+        // first point when there is one (it is R).
+        let r = self.out.path_world_m.first().copied().unwrap_or_else(|| first.tip_m.into());
+        let mm = |p: [f64; 3]| ((p[0] - r.x) * 1e3, (p[1] - r.y) * 1e3, (p[2] - r.z) * 1e3);
+        let tip: Vec<(f64, f64, f64)> =
+            self.out.rows.iter().filter(|row| row.phase != "approach").map(|row| mm(row.tip_m)).collect();
+        let path: Vec<(f64, f64, f64)> = self.out.path_world_m.iter().map(|p| mm([p.x, p.y, p.z])).collect();
+        let all: Vec<_> = tip.iter().chain(&path).chain(std::iter::once(&(0.0, 0.0, 0.0))).copied().collect();
+        let range = |f: fn(&(f64, f64, f64)) -> f64| {
+            let lo = all.iter().map(f).fold(f64::INFINITY, f64::min);
+            let hi = all.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+            let pad = ((hi - lo) * 0.05).max(0.5);
+            (lo - pad)..(hi + pad)
+        };
+        let mut chart = ChartBuilder::on(root)
+            .caption("Tool tip (red) and desired path (blue), mm from R (black)", ("sans-serif", 22))
+            .margin(20)
+            .build_cartesian_3d(range(|p| p.0), range(|p| p.1), range(|p| p.2))
+            .map_err(e)?;
+        chart.with_projection(|mut pb| {
+            pb.yaw = 0.6;
+            pb.pitch = 0.35;
+            pb.scale = 0.85;
+            pb.into_matrix()
+        });
+        chart.configure_axes().label_style(("sans-serif", 14)).draw().map_err(e)?;
+        chart.draw_series(LineSeries::new(path, BLUE.stroke_width(2))).map_err(e)?;
+        chart.draw_series(LineSeries::new(tip, RED.stroke_width(1))).map_err(e)?;
+        chart
+            .draw_series(PointSeries::of_element([(0.0, 0.0, 0.0)], 5, BLACK.filled(), &|c, s, st| {
+                Circle::new(c, s, st)
+            }))
+            .map_err(e)?;
+        Ok(())
+    }
+}
+
+/// One line of a panel: the phase its rows come from, its label, its value (m).
+type Line = (&'static str, &'static str, fn(&crate::sim::Row) -> f64);
+
+/// Figure 4: errors over time per phase, log scale.
+pub struct Errors<'a> {
+    /// The run.
+    pub out: &'a RunOutput,
+}
+
+impl std::fmt::Debug for Errors<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Errors")
+    }
+}
+
+impl Figure for Errors<'_> {
+    fn stem(&self) -> String {
+        "errors".into()
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (1000, 800)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(e)?;
+        let rows = &self.out.rows;
+        let t_end = rows.last().map_or(1.0, |r| r.t_s).max(1e-3);
+        let panels = root.split_evenly((2, 1));
+        let floor = 1e-7;
+        let series = |phase: &str, f: fn(&crate::sim::Row) -> f64| -> Vec<(f64, f64)> {
+            rows.iter()
+                .filter(|r| r.phase == phase && f(r).is_finite())
+                .map(|r| (r.t_s, (f(r) * 1e3).max(floor)))
+                .collect()
+        };
+        let specs: [(&str, [Line; 2]); 2] = [
+            (
+                "RCM error: distance from R to the tool axis, mm",
+                [("approach", "approach", |r| r.rcm_error_m), ("insertion", "insertion", |r| r.rcm_error_m)],
+            ),
+            (
+                "Tip to R (approach) and tip to path (insertion), mm",
+                [
+                    ("approach", "approach: tip to R", |r| r.tip_to_incision_m),
+                    ("insertion", "insertion: tip to path", |r| r.path_error_m),
+                ],
+            ),
+        ];
+        for (panel, (title, lines)) in panels.iter().zip(specs) {
+            let data: Vec<Vec<(f64, f64)>> = lines.iter().map(|(phase, _, f)| series(phase, *f)).collect();
+            let hi = data.iter().flatten().map(|p| p.1).fold(floor * 10.0, f64::max) * 3.0;
+            let lo = data.iter().flatten().map(|p| p.1).fold(hi, f64::min).max(floor) / 3.0;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(title, ("sans-serif", 20))
+                .margin(15)
+                .x_label_area_size(40)
+                .y_label_area_size(80)
+                .build_cartesian_2d(0.0..t_end, (lo..hi).log_scale())
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .x_desc("time, s")
+                .y_desc("mm")
+                .y_label_formatter(&|v| format!("{v:.0e}"))
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(e)?;
+            for ((_, label, _), (points, color)) in lines.iter().zip(data.into_iter().zip([BLUE, RED])) {
+                chart
+                    .draw_series(LineSeries::new(points, color.stroke_width(1)))
+                    .map_err(e)?
+                    .label(*label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .draw()
+                .map_err(e)?;
+        }
+        Ok(())
+    }
+}
+
+/// A colour for `t` in [0, 1] on a perceptual scale (viridis, by its end and mid stops).
+#[must_use]
+pub fn viridis(t: f64) -> RGBColor {
+    const STOPS: [(f64, f64, f64); 5] =
+        [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
+    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * (STOPS.len() - 1) as f64;
+    let i = (t.floor() as usize).min(STOPS.len() - 2);
+    let f = t - i as f64;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    let mix = |x: f64, y: f64| (x + (y - x) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}

@@ -1,0 +1,565 @@
+//! Scenario files: TOML, every field in SI units with the unit in its name.
+//!
+//! `host-sim scenario print NAME` writes any built-in scenario in this format, with a
+//! comment on every field; that is the reference to start a file from. Sections:
+//!
+//! | section | what it holds | optional |
+//! |---|---|---|
+//! | top level | `name`, `seed` (tracker noise), `max_duration_s` | `seed` |
+//! | `[geometry]` | `incision_point_m` (world), `tool_length_m` | no |
+//! | `[initial_pose]` | `position_m` (E, world), `orientation_wxyz` (world ← E) | no |
+//! | `[path]` | `kind` = `line-helix`, `polyline` (`file`, CSV) or `waypoints` | no |
+//! | `[controller]` | method, gains, period, tissue speed, limits | no |
+//! | `[controller.estimator]` | the pose estimator | yes: none |
+//! | `[tracker]` | rate, latency, noise, dropouts, outliers | yes: ideal |
+//! | `[robot]` | command latency, lag, speed and acceleration limits | yes: ideal |
+//! | `[link]` | `kind` = `direct`, `serial`, `can` or `canfd` | yes: direct |
+//!
+//! Unknown fields are errors (a typo must not silently fall back to a default). Every
+//! error names the field: a TOML or type error by its line and key, a bad value by its
+//! dotted path (`controller.beta_per_s: must lie in ...`).
+
+use std::path::{Path as FsPath, PathBuf};
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use controller_core::{Config, EstimatorConfig, Method, PaperPath};
+
+use crate::paths::{PathSpec, read_csv_points};
+use crate::robot::{RobotModel, RobotPose};
+use crate::scenario::Scenario;
+use crate::session::LinkKind;
+use crate::tracker::TrackerModel;
+
+/// Why a scenario file was refused. The message names the field.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError(pub String);
+
+impl std::fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: String,
+    #[serde(default = "default_seed")]
+    seed: u64,
+    max_duration_s: f64,
+    geometry: Geometry,
+    initial_pose: InitialPose,
+    path: PathFile,
+    controller: Controller,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tracker: Option<Tracker>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    robot: Option<Robot>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    link: Option<Link>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Geometry {
+    incision_point_m: [f64; 3],
+    tool_length_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialPose {
+    position_m: [f64; 3],
+    orientation_wxyz: [f64; 4],
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+enum PathFile {
+    LineHelix { line_length_m: f64, helix_radius_m: f64, helix_pitch_m: f64, helix_turns: f64, sample_step_m: f64 },
+    Polyline { file: PathBuf },
+    Waypoints { waypoints_m: Vec<[f64; 3]>, step_m: f64 },
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum MethodFile {
+    Paper,
+    Precise,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Controller {
+    method: MethodFile,
+    lambda_per_s: f64,
+    gamma: f64,
+    beta_per_s: f64,
+    v_tissue_m_s: f64,
+    period_s: f64,
+    phase_switch_tolerance_m: f64,
+    max_linear_speed_m_s: f64,
+    max_angular_speed_rad_s: f64,
+    min_lever_arm_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    estimator: Option<Estimator>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Estimator {
+    gain: f64,
+    gate_position_m: f64,
+    gate_rotation_rad: f64,
+    max_prediction_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Tracker {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    rate_hz: Option<f64>,
+    #[serde(default)]
+    latency_s: f64,
+    #[serde(default)]
+    position_noise_rms_m: f64,
+    #[serde(default)]
+    orientation_noise_rms_rad: f64,
+    #[serde(default)]
+    dropout_probability: f64,
+    #[serde(default = "one")]
+    dropout_max_samples: u32,
+    #[serde(default)]
+    outlier_probability: f64,
+    #[serde(default)]
+    outlier_offset_m: f64,
+}
+
+fn one() -> u32 {
+    1
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Robot {
+    #[serde(default)]
+    command_latency_s: f64,
+    #[serde(default)]
+    lag_time_constant_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max_linear_speed_m_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max_angular_speed_rad_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max_linear_accel_m_s2: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max_angular_accel_rad_s2: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum LinkFile {
+    Direct,
+    Serial,
+    Can,
+    Canfd,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Link {
+    kind: LinkFile,
+}
+
+fn err(field: &str, what: impl std::fmt::Display) -> ScenarioError {
+    ScenarioError(format!("{field}: {what}"))
+}
+
+/// Parses a scenario from TOML text; `base` is the directory relative file names
+/// (`path.file`) are read from.
+///
+/// # Errors
+/// [`ScenarioError`], naming the field.
+pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
+    let f: File = toml::from_str(text).map_err(|e| ScenarioError(format!("scenario file: {e}")))?;
+    let finite3 = |field: &str, v: [f64; 3]| {
+        if v.iter().all(|c| c.is_finite()) { Ok(Vector3::from(v)) } else { Err(err(field, "NaN or infinite")) }
+    };
+    let r = finite3("geometry.incision_point_m", f.geometry.incision_point_m)?;
+    let position = finite3("initial_pose.position_m", f.initial_pose.position_m)?;
+    let [w, x, y, z] = f.initial_pose.orientation_wxyz;
+    let q = Quaternion::new(w, x, y, z);
+    if !(q.norm().is_finite() && (q.norm() - 1.0).abs() < 1e-6) {
+        return Err(err(
+            "initial_pose.orientation_wxyz",
+            format!("must be a unit quaternion (its norm is {})", q.norm()),
+        ));
+    }
+    let initial_pose = RobotPose { position_world_m: position, orientation_world: UnitQuaternion::new_normalize(q) };
+    if !(f.max_duration_s.is_finite() && f.max_duration_s > 0.0 && f.max_duration_s <= 1e6) {
+        return Err(err("max_duration_s", "must be a number of seconds in (0, 1e6]"));
+    }
+
+    let path = match f.path {
+        PathFile::LineHelix { line_length_m, helix_radius_m, helix_pitch_m, helix_turns, sample_step_m } => {
+            PathSpec::LineHelix(PaperPath {
+                line_length_m: line_length_m as f32,
+                helix_radius_m: helix_radius_m as f32,
+                helix_pitch_m: helix_pitch_m as f32,
+                helix_turns: helix_turns as f32,
+                sample_step_m: sample_step_m as f32,
+            })
+        }
+        PathFile::Polyline { file } => {
+            let full = if file.is_absolute() { file.clone() } else { base.join(&file) };
+            let points_m = read_csv_points(&full).map_err(|e| err("path.file", e))?;
+            PathSpec::Polyline { source: full.display().to_string(), points_m }
+        }
+        PathFile::Waypoints { waypoints_m, step_m } => {
+            PathSpec::Waypoints { waypoints_m: waypoints_m.into_iter().map(Vector3::from).collect(), step_m }
+        }
+    };
+    path.points().map_err(|e| err("path", e))?;
+
+    let c = &f.controller;
+    let config = Config {
+        method: match c.method {
+            MethodFile::Paper => Method::Paper,
+            MethodFile::Precise => Method::Precise,
+        },
+        lambda_per_s: c.lambda_per_s as f32,
+        gamma: c.gamma as f32,
+        beta_per_s: c.beta_per_s as f32,
+        v_tissue_m_s: c.v_tissue_m_s as f32,
+        period_s: c.period_s as f32,
+        tool_length_m: f.geometry.tool_length_m as f32,
+        incision_point_world_m: r.cast(),
+        phase_switch_tolerance_m: c.phase_switch_tolerance_m as f32,
+        max_linear_speed_m_s: c.max_linear_speed_m_s as f32,
+        max_angular_speed_rad_s: c.max_angular_speed_rad_s as f32,
+        min_lever_arm_m: c.min_lever_arm_m as f32,
+        estimator: c.estimator.as_ref().map(|e| EstimatorConfig {
+            gain: e.gain as f32,
+            gate_position_m: e.gate_position_m as f32,
+            gate_rotation_rad: e.gate_rotation_rad as f32,
+            max_prediction_s: e.max_prediction_s as f32,
+        }),
+    };
+    config.validate().map_err(|e| {
+        let field = match e {
+            controller_core::ConfigError::NonFinite { field }
+            | controller_core::ConfigError::NotPositive { field }
+            | controller_core::ConfigError::Negative { field }
+            | controller_core::ConfigError::GainTooLarge { field, .. }
+            | controller_core::ConfigError::ToleranceTooLarge { field }
+            | controller_core::ConfigError::GainOutOfRange { field }
+            | controller_core::ConfigError::ShorterThanPeriod { field } => field,
+            controller_core::ConfigError::BetaOutOfRange { .. } => controller_core::Field::Beta,
+        };
+        let section = match field {
+            controller_core::Field::ToolLength | controller_core::Field::IncisionPoint => "geometry",
+            _ => "controller",
+        };
+        let name = match field {
+            controller_core::Field::IncisionPoint => "incision_point_m",
+            other => other.name(),
+        };
+        err(&format!("{section}.{name}"), e)
+    })?;
+
+    let tracker = match f.tracker {
+        None => TrackerModel::IDEAL,
+        Some(t) => TrackerModel {
+            rate_hz: t.rate_hz,
+            latency_s: t.latency_s,
+            position_noise_rms_m: t.position_noise_rms_m,
+            orientation_noise_rms_rad: t.orientation_noise_rms_rad,
+            dropout_probability: t.dropout_probability,
+            dropout_max_samples: t.dropout_max_samples,
+            outlier_probability: t.outlier_probability,
+            outlier_offset_m: t.outlier_offset_m,
+        },
+    };
+    tracker.validate().map_err(|(field, what)| err(&format!("tracker.{field}"), what))?;
+    let robot = match f.robot {
+        None => RobotModel::IDEAL,
+        Some(r) => RobotModel {
+            command_latency_s: r.command_latency_s,
+            lag_time_constant_s: r.lag_time_constant_s,
+            max_linear_speed_m_s: r.max_linear_speed_m_s,
+            max_angular_speed_rad_s: r.max_angular_speed_rad_s,
+            max_linear_accel_m_s2: r.max_linear_accel_m_s2,
+            max_angular_accel_rad_s2: r.max_angular_accel_rad_s2,
+        },
+    };
+    robot.validate().map_err(|(field, what)| err(&format!("robot.{field}"), what))?;
+    let link = match f.link.map(|l| l.kind) {
+        None | Some(LinkFile::Direct) => LinkKind::Direct,
+        Some(LinkFile::Serial) => LinkKind::Serial,
+        Some(LinkFile::Can) => LinkKind::Can,
+        Some(LinkFile::Canfd) => LinkKind::CanFd,
+    };
+    Ok(Scenario {
+        name: f.name,
+        config,
+        path,
+        initial_pose,
+        max_duration_s: f.max_duration_s,
+        tracker,
+        robot,
+        link,
+        seed: f.seed,
+    })
+}
+
+/// Reads a scenario file.
+///
+/// # Errors
+/// [`ScenarioError`]: the file cannot be read, or a field is wrong (named).
+pub fn load(path: &FsPath) -> Result<Scenario, ScenarioError> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| ScenarioError(format!("cannot read {}: {e}", path.display())))?;
+    let base = path.parent().unwrap_or(FsPath::new("."));
+    parse(&text, base).map_err(|e| ScenarioError(format!("{}: {e}", path.display())))
+}
+
+/// The scenario as a TOML file, with a comment on every field. A polyline is written
+/// as a reference to its CSV file (its `source`).
+#[must_use]
+pub fn to_toml(s: &Scenario) -> String {
+    let c = &s.config;
+    let q = s.initial_pose.orientation_world.quaternion();
+    let p = s.initial_pose.position_world_m;
+    let r = c.incision_point_world_m;
+    let mut out = String::new();
+    let mut line = |l: String| {
+        out.push_str(&l);
+        out.push('\n');
+    };
+    line("# RCM path-following scenario (host-sim). SI units: m, s, rad.".into());
+    line("# Frames: world = robot base; E = end-effector, tool axis +y, tip at E + tool_length_m * y;".into());
+    line("# insertion frame = origin at R, axes of E when insertion begins (the path is given in it).".into());
+    line(format!("name = {:?}", s.name));
+    line(format!("seed = {}                 # seed of the tracker's noise", s.seed));
+    line(format!("max_duration_s = {:?}     # the run stops after this much simulated time, s", s.max_duration_s));
+    line(String::new());
+    line("[geometry]".into());
+    line(format!(
+        "incision_point_m = [{:?}, {:?}, {:?}]   # R, world frame, m",
+        f64::from(r.x),
+        f64::from(r.y),
+        f64::from(r.z)
+    ));
+    line(format!(
+        "tool_length_m = {:?}                      # E to the tip along +y of E, m",
+        f64::from(c.tool_length_m)
+    ));
+    line(String::new());
+    line("[initial_pose]".into());
+    line(format!("position_m = [{:?}, {:?}, {:?}]   # E, world frame, m", p.x, p.y, p.z));
+    line(format!("orientation_wxyz = [{:?}, {:?}, {:?}, {:?}]   # world <- E, unit quaternion", q.w, q.i, q.j, q.k));
+    line(String::new());
+    line("[path]   # insertion frame, m; it starts at R = (0, 0, 0) and goes into +y".into());
+    match &s.path {
+        PathSpec::LineHelix(pp) => {
+            line("kind = \"line-helix\"   # or \"polyline\" (file = \"points.csv\") or \"waypoints\"".into());
+            line(format!("line_length_m = {:?}    # straight part from R along +y", f64::from(pp.line_length_m)));
+            line(format!("helix_radius_m = {:?}", f64::from(pp.helix_radius_m)));
+            line(format!("helix_pitch_m = {:?}    # advance along +y per turn", f64::from(pp.helix_pitch_m)));
+            line(format!("helix_turns = {:?}", f64::from(pp.helix_turns)));
+            line(format!(
+                "sample_step_m = {:?}    # arc length between the path's points",
+                f64::from(pp.sample_step_m)
+            ));
+        }
+        PathSpec::Polyline { source, .. } => {
+            line("kind = \"polyline\"".into());
+            line(format!("file = {source:?}   # CSV: x,y,z per line, m; relative to this file"));
+        }
+        PathSpec::Waypoints { waypoints_m, step_m } => {
+            line("kind = \"waypoints\"   # a smooth (centripetal Catmull-Rom) curve through them".into());
+            let pts: Vec<String> = waypoints_m.iter().map(|w| format!("[{:?}, {:?}, {:?}]", w.x, w.y, w.z)).collect();
+            line(format!("waypoints_m = [{}]", pts.join(", ")));
+            line(format!("step_m = {step_m:?}   # arc length between the path's points"));
+        }
+    }
+    line(String::new());
+    line("[controller]".into());
+    let method = match c.method {
+        Method::Paper => "paper",
+        Method::Precise => "precise",
+    };
+    line(format!("method = \"{method}\"   # \"precise\" (ours) or \"paper\" (the paper's laws, errata fixed)"));
+    line(format!("lambda_per_s = {:?}   # alignment gain, 1/s; lambda * Ts < 2", f64::from(c.lambda_per_s)));
+    line(format!("gamma = {:?}          # approach gain (rate lambda * gamma)", f64::from(c.gamma)));
+    line(format!("beta_per_s = {:?}     # path-distance gain, 1/s, in (-2/Ts, 0)", f64::from(c.beta_per_s)));
+    line(format!("v_tissue_m_s = {:?}   # tip speed along the path, m/s", f64::from(c.v_tissue_m_s)));
+    line(format!("period_s = {:?}       # control period Ts, s", f64::from(c.period_s)));
+    line(format!(
+        "phase_switch_tolerance_m = {:?}   # approach ends at |TR| below this, m",
+        f64::from(c.phase_switch_tolerance_m)
+    ));
+    line(format!("max_linear_speed_m_s = {:?}", f64::from(c.max_linear_speed_m_s)));
+    line(format!("max_angular_speed_rad_s = {:?}", f64::from(c.max_angular_speed_rad_s)));
+    line(format!(
+        "min_lever_arm_m = {:?}   # no tool rotation while |TR| is below this, m",
+        f64::from(c.min_lever_arm_m)
+    ));
+    match &c.estimator {
+        Some(e) => {
+            line(String::new());
+            line(
+                "[controller.estimator]   # predict by the commanded twist, correct by a fraction of each measurement"
+                    .into(),
+            );
+            line(format!(
+                "gain = {:?}                # fraction of each measurement's innovation, (0, 1]",
+                f64::from(e.gain)
+            ));
+            line(format!(
+                "gate_position_m = {:?}     # a measurement further off is an outlier, m",
+                f64::from(e.gate_position_m)
+            ));
+            line(format!(
+                "gate_rotation_rad = {:?}   # a measurement turned further is an outlier, rad",
+                f64::from(e.gate_rotation_rad)
+            ));
+            line(format!(
+                "max_prediction_s = {:?}    # longest time without an accepted measurement, s",
+                f64::from(e.max_prediction_s)
+            ));
+        }
+        None => line("# [controller.estimator] (absent: each measured pose is used as it is)".into()),
+    }
+    line(String::new());
+    let t = &s.tracker;
+    if *t == TrackerModel::IDEAL {
+        line("# [tracker] absent: exact measurement at each control instant (rate_hz, latency_s,".into());
+        line("# position_noise_rms_m, orientation_noise_rms_rad, dropout_probability, dropout_max_samples,".into());
+        line("# outlier_probability, outlier_offset_m).".into());
+    } else {
+        line("[tracker]".into());
+        match t.rate_hz {
+            Some(hz) => line(format!(
+                "rate_hz = {hz:?}                     # samples per second (absent: one per control period)"
+            )),
+            None => line("# rate_hz absent: one sample per control period".into()),
+        }
+        line(format!("latency_s = {:?}                  # acquisition to arrival, s", t.latency_s));
+        line(format!("position_noise_rms_m = {:?}       # RMS of the 3D position error, m", t.position_noise_rms_m));
+        line(format!(
+            "orientation_noise_rms_rad = {:?}  # RMS of the 3D rotation error, rad",
+            t.orientation_noise_rms_rad
+        ));
+        line(format!("dropout_probability = {:?}        # chance a dropout starts at a sample", t.dropout_probability));
+        line(format!(
+            "dropout_max_samples = {}          # a dropout loses 1 to this many samples",
+            t.dropout_max_samples
+        ));
+        line(format!("outlier_probability = {:?}        # chance a sample is an outlier", t.outlier_probability));
+        line(format!("outlier_offset_m = {:?}           # an outlier's position error, m", t.outlier_offset_m));
+    }
+    line(String::new());
+    let rb = &s.robot;
+    if rb.is_ideal() {
+        line("# [robot] absent: executes every twist exactly and at once (command_latency_s,".into());
+        line("# lag_time_constant_s, max_linear_speed_m_s, max_angular_speed_rad_s, max_linear_accel_m_s2,".into());
+        line("# max_angular_accel_rad_s2).".into());
+    } else {
+        line("[robot]".into());
+        line(format!("command_latency_s = {:?}     # command to effect, s", rb.command_latency_s));
+        line(format!(
+            "lag_time_constant_s = {:?}   # first-order lag of the executed twist, s",
+            rb.lag_time_constant_s
+        ));
+        let opt = |name: &str, v: Option<f64>, unit: &str| match v {
+            Some(v) => format!("{name} = {v:?}   # {unit}"),
+            None => format!("# {name} absent: no limit ({unit})"),
+        };
+        line(opt("max_linear_speed_m_s", rb.max_linear_speed_m_s, "m/s"));
+        line(opt("max_angular_speed_rad_s", rb.max_angular_speed_rad_s, "rad/s"));
+        line(opt("max_linear_accel_m_s2", rb.max_linear_accel_m_s2, "m/s^2"));
+        line(opt("max_angular_accel_rad_s2", rb.max_angular_accel_rad_s2, "rad/s^2"));
+    }
+    line(String::new());
+    line("[link]".into());
+    line(format!(
+        "kind = \"{}\"   # \"direct\" (in process), \"serial\", \"can\" or \"canfd\" (the firmware behind a virtual link)",
+        s.link.name()
+    ));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_built_in_round_trips_through_its_file() {
+        for name in crate::scenario::BUILT_IN {
+            let s = Scenario::built_in(name).unwrap();
+            let text = to_toml(&s);
+            let back = parse(&text, FsPath::new(".")).unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            assert_eq!(back, s, "{name}");
+        }
+    }
+
+    fn paper_with(from: &str, to: &str) -> Result<Scenario, ScenarioError> {
+        let text = to_toml(&Scenario::paper());
+        assert!(text.contains(from), "{from}");
+        parse(&text.replacen(from, to, 1), FsPath::new("."))
+    }
+
+    #[test]
+    fn a_bad_field_is_named() {
+        let msg = |r: Result<Scenario, ScenarioError>| r.unwrap_err().to_string();
+        let m = msg(paper_with("beta_per_s = -10.0", "beta_per_s = \"fast\""));
+        assert!(m.contains("beta_per_s") && m.contains("invalid type"), "{m}");
+        let m = msg(paper_with("beta_per_s = -10.0", "beta_per_s = 5.0"));
+        assert!(m.starts_with("controller.beta_per_s:"), "{m}");
+        let m = msg(paper_with("beta_per_s = -10.0", "beta_per_sec = -10.0"));
+        assert!(m.contains("unknown field `beta_per_sec`"), "{m}");
+        let m = msg(paper_with("gamma = 0.3", "# gamma"));
+        assert!(m.contains("missing field `gamma`"), "{m}");
+        let m = msg(paper_with("tool_length_m = 0.2", "tool_length_m = -0.2"));
+        assert!(m.starts_with("geometry.tool_length_m:"), "{m}");
+        let m = msg(paper_with("kind = \"line-helix\"", "kind = \"spiral\""));
+        assert!(m.contains("spiral"), "{m}");
+        let m = msg(paper_with("[link]", "[tracker]\nlatency_s = -1.0\n[link]"));
+        assert!(m.starts_with("tracker.latency_s:"), "{m}");
+        let m = msg(paper_with("[link]", "[robot]\nmax_linear_speed_m_s = 0.0\n[link]"));
+        assert!(m.starts_with("robot.max_linear_speed_m_s:"), "{m}");
+        let m = msg(paper_with("orientation_wxyz = [", "orientation_wxyz = [2.0, "));
+        assert!(m.contains("initial_pose.orientation_wxyz"), "{m}");
+        let m = msg(paper_with("helix_turns = 3.0", "helix_turns = 3.0\nsample_step_m = 0.0"));
+        assert!(m.contains("sample_step_m"), "{m}");
+    }
+
+    #[test]
+    fn a_polyline_file_is_read_relative_to_the_scenario() {
+        let dir = std::env::temp_dir().join(format!("rcm-scenario-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("p.csv"), "0,0,0\n0,0.01,0\n0.001,0.02,0\n").unwrap();
+        let text = to_toml(&Scenario::paper());
+        let start = text.find("kind = \"line-helix\"").unwrap();
+        let end = text.find("[controller]").unwrap();
+        let edited = format!("{}kind = \"polyline\"\nfile = \"p.csv\"\n\n{}", &text[..start], &text[end..]);
+        let s = load_text(&edited, &dir).unwrap();
+        assert_eq!(s.path.points().unwrap().len(), 3);
+        let missing = load_text(&edited.replace("p.csv", "nope.csv"), &dir).unwrap_err().to_string();
+        assert!(missing.starts_with("path.file:") && missing.contains("nope.csv"), "{missing}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn load_text(text: &str, dir: &FsPath) -> Result<Scenario, ScenarioError> {
+        parse(text, dir)
+    }
+}

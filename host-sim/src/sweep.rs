@@ -1,0 +1,441 @@
+//! Parameter sweeps: one scenario run over a grid of two parameters, in parallel
+//! (rayon), with a progress bar (indicatif), written as a CSV grid and a heatmap.
+//!
+//! An axis is `NAME=START:END:COUNT` (COUNT values from START to END inclusive, evenly
+//! spaced). A run that the controller refuses (`invalid`), that faults (`fault`) or that
+//! does not reach the end of the path in the scenario's duration (`diverged`) keeps its
+//! cell, marked, in the CSV and on the heatmap: nothing is dropped.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use rayon::prelude::*;
+
+use crate::plots::{Figure, render, viridis};
+use crate::scenario::Scenario;
+use crate::sim::{RunReport, run_with};
+
+/// A parameter a sweep can vary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    /// β, 1/s.
+    Beta,
+    /// Tissue speed, m/s.
+    VTissue,
+    /// λ, 1/s.
+    Lambda,
+    /// γ.
+    Gamma,
+    /// Control period, s.
+    Ts,
+    /// The pose estimator's gain (the scenario must have an estimator).
+    EstimatorGain,
+    /// The tracker's position noise (RMS), m.
+    PositionNoise,
+}
+
+impl Param {
+    const ALL: [(&'static str, Self); 7] = [
+        ("beta", Self::Beta),
+        ("v_tissue", Self::VTissue),
+        ("lambda", Self::Lambda),
+        ("gamma", Self::Gamma),
+        ("ts", Self::Ts),
+        ("estimator_gain", Self::EstimatorGain),
+        ("position_noise", Self::PositionNoise),
+    ];
+
+    /// The name used on the command line and in files.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        Self::ALL.iter().find(|(_, p)| *p == self).map_or("?", |(n, _)| n)
+    }
+
+    /// Its unit.
+    #[must_use]
+    pub fn unit(self) -> &'static str {
+        match self {
+            Self::Beta | Self::Lambda => "1/s",
+            Self::VTissue => "m/s",
+            Self::Gamma | Self::EstimatorGain => "-",
+            Self::Ts => "s",
+            Self::PositionNoise => "m",
+        }
+    }
+
+    fn apply(self, s: &mut Scenario, v: f64) -> Result<(), String> {
+        let c = &mut s.config;
+        match self {
+            Self::Beta => c.beta_per_s = v as f32,
+            Self::VTissue => c.v_tissue_m_s = v as f32,
+            Self::Lambda => c.lambda_per_s = v as f32,
+            Self::Gamma => c.gamma = v as f32,
+            Self::Ts => c.period_s = v as f32,
+            Self::EstimatorGain => match &mut c.estimator {
+                Some(e) => e.gain = v as f32,
+                None => return Err("the scenario has no [controller.estimator]".into()),
+            },
+            Self::PositionNoise => s.tracker.position_noise_rms_m = v,
+        }
+        Ok(())
+    }
+}
+
+/// One axis of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// The parameter.
+    pub param: Param,
+    /// Its values.
+    pub values: Vec<f64>,
+}
+
+impl std::str::FromStr for Axis {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, range) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected NAME=START:END:COUNT"))?;
+        let param = Param::ALL.iter().find(|(n, _)| *n == name).map(|(_, p)| *p).ok_or_else(|| {
+            let names: Vec<&str> = Param::ALL.iter().map(|(n, _)| *n).collect();
+            format!("unknown parameter `{name}`: one of {}", names.join(", "))
+        })?;
+        let parts: Vec<&str> = range.split(':').collect();
+        let [a, b, n] = parts.as_slice() else {
+            return Err(format!("`{range}`: expected START:END:COUNT"));
+        };
+        let a: f64 = a.parse().map_err(|_| format!("START `{a}` is not a number"))?;
+        let b: f64 = b.parse().map_err(|_| format!("END `{b}` is not a number"))?;
+        let n: usize = n.parse().map_err(|_| format!("COUNT `{n}` is not a whole number"))?;
+        if !(a.is_finite() && b.is_finite()) || n == 0 || n > 1000 {
+            return Err("START and END must be finite and COUNT in 1..=1000".into());
+        }
+        let values = if n == 1 { vec![a] } else { (0..n).map(|i| a + (b - a) * i as f64 / (n - 1) as f64).collect() };
+        Ok(Self { param, values })
+    }
+}
+
+/// What a heatmap shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Metric {
+    /// Path error RMS (sampled path), mm.
+    PathRms,
+    /// Path error max, mm.
+    PathMax,
+    /// Path error RMS against the continuous curve, mm.
+    PathTrueRms,
+    /// RCM error RMS, mm.
+    RcmRms,
+    /// RCM error max, mm.
+    RcmMax,
+    /// Time to the end of the path (approach and insertion), s.
+    Duration,
+}
+
+impl Metric {
+    /// Its value in a report.
+    #[must_use]
+    pub fn of(self, r: &RunReport) -> f64 {
+        match self {
+            Self::PathRms => r.path_error_mm.rms,
+            Self::PathMax => r.path_error_mm.max,
+            Self::PathTrueRms => r.path_error_true_mm.rms,
+            Self::RcmRms => r.rcm_error_mm.rms,
+            Self::RcmMax => r.rcm_error_mm.max,
+            Self::Duration => (r.approach_steps + r.insertion_steps) as f64 * r.ts,
+        }
+    }
+
+    /// Name and unit.
+    #[must_use]
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::PathRms => "path error RMS, mm",
+            Self::PathMax => "path error max, mm",
+            Self::PathTrueRms => "path error RMS (continuous curve), mm",
+            Self::RcmRms => "RCM error RMS, mm",
+            Self::RcmMax => "RCM error max, mm",
+            Self::Duration => "time to the end of the path, s",
+        }
+    }
+}
+
+/// How a run of the grid ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Status {
+    /// Reached the end of the path.
+    Ok,
+    /// The controller refused the configuration (e.g. β outside (−2/Ts, 0)).
+    Invalid(String),
+    /// The run stopped on an error.
+    Fault(String),
+    /// It did not reach the end of the path within the scenario's duration.
+    Diverged,
+}
+
+impl Status {
+    /// The CSV word.
+    #[must_use]
+    pub fn word(&self) -> &'static str {
+        match self {
+            Self::Ok => "ok",
+            Self::Invalid(_) => "invalid",
+            Self::Fault(_) => "fault",
+            Self::Diverged => "diverged",
+        }
+    }
+}
+
+/// One cell of the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Cell {
+    /// x value.
+    pub x: f64,
+    /// y value.
+    pub y: f64,
+    /// The metric (NaN unless `Ok`).
+    pub value: f64,
+    /// How it ended.
+    pub status: Status,
+    /// Control periods run.
+    pub steps: u64,
+}
+
+/// A finished sweep.
+#[derive(Debug, Clone)]
+pub struct SweepResult {
+    /// x axis.
+    pub x: Axis,
+    /// y axis.
+    pub y: Axis,
+    /// The metric.
+    pub metric: Metric,
+    /// Cells, row by row (y outer, x inner).
+    pub cells: Vec<Cell>,
+    /// Wall time of the whole grid, s.
+    pub wall_s: f64,
+    /// Control periods run in all.
+    pub steps: u64,
+}
+
+impl SweepResult {
+    /// Closed-loop control periods per second of wall time.
+    #[must_use]
+    pub fn steps_per_s(&self) -> f64 {
+        if self.wall_s > 0.0 { self.steps as f64 / self.wall_s } else { 0.0 }
+    }
+}
+
+/// Runs the grid (in parallel). `progress` shows a bar on stderr.
+#[must_use]
+pub fn sweep(base: &Scenario, x: &Axis, y: &Axis, metric: Metric, progress: bool) -> SweepResult {
+    let jobs: Vec<(f64, f64)> = y.values.iter().flat_map(|&yv| x.values.iter().map(move |&xv| (xv, yv))).collect();
+    let bar = if progress { ProgressBar::new(jobs.len() as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs ({eta} left)")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let cells: Vec<Cell> = jobs
+        .par_iter()
+        .map(|&(xv, yv)| {
+            let cell = run_cell(base, x.param, xv, y.param, yv, metric);
+            bar.inc(1);
+            cell
+        })
+        .collect();
+    bar.finish();
+    let wall_s = started.elapsed().as_secs_f64();
+    let steps = cells.iter().map(|c| c.steps).sum();
+    SweepResult { x: x.clone(), y: y.clone(), metric, cells, wall_s, steps }
+}
+
+fn run_cell(base: &Scenario, px: Param, xv: f64, py: Param, yv: f64, metric: Metric) -> Cell {
+    let mut s = base.clone();
+    let cell = |value, status, steps| Cell { x: xv, y: yv, value, status, steps };
+    if let Err(e) = px.apply(&mut s, xv).and_then(|()| py.apply(&mut s, yv)) {
+        return cell(f64::NAN, Status::Invalid(e), 0);
+    }
+    match run_with(&s, s.link) {
+        Err(e) => cell(f64::NAN, Status::Invalid(e.to_string()), 0),
+        Ok(r) => {
+            let steps = r.approach_steps + r.insertion_steps;
+            let status = match (&r.fault, r.reached_end) {
+                (Some(f), _) => Status::Fault(f.clone()),
+                (None, false) => Status::Diverged,
+                (None, true) => Status::Ok,
+            };
+            let value = if status == Status::Ok { metric.of(&r) } else { f64::NAN };
+            cell(value, status, steps)
+        }
+    }
+}
+
+/// Writes `sweep.csv` and the heatmap (`heatmap_<x>_<y>.svg/.png`) into `dir`.
+///
+/// # Errors
+/// I/O or drawing errors, as text.
+pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let csv_path = dir.join("sweep.csv");
+    let mut w = csv::Writer::from_path(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let metric_name = format!("{:?}", r.metric).to_lowercase();
+    let write = |w: &mut csv::Writer<std::fs::File>| -> Result<(), csv::Error> {
+        w.write_record([r.x.param.name(), r.y.param.name(), &metric_name, "status", "steps", "detail"])?;
+        for c in &r.cells {
+            let detail = match &c.status {
+                Status::Invalid(d) | Status::Fault(d) => d.clone(),
+                _ => String::new(),
+            };
+            let value = if c.value.is_finite() { format!("{:e}", c.value) } else { String::new() };
+            w.write_record([
+                format!("{:e}", c.x),
+                format!("{:e}", c.y),
+                value,
+                c.status.word().into(),
+                c.steps.to_string(),
+                detail,
+            ])?;
+        }
+        w.flush()?;
+        Ok(())
+    };
+    write(&mut w).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let mut files = vec![csv_path];
+    files.extend(render(&Heatmap { result: r }, dir)?);
+    Ok(files)
+}
+
+/// The heatmap of a sweep (log colour scale; marked cells grey with a letter).
+#[derive(Debug)]
+pub struct Heatmap<'a> {
+    /// The sweep.
+    pub result: &'a SweepResult,
+}
+
+impl Figure for Heatmap<'_> {
+    fn stem(&self) -> String {
+        format!("heatmap_{}_{}", self.result.x.param.name(), self.result.y.param.name())
+    }
+
+    fn size(&self) -> (u32, u32) {
+        (1000, 800)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        let r = self.result;
+        root.fill(&WHITE).map_err(e)?;
+        let span = |v: &[f64]| {
+            let step = if v.len() > 1 { (v[v.len() - 1] - v[0]) / (v.len() - 1) as f64 } else { 1.0 };
+            let step = if step == 0.0 { 1.0 } else { step };
+            (
+                step,
+                (v[0] - step / 2.0).min(v[v.len() - 1] + step / 2.0),
+                (v[0] - step / 2.0).max(v[v.len() - 1] + step / 2.0),
+            )
+        };
+        let (dx, x0, x1) = span(&r.x.values);
+        let (dy, y0, y1) = span(&r.y.values);
+        let ok: Vec<f64> = r.cells.iter().map(|c| c.value).filter(|v| v.is_finite() && *v > 0.0).collect();
+        let lo = ok.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = ok.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (llo, lhi) = if ok.is_empty() { (0.0, 1.0) } else { (lo.log10(), hi.log10().max(lo.log10() + 1e-12)) };
+        let (main, bar) = root.split_horizontally(870);
+        let caption = if ok.is_empty() {
+            format!("{} — no run reached the end", r.metric.label())
+        } else {
+            format!("{} (log colour: {lo:.2e} to {hi:.2e})", r.metric.label())
+        };
+        let mut chart = ChartBuilder::on(&main)
+            .caption(caption, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(90)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(format!("{} ({})", r.x.param.name(), r.x.param.unit()))
+            .y_desc(format!("{} ({})", r.y.param.name(), r.y.param.unit()))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(e)?;
+        let (hx, hy) = (dx.abs() / 2.0, dy.abs() / 2.0);
+        chart
+            .draw_series(r.cells.iter().map(|c| {
+                let color = if c.value.is_finite() && c.value > 0.0 {
+                    viridis((c.value.log10() - llo) / (lhi - llo)).filled()
+                } else {
+                    RGBColor(190, 190, 190).filled()
+                };
+                Rectangle::new([(c.x - hx, c.y - hy), (c.x + hx, c.y + hy)], color)
+            }))
+            .map_err(e)?;
+        chart
+            .draw_series(r.cells.iter().filter(|c| c.status != Status::Ok).map(|c| {
+                let letter = match c.status {
+                    Status::Invalid(_) => "I",
+                    Status::Fault(_) => "F",
+                    _ => "D",
+                };
+                Text::new(letter, (c.x - hx * 0.4, c.y + hy * 0.6), ("sans-serif", 14).into_font().color(&BLACK))
+            }))
+            .map_err(e)?;
+        // Colour bar.
+        let mut cb = ChartBuilder::on(&bar)
+            .margin_top(50)
+            .margin_bottom(60)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..1.0, llo..lhi)
+            .map_err(e)?;
+        cb.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_label_formatter(&|v| format!("{:.0e}", 10f64.powf(*v)))
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+        let n = 64;
+        cb.draw_series((0..n).map(|i| {
+            let a = llo + (lhi - llo) * i as f64 / n as f64;
+            let b = llo + (lhi - llo) * (i + 1) as f64 / n as f64;
+            Rectangle::new([(0.0, a), (1.0, b)], viridis(i as f64 / (n - 1) as f64).filled())
+        }))
+        .map_err(e)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axes_parse_and_errors_say_what() {
+        let a: Axis = "beta=-19:-1:19".parse().unwrap();
+        assert_eq!(a.param, Param::Beta);
+        assert_eq!(a.values.len(), 19);
+        assert_eq!((a.values[0], a.values[18]), (-19.0, -1.0));
+        assert!("beta=1:2".parse::<Axis>().unwrap_err().contains("START:END:COUNT"));
+        assert!("speed=1:2:3".parse::<Axis>().unwrap_err().contains("unknown parameter `speed`"));
+        assert!("beta=1:x:3".parse::<Axis>().unwrap_err().contains("END `x`"));
+    }
+
+    #[test]
+    fn a_grid_keeps_invalid_and_diverged_runs() {
+        let mut base = Scenario::paper();
+        base.max_duration_s = 75.0; // ends in the approach: every valid run "diverges"
+        let x: Axis = "beta=-30:-10:2".parse().unwrap(); // −30 is outside (−20, 0)
+        let y: Axis = "v_tissue=0.001:0.001:1".parse().unwrap();
+        let r = sweep(&base, &x, &y, Metric::PathRms, false);
+        assert_eq!(r.cells.len(), 2);
+        assert_eq!(r.cells[0].status.word(), "invalid");
+        assert_eq!(r.cells[1].status, Status::Diverged);
+        assert!(r.cells.iter().all(|c| c.value.is_nan()));
+    }
+}

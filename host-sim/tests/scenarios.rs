@@ -1,0 +1,88 @@
+//! The built-in scenarios, run to the end; the noisy tracker's accuracy bounds; seeds.
+
+use host_sim::scenario::{BUILT_IN, Scenario};
+use host_sim::session::LinkKind;
+use host_sim::sim::{run, run_with};
+
+#[test]
+fn every_built_in_scenario_runs_to_the_end() {
+    for name in BUILT_IN {
+        let s = Scenario::built_in(name).unwrap();
+        let r = run(&s).unwrap();
+        assert!(r.reached_end && r.fault.is_none(), "{name}: {r:?}");
+        assert!(r.insertion_samples > 50, "{name}");
+    }
+}
+
+/// An optical tracker of the Polaris class (0.045 mm RMS position noise, 0.15 mrad RMS
+/// orientation noise, 15 ms latency, 60 Hz, dropouts and outliers) and the default
+/// (precise) method with the pose estimator: measured against the true pose.
+#[test]
+fn noisy_tracker_meets_its_bounds() {
+    let s = Scenario::built_in("noisy-tracker").unwrap();
+    assert_eq!(s.config.method, controller_core::Method::Precise, "the default method");
+    for seed in [1, 2, 3] {
+        let r = run(&Scenario { seed, ..s.clone() }).unwrap();
+        assert!(r.reached_end && r.fault.is_none(), "seed {seed}: {r:?}");
+        assert!(r.path_error_mm.rms <= 0.02, "seed {seed}: path RMS {}", r.path_error_mm.rms);
+        assert!(r.rcm_error_mm.rms <= 0.01, "seed {seed}: RCM RMS {}", r.rcm_error_mm.rms);
+        assert!(r.path_error_mm.max <= 0.1 && r.rcm_error_mm.max <= 0.1, "seed {seed}: {r:?}");
+        // The tracker really was that noisy, and did drop and garble samples.
+        let m = r.measured_vs_true_position_mm.rms;
+        assert!(m > 0.04, "measured vs true {m} mm");
+        assert!(r.tracker_samples_lost > 0 && r.tracker_outliers > 0, "{r:?}");
+    }
+}
+
+/// Without the estimator the same tracker's noise goes straight into the pivot: the
+/// estimator is what makes the bounds hold.
+#[test]
+fn without_the_estimator_the_noise_passes_through() {
+    let mut s = Scenario::built_in("noisy-tracker").unwrap();
+    s.config.estimator = None;
+    let r = run(&s).unwrap();
+    assert!(r.rcm_error_mm.rms > 0.02, "{}", r.rcm_error_mm.rms);
+}
+
+#[test]
+fn the_seed_decides_the_noise() {
+    let s = Scenario::built_in("noisy-tracker").unwrap();
+    let a = run(&s).unwrap().twist_digest;
+    assert_eq!(run(&s).unwrap().twist_digest, a, "same seed, same bits");
+    assert_ne!(run(&Scenario { seed: s.seed + 1, ..s.clone() }).unwrap().twist_digest, a);
+}
+
+/// The firmware behind a virtual link computes the same bits from the same noisy
+/// measurements (the estimator runs on the device, the age travels in `Pose`).
+#[test]
+fn noisy_tracker_over_serial_gives_the_direct_bits() {
+    let s = Scenario::built_in("noisy-tracker").unwrap();
+    let direct = run(&s).unwrap();
+    let serial = run_with(&s, LinkKind::Serial).unwrap();
+    assert_eq!(serial.twist_digest, direct.twist_digest);
+    assert_eq!(serial.rcm_error_mm, direct.rcm_error_mm);
+}
+
+/// A robot with latency, lag and limits still follows the path, less precisely.
+#[test]
+fn a_real_robot_costs_accuracy_but_not_the_path() {
+    let mut s = Scenario::paper();
+    s.robot = host_sim::robot::RobotModel {
+        command_latency_s: 0.01,
+        lag_time_constant_s: 0.02,
+        max_linear_speed_m_s: Some(0.05),
+        max_angular_speed_rad_s: Some(0.5),
+        max_linear_accel_m_s2: Some(0.5),
+        max_angular_accel_rad_s2: Some(5.0),
+    };
+    let ideal = run(&Scenario::paper()).unwrap();
+    let r = run(&s).unwrap();
+    assert!(r.reached_end && r.fault.is_none(), "{r:?}");
+    assert!(
+        r.path_error_mm.rms > 10.0 * ideal.path_error_mm.rms,
+        "{} vs {}",
+        r.path_error_mm.rms,
+        ideal.path_error_mm.rms
+    );
+    assert!(r.path_error_mm.rms < 0.1 && r.rcm_error_mm.rms < 0.1, "{r:?}");
+}
