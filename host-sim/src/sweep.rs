@@ -148,6 +148,19 @@ impl Metric {
         }
     }
 
+    /// The command-line name (`path-rms`, …).
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PathRms => "path-rms",
+            Self::PathMax => "path-max",
+            Self::PathTrueRms => "path-true-rms",
+            Self::RcmRms => "rcm-rms",
+            Self::RcmMax => "rcm-max",
+            Self::Duration => "duration",
+        }
+    }
+
     /// Name and unit.
     #[must_use]
     pub fn label(self) -> &'static str {
@@ -282,9 +295,9 @@ pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let csv_path = dir.join("sweep.csv");
     let mut w = csv::Writer::from_path(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
-    let metric_name = format!("{:?}", r.metric).to_lowercase();
+    let metric_name = r.metric.name();
     let write = |w: &mut csv::Writer<std::fs::File>| -> Result<(), csv::Error> {
-        w.write_record([r.x.param.name(), r.y.param.name(), &metric_name, "status", "steps", "detail"])?;
+        w.write_record([r.x.param.name(), r.y.param.name(), metric_name, "status", "steps", "detail"])?;
         for c in &r.cells {
             let detail = match &c.status {
                 Status::Invalid(d) | Status::Fault(d) => d.clone(),
@@ -396,7 +409,7 @@ impl Figure for Heatmap<'_> {
         cb.configure_mesh()
             .disable_mesh()
             .disable_x_axis()
-            .y_label_formatter(&|v| format!("{:.0e}", 10f64.powf(*v)))
+            .y_label_formatter(&|v| format!("{:.1e}", 10f64.powf(*v)))
             .label_style(("sans-serif", 12))
             .draw()
             .map_err(e)?;
