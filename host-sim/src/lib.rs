@@ -18,8 +18,10 @@
 //! | [`sim`] | the closed loop, in process or through the firmware over a link |
 //! | [`session`] | the host's session with the firmware: handshake, upload, pose/twist |
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
+//! | [`faults`] | link faults as middleware: lost and damaged pose frames, host retries |
 //! | [`report`] | the readable table, JSON, the README's grid |
 
+pub mod faults;
 pub mod hil;
 pub mod link;
 pub mod metrics;

@@ -71,6 +71,13 @@ pub fn table(r: &RunReport) -> String {
         "  tracker: {} samples lost to dropouts, {} outliers; seed {}; path `{}`",
         r.tracker_samples_lost, r.tracker_outliers, r.seed, r.path_kind
     );
+    if r.link_faults.damaged + r.link_faults.lost > 0 {
+        let _ = writeln!(
+            out,
+            "  link: {} pose frames damaged, {} lost, each re-sent",
+            r.link_faults.damaged, r.link_faults.lost
+        );
+    }
     let _ = writeln!(out, "\n  twist digest: {}", r.twist_digest);
     out
 }

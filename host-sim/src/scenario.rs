@@ -21,6 +21,7 @@ use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
 
 use controller_core::{Config, EstimatorConfig, Method, PaperPath};
 
+use crate::faults::LinkFaults;
 use crate::paths::{PathSpec, parse_csv_points};
 use crate::robot::{RobotModel, RobotPose};
 use crate::session::LinkKind;
@@ -54,6 +55,8 @@ pub struct Scenario {
     pub robot: RobotModel,
     /// How the host reaches the controller.
     pub link: LinkKind,
+    /// What the link does to pose frames (not for `Direct`).
+    pub link_faults: LinkFaults,
     /// Seed of the tracker's noise.
     pub seed: u64,
 }
@@ -73,6 +76,7 @@ impl Scenario {
             tracker: TrackerModel::IDEAL,
             robot: RobotModel::IDEAL,
             link: LinkKind::Direct,
+            link_faults: LinkFaults::NONE,
             seed: 1,
         }
     }

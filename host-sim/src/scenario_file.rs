@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use controller_core::{Config, EstimatorConfig, Method, PaperPath};
 
+use crate::faults::LinkFaults;
 use crate::paths::{PathSpec, read_csv_points};
 use crate::robot::{RobotModel, RobotPose};
 use crate::scenario::Scenario;
@@ -177,6 +178,16 @@ enum LinkFile {
 #[serde(deny_unknown_fields)]
 struct Link {
     kind: LinkFile,
+    #[serde(default)]
+    corrupt_probability: f64,
+    #[serde(default)]
+    loss_probability: f64,
+    #[serde(default = "three")]
+    retries: u32,
+}
+
+fn three() -> u32 {
+    3
 }
 
 fn err(field: &str, what: impl std::fmt::Display) -> ScenarioError {
@@ -301,12 +312,21 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         },
     };
     robot.validate().map_err(|(field, what)| err(&format!("robot.{field}"), what))?;
-    let link = match f.link.map(|l| l.kind) {
+    let link = match f.link.as_ref().map(|l| l.kind) {
         None | Some(LinkFile::Direct) => LinkKind::Direct,
         Some(LinkFile::Serial) => LinkKind::Serial,
         Some(LinkFile::Can) => LinkKind::Can,
         Some(LinkFile::Canfd) => LinkKind::CanFd,
     };
+    let link_faults = f.link.as_ref().map_or(LinkFaults::NONE, |l| LinkFaults {
+        corrupt_probability: l.corrupt_probability,
+        loss_probability: l.loss_probability,
+        retries: l.retries,
+    });
+    link_faults.validate().map_err(|(field, what)| err(&format!("link.{field}"), what))?;
+    if link == LinkKind::Direct && !link_faults.is_none() {
+        return Err(err("link.kind", "link faults need a link: serial, can or canfd"));
+    }
     Ok(Scenario {
         name: f.name,
         config,
@@ -316,6 +336,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         tracker,
         robot,
         link,
+        link_faults,
         seed: f.seed,
     })
 }
@@ -495,6 +516,13 @@ pub fn to_toml(s: &Scenario) -> String {
         "kind = \"{}\"   # \"direct\" (in process), \"serial\", \"can\" or \"canfd\" (the firmware behind a virtual link)",
         s.link.name()
     ));
+    let lf = &s.link_faults;
+    line(format!(
+        "corrupt_probability = {:?}   # chance a pose frame arrives with a bit flipped (not for direct)",
+        lf.corrupt_probability
+    ));
+    line(format!("loss_probability = {:?}      # chance a pose frame is lost (not for direct)", lf.loss_probability));
+    line(format!("retries = {}                 # times the host re-sends a pose that got no twist", lf.retries));
     out
 }
 
@@ -539,6 +567,10 @@ mod tests {
         assert!(m.starts_with("robot.max_linear_speed_m_s:"), "{m}");
         let m = msg(paper_with("orientation_wxyz = [", "orientation_wxyz = [2.0, "));
         assert!(m.contains("initial_pose.orientation_wxyz"), "{m}");
+        let m = msg(paper_with("loss_probability = 0.0", "loss_probability = 0.1"));
+        assert!(m.starts_with("link.kind: link faults need a link"), "{m}");
+        let m = msg(paper_with("loss_probability = 0.0", "loss_probability = 1.5"));
+        assert!(m.starts_with("link.loss_probability:"), "{m}");
         let m = msg(paper_with("helix_turns = 3.0", "helix_turns = 3.0\nsample_step_m = 0.0"));
         assert!(m.contains("sample_step_m"), "{m}");
     }

@@ -16,6 +16,7 @@ use controller_core::{Controller, ControllerError, Method, Phase, Pose, Twist};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::PoseMsg;
 
+use crate::faults::{FaultCounts, Faulty};
 use crate::metrics::{Continuous, PathTruth, Stats, Summary};
 use crate::paths::PathSpecError;
 use crate::robot::Robot;
@@ -72,6 +73,8 @@ pub struct RunReport {
     pub tracker_samples_lost: u64,
     /// Tracker samples that were outliers.
     pub tracker_outliers: u64,
+    /// Pose frames the link damaged or lost (each answered by a re-send).
+    pub link_faults: FaultCounts,
     /// FNV-1a 64 of the little-endian bits of every commanded twist `[v; ω]`, in order.
     pub twist_digest: String,
     /// Why the run stopped early, if it did.
@@ -114,7 +117,7 @@ enum Stepper {
 }
 
 impl Stepper {
-    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32) -> Result<StepOutcome, String> {
+    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32, retries: u32) -> Result<StepOutcome, String> {
         match self {
             Self::Direct(ctl) => {
                 let measured = Pose::from_raw(sample.position_m, sample.orientation_wxyz)
@@ -129,9 +132,16 @@ impl Stepper {
             }
             Self::Link(session) => {
                 let (position_m, orientation_wxyz) = (sample.position_m, sample.orientation_wxyz);
-                let reply = session
-                    .pose(PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz })
-                    .map_err(|e| e.to_string())?;
+                let msg = PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz };
+                // A pose lost or damaged on the link gets no twist: send it again.
+                let mut attempt = 0;
+                let reply = loop {
+                    match session.pose(msg) {
+                        Err(SessionError::NoAnswer { .. }) if attempt < retries => attempt += 1,
+                        other => break other,
+                    }
+                }
+                .map_err(|e| e.to_string())?;
                 if let Some(other) = reply.others.first() {
                     return Err(format!("step {seq}: device answered {other:?}"));
                 }
@@ -292,6 +302,15 @@ fn run_loop(
         let configure = configure_message(&config, &Supervision::default());
         session.open(&configure, points).map_err(SimError::Session)?;
     }
+    // The link's faults, between host and device once the session is open.
+    let (mut stepper, fault_counts) = match stepper {
+        Stepper::Link(session) if !scenario.link_faults.is_none() => {
+            let serial = !matches!(link_name, "can" | "canfd");
+            let (faulty, counts) = Faulty::new(session.wire, scenario.link_faults, serial, scenario.seed);
+            (Stepper::Link(Box::new(Session { wire: Box::new(faulty) })), Some(counts))
+        }
+        other => (other, None),
+    };
     let started = std::time::Instant::now();
     let (mut cycles_app, mut cycles_ins) = (Stats::default(), Stats::default());
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
@@ -327,7 +346,7 @@ fn run_loop(
         };
         let age_s = (t_s - sample.t_s).max(0.0);
         let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
-        let out = match stepper.step(&sample, seq, t_us, age_us) {
+        let out = match stepper.step(&sample, seq, t_us, age_us, scenario.link_faults.retries) {
             Ok(o) => o,
             Err(e) => {
                 fault = Some(e);
@@ -441,6 +460,7 @@ fn run_loop(
         measured_vs_true_rotation_mrad: meas_rot.summary(1e3),
         tracker_samples_lost: tracker.lost,
         tracker_outliers: tracker.outliers,
+        link_faults: fault_counts.map(|c| c.get()).unwrap_or_default(),
         twist_digest: format!("{:016x}", digest.finish()),
         fault,
     };

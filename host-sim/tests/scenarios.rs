@@ -86,3 +86,25 @@ fn a_real_robot_costs_accuracy_but_not_the_path() {
     );
     assert!(r.path_error_mm.rms < 0.1 && r.rcm_error_mm.rms < 0.1, "{r:?}");
 }
+
+/// Damaged and lost pose frames are dropped by the device (CRC) or never arrive; the
+/// host re-sends, and the controller commands the very same twists.
+#[test]
+fn link_faults_are_recovered_without_a_changed_bit() {
+    use host_sim::faults::LinkFaults;
+    for link in [LinkKind::Serial, LinkKind::Can] {
+        let clean = run_with(&Scenario::paper(), link).unwrap();
+        let s = Scenario {
+            link_faults: LinkFaults { corrupt_probability: 0.05, loss_probability: 0.02, retries: 5 },
+            ..Scenario::paper()
+        };
+        let r = run_with(&s, link).unwrap();
+        assert!(r.reached_end && r.fault.is_none(), "{link:?}: {r:?}");
+        assert!(r.link_faults.damaged > 50 && r.link_faults.lost > 20, "{link:?}: {:?}", r.link_faults);
+        assert_eq!(r.twist_digest, clean.twist_digest, "{link:?}");
+        // With no retries the first lost frame ends the run, with a clear error.
+        let none = Scenario { link_faults: LinkFaults { retries: 0, ..s.link_faults }, ..s.clone() };
+        let r = run_with(&none, link).unwrap();
+        assert!(r.fault.as_deref().is_some_and(|f| f.contains("no answer")), "{link:?}: {:?}", r.fault);
+    }
+}
