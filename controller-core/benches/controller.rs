@@ -7,7 +7,7 @@
 use std::hint::black_box;
 
 use controller_core::generators::Helix;
-use controller_core::{Config, Controller, Method, PaperPath, Path, Pose};
+use controller_core::{Config, Controller, EstimatorConfig, Method, PaperPath, Path, Pose};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -22,8 +22,13 @@ fn pose(c: &Config, axis: Vector3<f32>, depth_m: f32) -> Pose {
 
 fn bench_step(cr: &mut Criterion) {
     let mut g = cr.benchmark_group("step");
-    for method in [Method::Paper, Method::Precise] {
-        let c = Config { method, ..Config::default() };
+    let estimator = Some(EstimatorConfig::OPTICAL_TRACKER);
+    for (method, estimator, label) in [
+        (Method::Paper, None, "Paper"),
+        (Method::Precise, None, "Precise"),
+        (Method::Precise, estimator, "Precise+estimator"),
+    ] {
+        let c = Config { method, estimator, ..Config::default() };
         let axis = Vector3::new(0.3, -0.2, -1.0);
         let path = PaperPath::default().build::<512>().unwrap_or_else(|e| panic!("{e}"));
 
@@ -31,7 +36,7 @@ fn bench_step(cr: &mut Criterion) {
         let tilted = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3) * axis;
         let far = pose(&c, tilted, -0.06);
         let mut t = 0u64;
-        g.bench_function(BenchmarkId::new("approach", format!("{method:?}")), |b| {
+        g.bench_function(BenchmarkId::new("approach", label), |b| {
             b.iter(|| {
                 t += 1;
                 approach.step(black_box(&far), t)
@@ -43,7 +48,7 @@ fn bench_step(cr: &mut Criterion) {
         let mut inside = pose(&c, axis, 0.005);
         inside.position_world_m += Vector3::new(2e-6, 0.0, -1e-6);
         let mut t = 1u64;
-        g.bench_function(BenchmarkId::new("insertion", format!("{method:?}")), |b| {
+        g.bench_function(BenchmarkId::new("insertion", label), |b| {
             b.iter(|| {
                 t += 1;
                 insertion.step(black_box(&inside), t)

@@ -97,10 +97,11 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     let files = write_sweep(&args.out, &result)?;
     let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
     println!(
-        "sweep of `{}`: {} runs ({} ok, {} diverged, {} fault, {} invalid) in {:.2} s wall time, {} threads",
+        "sweep of `{}`: {} runs ({} ok, {} unfinished, {} diverged, {} fault, {} invalid) in {:.2} s wall time, {} threads",
         base.name,
         result.cells.len(),
         count("ok"),
+        count("unfinished"),
         count("diverged"),
         count("fault"),
         count("invalid"),

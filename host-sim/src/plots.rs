@@ -110,15 +110,10 @@ pub fn run_figures(dir: &Path, out: &RunOutput) -> Result<Vec<PathBuf>, String> 
 }
 
 /// Figure 3: the tip during insertion, the desired path, R.
+#[derive(Debug)]
 pub struct TipPath3d<'a> {
     /// The run.
     pub out: &'a RunOutput,
-}
-
-impl std::fmt::Debug for TipPath3d<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("TipPath3d")
-    }
 }
 
 impl Figure for TipPath3d<'_> {
@@ -170,15 +165,10 @@ impl Figure for TipPath3d<'_> {
 type Line = (&'static str, &'static str, fn(&crate::sim::Row) -> f64);
 
 /// Figure 4: errors over time per phase, log scale.
+#[derive(Debug)]
 pub struct Errors<'a> {
     /// The run.
     pub out: &'a RunOutput,
-}
-
-impl std::fmt::Debug for Errors<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("Errors")
-    }
 }
 
 impl Figure for Errors<'_> {

@@ -2,9 +2,10 @@
 //! (rayon), with a progress bar (indicatif), written as a CSV grid and a heatmap.
 //!
 //! An axis is `NAME=START:END:COUNT` (COUNT values from START to END inclusive, evenly
-//! spaced). A run that the controller refuses (`invalid`), that faults (`fault`) or that
-//! does not reach the end of the path in the scenario's duration (`diverged`) keeps its
-//! cell, marked, in the CSV and on the heatmap: nothing is dropped.
+//! spaced). A run that the controller refuses (`invalid`), that faults (`fault`), whose
+//! error grew past [`DIVERGED_MM`] (`diverged`), or that simply did not reach the end of
+//! the path in the scenario's duration (`unfinished`) keeps its cell, marked, in the CSV
+//! and on the heatmap: nothing is dropped.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -121,14 +122,19 @@ impl std::str::FromStr for Axis {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Metric {
     /// Path error RMS (sampled path), mm.
+    #[value(alias = "path_rms")]
     PathRms,
     /// Path error max, mm.
+    #[value(alias = "path_max")]
     PathMax,
     /// Path error RMS against the continuous curve, mm.
+    #[value(alias = "path_true_rms")]
     PathTrueRms,
     /// RCM error RMS, mm.
+    #[value(alias = "rcm_rms")]
     RcmRms,
     /// RCM error max, mm.
+    #[value(alias = "rcm_max")]
     RcmMax,
     /// Time to the end of the path (approach and insertion), s.
     Duration,
@@ -175,6 +181,10 @@ impl Metric {
     }
 }
 
+/// An RCM or path error above this (mm, in insertion) marks a run that did not reach
+/// the end as diverged rather than unfinished: the firmware's default RCM fault limit.
+pub const DIVERGED_MM: f64 = 1.0;
+
 /// How a run of the grid ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Status {
@@ -184,8 +194,10 @@ pub enum Status {
     Invalid(String),
     /// The run stopped on an error.
     Fault(String),
-    /// It did not reach the end of the path within the scenario's duration.
+    /// It did not reach the end, and its error grew past [`DIVERGED_MM`].
     Diverged,
+    /// It did not reach the end of the path within the scenario's duration.
+    Unfinished,
 }
 
 impl Status {
@@ -197,6 +209,7 @@ impl Status {
             Self::Invalid(_) => "invalid",
             Self::Fault(_) => "fault",
             Self::Diverged => "diverged",
+            Self::Unfinished => "unfinished",
         }
     }
 }
@@ -276,9 +289,11 @@ fn run_cell(base: &Scenario, px: Param, xv: f64, py: Param, yv: f64, metric: Met
         Err(e) => cell(f64::NAN, Status::Invalid(e.to_string()), 0),
         Ok(r) => {
             let steps = r.approach_steps + r.insertion_steps;
+            let grew = r.rcm_error_mm.max.max(r.path_error_mm.max);
             let status = match (&r.fault, r.reached_end) {
                 (Some(f), _) => Status::Fault(f.clone()),
-                (None, false) => Status::Diverged,
+                (None, false) if !(grew <= DIVERGED_MM) => Status::Diverged,
+                (None, false) => Status::Unfinished,
                 (None, true) => Status::Ok,
             };
             let value = if status == Status::Ok { metric.of(&r) } else { f64::NAN };
@@ -394,7 +409,8 @@ impl Figure for Heatmap<'_> {
                 let letter = match c.status {
                     Status::Invalid(_) => "I",
                     Status::Fault(_) => "F",
-                    _ => "D",
+                    Status::Diverged => "D",
+                    _ => "U",
                 };
                 Text::new(letter, (c.x - hx * 0.4, c.y + hy * 0.6), ("sans-serif", 14).into_font().color(&BLACK))
             }))
@@ -442,13 +458,13 @@ mod tests {
     #[test]
     fn a_grid_keeps_invalid_and_diverged_runs() {
         let mut base = Scenario::paper();
-        base.max_duration_s = 75.0; // ends in the approach: every valid run "diverges"
+        base.max_duration_s = 75.0; // ends in the approach: every valid run is unfinished
         let x: Axis = "beta=-30:-10:2".parse().unwrap(); // −30 is outside (−20, 0)
         let y: Axis = "v_tissue=0.001:0.001:1".parse().unwrap();
         let r = sweep(&base, &x, &y, Metric::PathRms, false);
         assert_eq!(r.cells.len(), 2);
         assert_eq!(r.cells[0].status.word(), "invalid");
-        assert_eq!(r.cells[1].status, Status::Diverged);
+        assert_eq!(r.cells[1].status, Status::Unfinished);
         assert!(r.cells.iter().all(|c| c.value.is_nan()));
     }
 }

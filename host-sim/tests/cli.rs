@@ -140,7 +140,7 @@ fn a_sweep_writes_its_grid_and_marks_failures() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("6 runs (4 ok, 0 diverged, 0 fault, 2 invalid)"), "{stdout}");
+    assert!(stdout.contains("6 runs (4 ok, 0 unfinished, 0 diverged, 0 fault, 2 invalid)"), "{stdout}");
     let csv = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
     assert_eq!(csv.lines().count(), 7);
     assert_eq!(csv.lines().filter(|l| l.contains(",invalid,")).count(), 2);
