@@ -108,3 +108,16 @@ fn link_faults_are_recovered_without_a_changed_bit() {
         assert!(r.fault.as_deref().is_some_and(|f| f.contains("no answer")), "{link:?}: {:?}", r.fault);
     }
 }
+
+/// A tracker that loses sight for longer than the estimator may predict stops the run
+/// with `TrackingLost`: dead reckoning is never trusted for long.
+#[test]
+fn a_long_dropout_stops_the_run() {
+    let mut s = Scenario::built_in("noisy-tracker").unwrap();
+    s.tracker.dropout_probability = 0.01;
+    s.tracker.dropout_max_samples = 600; // up to 10 s at 60 Hz
+    let r = run(&s).unwrap();
+    let fault = r.fault.unwrap_or_default();
+    assert!(fault.contains("no tracker measurement accepted"), "{fault}");
+    assert!(!r.reached_end);
+}
