@@ -271,8 +271,16 @@ fn invalid_or_stale_poses_hold_without_motion() {
         assert!(
             matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::StalePose, .. }, DeviceMessage::Twist(t)] if is_zero(t) && t.seq == 5)
         );
+        // Stale by its age alone (a clock difference on the host): sent at the device's
+        // time, acquired 60 ms before.
+        let old = PoseMsg { age_us: 60_000, ..approach_pose(6, 600_000) };
+        s.wire.set_time(600_000);
+        let replies = s.wire.exchange(&HostMessage::Pose(old));
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::StalePose, .. }, DeviceMessage::Twist(t)] if is_zero(t) && t.seq == 6)
+        );
         // A fresh, valid pose: motion again.
-        let r = s.pose(approach_pose(6, 600_000)).unwrap();
+        let r = s.pose(approach_pose(7, 700_000)).unwrap();
         assert!(!is_zero(&r.twist));
         assert_eq!(s.wire.state().unwrap(), State::Running);
     }
