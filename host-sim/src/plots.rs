@@ -132,16 +132,22 @@ impl Figure for TipPath3d<'_> {
             self.out.rows.iter().filter(|row| row.phase != "approach").map(|row| mm(row.tip_m)).collect();
         let path: Vec<(f64, f64, f64)> = self.out.path_world_m.iter().map(|p| mm([p.x, p.y, p.z])).collect();
         let all: Vec<_> = tip.iter().chain(&path).chain(std::iter::once(&(0.0, 0.0, 0.0))).copied().collect();
-        let range = |f: fn(&(f64, f64, f64)) -> f64| {
+        // One scale on every axis (a cube), so a circle looks like one.
+        let bounds = |f: fn(&(f64, f64, f64)) -> f64| {
             let lo = all.iter().map(f).fold(f64::INFINITY, f64::min);
             let hi = all.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
-            let pad = ((hi - lo) * 0.05).max(0.5);
-            (lo - pad)..(hi + pad)
+            (lo, hi)
+        };
+        let axes = [bounds(|p| p.0), bounds(|p| p.1), bounds(|p| p.2)];
+        let half = axes.iter().map(|(lo, hi)| hi - lo).fold(1.0, f64::max) * 0.55;
+        let range = |(lo, hi): (f64, f64)| {
+            let mid = 0.5 * (lo + hi);
+            (mid - half)..(mid + half)
         };
         let mut chart = ChartBuilder::on(root)
-            .caption("Tool tip (red) and desired path (blue), mm from R (black)", ("sans-serif", 22))
+            .caption("Tool tip (red) and desired path (blue), world axes, mm from R (black)", ("sans-serif", 22))
             .margin(20)
-            .build_cartesian_3d(range(|p| p.0), range(|p| p.1), range(|p| p.2))
+            .build_cartesian_3d(range(axes[0]), range(axes[1]), range(axes[2]))
             .map_err(e)?;
         chart.with_projection(|mut pb| {
             pb.yaw = 0.6;
