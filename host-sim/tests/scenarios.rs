@@ -121,3 +121,17 @@ fn a_long_dropout_stops_the_run() {
     assert!(fault.contains("no tracker measurement accepted"), "{fault}");
     assert!(!r.reached_end);
 }
+
+/// The estimator is for noisy trackers. With exact poses it costs accuracy: each
+/// prediction's f32 rounding (about 1e-8 m per period) accumulates for ~1/gain periods
+/// before the measurements pull it back. Still far inside the paper's figures.
+#[test]
+fn with_exact_poses_the_estimator_costs_a_little_accuracy() {
+    let exact = run(&Scenario::paper()).unwrap();
+    let mut s = Scenario::paper();
+    s.config.estimator = Some(controller_core::EstimatorConfig::OPTICAL_TRACKER);
+    let r = run(&s).unwrap();
+    assert!(r.reached_end && r.fault.is_none());
+    assert!(r.rcm_error_mm.rms > 10.0 * exact.rcm_error_mm.rms, "{} vs {}", r.rcm_error_mm.rms, exact.rcm_error_mm.rms);
+    assert!(r.rcm_error_mm.rms < 1.5e-3 && r.path_error_mm.rms < 1.5e-3, "{r:?}");
+}
