@@ -6,9 +6,10 @@
 
 use std::hint::black_box;
 
+use controller_core::estimator::{PoseRelative, advance};
 use controller_core::generators::Helix;
-use controller_core::{Config, Controller, EstimatorConfig, Method, PaperPath, Path, Pose};
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use controller_core::{Config, Controller, EstimatorConfig, MeasurementUse, Method, PaperPath, Path, Pose};
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3};
 
 const N: usize = 4096;
@@ -18,6 +19,22 @@ fn pose(c: &Config, axis: Vector3<f32>, depth_m: f32) -> Pose {
     let y = axis.normalize();
     let q = UnitQuaternion::rotation_between(&Vector3::y(), &y).unwrap_or_else(UnitQuaternion::identity);
     Pose { position_world_m: c.incision_point_world_m + y * (depth_m - c.tool_length_m), orientation_world: q }
+}
+
+/// Steps `ctl` once at 0.1 s from `start`; returns it and the pose that step's twist
+/// reaches at 0.2 s.
+fn second_step<'a>(ctl: &'a mut Controller<512>, c: &Config, start: &Pose) -> (&'a Controller<512>, Pose) {
+    let out = ctl.step(start, 100_000).unwrap_or_else(|e| panic!("{e}"));
+    let rel = PoseRelative {
+        e_rel_world_m: start.position_world_m - c.incision_point_world_m,
+        orientation_world: start.orientation_world,
+    };
+    let next = advance(&rel, &out.twist_ee, 100_000);
+    let pose = Pose {
+        position_world_m: next.e_rel_world_m + c.incision_point_world_m,
+        orientation_world: next.orientation_world,
+    };
+    (ctl, pose)
 }
 
 fn bench_step(cr: &mut Criterion) {
@@ -32,28 +49,22 @@ fn bench_step(cr: &mut Criterion) {
         let axis = Vector3::new(0.3, -0.2, -1.0);
         let path = PaperPath::default().build::<512>().unwrap_or_else(|e| panic!("{e}"));
 
-        let mut approach = Controller::new(c, path.clone()).unwrap_or_else(|e| panic!("{e}"));
+        // Each benchmarked step is a second step: the first has set the estimator
+        // going, and the pose given is where the first step's twist took the robot, so
+        // with an estimator the measurement is accepted (predict, compare, correct).
         let tilted = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.3) * axis;
-        let far = pose(&c, tilted, -0.06);
-        let mut t = 0u64;
-        g.bench_function(BenchmarkId::new("approach", label), |b| {
-            b.iter(|| {
-                t += 1;
-                approach.step(black_box(&far), t)
+        for (phase, start) in [("approach", pose(&c, tilted, -0.06)), ("insertion", pose(&c, axis, -5e-5))] {
+            let mut ctl = Controller::new(c, path.clone()).unwrap_or_else(|e| panic!("{e}"));
+            let (ctl, next) = second_step(&mut ctl, &c, &start);
+            let used = ctl.clone().step(&next, 200_000).map(|o| (o.phase, o.telemetry.measurement));
+            assert!(
+                matches!(used, Ok((_, MeasurementUse::Direct | MeasurementUse::Accepted))),
+                "{label} {phase}: {used:?}"
+            );
+            g.bench_function(BenchmarkId::new(phase, label), |b| {
+                b.iter_batched_ref(|| ctl.clone(), |ctl| ctl.step(black_box(&next), 200_000), BatchSize::SmallInput);
             });
-        });
-
-        let mut insertion = Controller::new(c, path).unwrap_or_else(|e| panic!("{e}"));
-        insertion.step(&pose(&c, axis, -5e-5), 1).unwrap_or_else(|e| panic!("{e}"));
-        let mut inside = pose(&c, axis, 0.005);
-        inside.position_world_m += Vector3::new(2e-6, 0.0, -1e-6);
-        let mut t = 1u64;
-        g.bench_function(BenchmarkId::new("insertion", label), |b| {
-            b.iter(|| {
-                t += 1;
-                insertion.step(black_box(&inside), t)
-            });
-        });
+        }
     }
     g.finish();
 }

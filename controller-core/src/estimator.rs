@@ -165,7 +165,8 @@ impl PoseEstimator {
                 let dq = then.orientation_world.inverse() * measured.orientation_world;
                 let dphi = rotation_vector_of(&dq);
                 estimate.innovation_m = dp;
-                if dp.norm() > config.gate_position_m || dphi.norm() > config.gate_rotation_rad {
+                let (gp, gr) = (config.gate_position_m, config.gate_rotation_rad);
+                if dp.norm_squared() > gp * gp || dphi.norm_squared() > gr * gr {
                     estimate.used = MeasurementUse::Outlier;
                 } else {
                     estimate.used = MeasurementUse::Accepted;
@@ -207,9 +208,15 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
     let phi = twist_ee.w_ee * dt;
     let rho = twist_ee.v_ee * dt;
     let theta2 = phi.norm_squared();
-    // (1 − cos θ)/θ² and (θ − sin θ)/θ³, with their series near zero.
-    let (b1, b2) = if theta2 < 1e-4 {
-        (0.5 - theta2 / 24.0, 1.0 / 6.0 - theta2 / 120.0)
+    // (1 − cos θ)/θ² and (θ − sin θ)/θ³. Below 0.1 rad (every step in practice) by
+    // their series, exact in f32 (the next term is below 3e-15): on a Cortex-M4F libm's
+    // sinf and cosf compute in software f64 and cost over a thousand instructions.
+    let (b1, b2) = if theta2 < SERIES_THETA2 {
+        let t2 = theta2;
+        (
+            0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 / 40_320.0)),
+            1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 / 362_880.0)),
+        )
     } else {
         let theta = libm::sqrtf(theta2);
         let half = libm::sinf(0.5 * theta);
@@ -224,28 +231,47 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
     }
 }
 
+/// Below this θ² (θ < 0.1 rad) the exponential and logarithm use their series.
+const SERIES_THETA2: f32 = 1e-2;
+
 /// `q · exp(φ)` for a body rotation vector φ, renormalised.
 fn compose(q: &UnitQuaternion<f32>, phi: &Vector3<f32>) -> UnitQuaternion<f32> {
     let theta2 = phi.norm_squared();
-    let (c, s) = if theta2 < 1e-6 {
-        (1.0 - theta2 / 8.0, 0.5 - theta2 / 48.0)
+    // cos(θ/2) and sin(θ/2)/θ; series below 0.1 rad (next term below 1e-15).
+    let (c, s) = if theta2 < SERIES_THETA2 {
+        let x2 = 0.25 * theta2;
+        (
+            1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 / 720.0)),
+            0.5 * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 / 5040.0))),
+        )
     } else {
         let theta = libm::sqrtf(theta2);
         (libm::cosf(0.5 * theta), libm::sinf(0.5 * theta) / theta)
     };
     let inc = Quaternion::new(c, phi.x * s, phi.y * s, phi.z * s);
     let r = q.quaternion() * inc;
-    let norm = libm::sqrtf(r.coords.norm_squared());
-    UnitQuaternion::new_unchecked(r / norm)
+    let n2 = r.coords.norm_squared();
+    // 1/√n² by its series when n² is within 1e-4 of 1 (always, for unit factors): no
+    // software square root.
+    let e = n2 - 1.0;
+    let inv = if e.abs() < 1e-4 { 1.0 - e * (0.5 - e * 0.375) } else { 1.0 / libm::sqrtf(n2) };
+    UnitQuaternion::new_unchecked(r * inv)
 }
 
 /// The rotation vector of a unit quaternion (the shorter way round).
 fn rotation_vector_of(q: &UnitQuaternion<f32>) -> Vector3<f32> {
     let q = q.quaternion();
     let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
-    let s = v.norm();
-    // θ/s with θ = 2·atan2(s, w); 2/w when s is tiny (relative error s²).
-    let ratio = if s < 1e-4 { 2.0 / w.max(1e-6) } else { 2.0 * libm::atan2f(s, w) / s };
+    let s2 = v.norm_squared();
+    // θ/s with θ = 2·atan2(s, w), s = ‖v‖: for s < 0.05 (θ < 0.1 rad) by the series of
+    // atan in x = s/w, (2/w)(1 − x²/3 + x⁴/5 − x⁶/7), with no square root or atan.
+    let ratio = if s2 < 0.25 * SERIES_THETA2 && w > 0.5 {
+        let x2 = s2 / (w * w);
+        (2.0 / w) * (1.0 - x2 * (1.0 / 3.0 - x2 * (1.0 / 5.0 - x2 / 7.0)))
+    } else {
+        let s = libm::sqrtf(s2);
+        if s > 0.0 { 2.0 * libm::atan2f(s, w) / s } else { 2.0 }
+    };
     v * ratio
 }
 
@@ -286,7 +312,13 @@ mod tests {
 
     #[test]
     fn rotation_vector_round_trips() {
-        for phi in [Vector3::new(1e-6, 0.0, 0.0), Vector3::new(0.3, -0.2, 0.1), Vector3::new(0.0, 2.5, 0.0)] {
+        for phi in [
+            Vector3::new(1e-6, 0.0, 0.0),
+            Vector3::new(0.05, -0.07, 0.03),
+            Vector3::new(0.06, -0.06, 0.05), // just past the series
+            Vector3::new(0.3, -0.2, 0.1),
+            Vector3::new(0.0, 2.5, 0.0),
+        ] {
             let q = compose(&UnitQuaternion::identity(), &phi);
             assert!((rotation_vector_of(&q) - phi).norm() < 1e-6 * (1.0 + phi.norm()), "{phi}");
         }
@@ -298,6 +330,24 @@ mod tests {
         let e = estimator.estimate(&CONFIG, measured, t_us, age_us).unwrap();
         estimator.commit(&e, t_us, Twist::ZERO);
         e
+    }
+
+    /// The series agree with the closed forms where they meet and below.
+    #[test]
+    fn series_match_the_closed_forms() {
+        for theta in [1e-3_f32, 0.03, 0.0999] {
+            let phi = Vector3::new(theta, 0.0, 0.0);
+            let q = compose(&UnitQuaternion::identity(), &phi);
+            let half = 0.5 * f64::from(theta);
+            assert!((f64::from(q.w) - half.cos()).abs() < 1e-7, "{theta}");
+            assert!((f64::from(q.i) - half.sin()).abs() < 1e-7, "{theta}");
+            // The exponential of a screw: a rotation about z with v = (0, 1, 0) for 1 s.
+            let twist = Twist { v_ee: Vector3::new(0.0, 1.0, 0.0), w_ee: Vector3::new(0.0, 0.0, theta) };
+            let p = advance(&pose(0.0, 0.0), &twist, 1_000_000).e_rel_world_m - pose(0.0, 0.0).e_rel_world_m;
+            let t = f64::from(theta);
+            let exact = [-(1.0 - t.cos()) / t, t.sin() / t];
+            assert!((f64::from(p.x) - exact[0]).abs() < 1e-7 && (f64::from(p.y) - exact[1]).abs() < 1e-7, "{theta}");
+        }
     }
 
     #[test]

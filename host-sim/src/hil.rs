@@ -138,6 +138,8 @@ pub fn run_qemu(scenario: &Scenario, elf: &Path) -> Result<HilReport, HilError> 
         .arg(format!("socket,id=u0,host=127.0.0.1,port={port},server=off,nodelay=on"))
         .args(["-serial", "chardev:u0", "-kernel"])
         .arg(elf)
+        // Extra QEMU arguments for profiling, e.g. `-d exec,nochain -D qemu.log`.
+        .args(std::env::var("RCM_QEMU_ARGS").unwrap_or_default().split_whitespace())
         .stdin(Stdio::null())
         .stdout(defmt_log)
         .stderr(Stdio::piped())
