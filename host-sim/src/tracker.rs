@@ -214,9 +214,10 @@ impl Tracker {
         let measured = RobotPose { position_world_m: position, orientation_world: orientation };
         let (position_m, orientation_wxyz) = measured.measured_raw();
         self.delivered.push_back(Sample { t_s, position_m, orientation_wxyz });
-        // Enough for any latency up to 1 s at 10 kHz is not needed: only the newest
-        // arrived sample is ever read, and samples arrive in order.
-        while self.delivered.len() > 4096 {
+        // `newest` drops every sample superseded by one that has arrived, so this holds
+        // only the samples still in flight (latency × rate, at most 10^4); the bound is
+        // a backstop.
+        while self.delivered.len() > 16_384 {
             self.delivered.pop_front();
         }
     }
