@@ -1,6 +1,6 @@
 //! Untrusted input never panics and never produces motion outside the limits: random
-//! poses (including NaN, infinities and non-unit quaternions), random paths and random
-//! configurations.
+//! poses (including NaN, infinities and non-unit quaternions) of random ages, with and
+//! without the pose estimator, random paths and random configurations.
 
 use controller_core::{Config, Controller, Method, PaperPath, Path, PathError, Pose, Twist};
 use nalgebra::Vector3;
@@ -34,8 +34,11 @@ proptest! {
         unit in prop::array::uniform4(-1.0f32..1.0),
         method in prop_oneof![Just(Method::Paper), Just(Method::Precise)],
         insert_first in any::<bool>(),
+        estimator in any::<bool>(),
+        ages in prop::array::uniform2(prop_oneof![Just(0u32), 0u32..200_000, any::<u32>()]),
     ) {
-        let c = Config { method, ..Config::default() };
+        let estimator = estimator.then_some(controller_core::EstimatorConfig::OPTICAL_TRACKER);
+        let c = Config { method, estimator, ..Config::default() };
         let mut ctl = Controller::<512>::new(c, PaperPath::default().build().unwrap()).unwrap();
         if insert_first {
             // Drive it into insertion with a tip just short of R.
@@ -46,7 +49,7 @@ proptest! {
         }
         // Raw numbers straight off a wire.
         if let Ok(p) = Pose::from_raw(pos, quat)
-            && let Ok(out) = ctl.step(&p, 10)
+            && let Ok(out) = ctl.step_measured(&p, 10, ages[0])
         {
             prop_assert!(within_limits(&c, &out.twist_ee), "{:?}", out.twist_ee);
         }
@@ -56,7 +59,7 @@ proptest! {
             let q = [unit[0] / n, unit[1] / n, unit[2] / n, unit[3] / n];
             let r = c.incision_point_world_m;
             let p = Pose::from_raw([r.x + near[0], r.y + near[1], r.z + near[2]], q).unwrap();
-            if let Ok(out) = ctl.step(&p, 20) {
+            if let Ok(out) = ctl.step_measured(&p, 20, ages[1]) {
                 prop_assert!(within_limits(&c, &out.twist_ee), "{:?}", out.twist_ee);
             }
         }
@@ -84,8 +87,19 @@ proptest! {
     /// Any configuration: validated or refused, never a panic; a valid one makes a
     /// controller whose first step is bounded.
     #[test]
-    fn config_validation_never_panics(v in prop::array::uniform8(any_f32()), scale in 0.0f32..20.0) {
+    fn config_validation_never_panics(
+        v in prop::array::uniform8(any_f32()),
+        e in prop::option::of(prop::array::uniform4(any_f32())),
+        scale in 0.0f32..20.0,
+    ) {
+        let estimator = e.map(|e| controller_core::EstimatorConfig {
+            gain: e[0],
+            gate_position_m: e[1] * 0.01,
+            gate_rotation_rad: e[2],
+            max_prediction_s: e[3] * scale,
+        });
         let c = Config {
+            estimator,
             lambda_per_s: v[0] * scale,
             gamma: v[1] * scale,
             beta_per_s: v[2] * scale * 10.0,
@@ -100,8 +114,10 @@ proptest! {
             && let Ok(mut ctl) = Controller::<512>::new(c, PaperPath::default().build().unwrap())
         {
             let p = Pose::from_raw([0.37, 0.1, 0.35], [0.0, 1.0, 0.0, 0.0]).unwrap();
-            if let Ok(out) = ctl.step(&p, 1) {
-                prop_assert!(within_limits(&c, &out.twist_ee));
+            for t in [1, 100_001, 200_001] {
+                if let Ok(out) = ctl.step(&p, t) {
+                    prop_assert!(within_limits(&c, &out.twist_ee));
+                }
             }
         }
     }
