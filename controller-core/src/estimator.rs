@@ -398,13 +398,7 @@ mod tests {
     #[test]
     fn noise_is_averaged_down() {
         // White noise of ±0.1 mm (uniform, σ = 0.0577 mm) on a still pose.
-        let mut seed = 0x9E37_79B9_u32;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 17;
-            seed ^= seed << 5;
-            (seed as f32 / u32::MAX as f32) * 2.0 - 1.0
-        };
+        let mut next = crate::test_rng::uniform(0x9E37_79B9_u32);
         let mut est = PoseEstimator::new();
         let (mut sum2, mut n) = (0.0_f64, 0);
         for k in 0..3000_u64 {

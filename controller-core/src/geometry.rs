@@ -286,13 +286,7 @@ mod tests {
     /// saturation must not alter a single bit.
     #[test]
     fn saturation_is_exact_and_idempotent() {
-        let mut seed = 0x1234_5678_u32;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 17;
-            seed ^= seed << 5;
-            (seed as f32 / u32::MAX as f32) * 2.0 - 1.0
-        };
+        let mut next = crate::test_rng::uniform(0x1234_5678_u32);
         for _ in 0..20_000 {
             let t = Twist {
                 v_ee: Vector3::new(next(), next(), next()) * 0.3,

@@ -48,3 +48,17 @@ pub use estimator::{EstimatorConfig, MeasurementUse};
 pub use generators::{Helix, PaperPath};
 pub use geometry::{Pose, PoseError, Twist};
 pub use path::{Path, PathError, Projection};
+
+/// A deterministic generator for tests (xorshift32).
+#[cfg(test)]
+mod test_rng {
+    /// Uniform numbers in [−1, 1] from `seed` (not 0).
+    pub(crate) fn uniform(mut seed: u32) -> impl FnMut() -> f32 {
+        move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            (seed as f32 / u32::MAX as f32) * 2.0 - 1.0
+        }
+    }
+}

@@ -118,12 +118,7 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
         max_linear_speed_m_s: c.max_linear_speed_m_s,
         max_angular_speed_rad_s: c.max_angular_speed_rad_s,
         min_lever_arm_m: c.min_lever_arm_m,
-        estimator: c.estimator.map(|e| EstimatorConfig {
-            gain: e.gain,
-            gate_position_m: e.gate_position_m,
-            gate_rotation_rad: e.gate_rotation_rad,
-            max_prediction_s: e.max_prediction_s,
-        }),
+        estimator: c.estimator.map(|e| estimator_config(&e)),
     };
     config.validate().map_err(config_error)?;
     let bad = |field, problem| NackReason::InvalidConfig { field, problem };
@@ -174,13 +169,20 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
         link_timeout_us: s.link_timeout_us,
         mode: s.mode,
         telemetry_every: s.telemetry_every,
-        estimator: c.estimator.map(|e| EstimatorMsg {
-            gain: e.gain,
-            gate_position_m: e.gate_position_m,
-            gate_rotation_rad: e.gate_rotation_rad,
-            max_prediction_s: e.max_prediction_s,
-        }),
+        estimator: c.estimator.map(|e| estimator_msg(&e)),
     }
+}
+
+/// The estimator settings on the wire → the controller's.
+fn estimator_config(e: &EstimatorMsg) -> EstimatorConfig {
+    let EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s } = *e;
+    EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s }
+}
+
+/// The controller's estimator settings → the wire's.
+fn estimator_msg(e: &EstimatorConfig) -> EstimatorMsg {
+    let EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s } = *e;
+    EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s }
 }
 
 /// The wire phase.
