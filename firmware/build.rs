@@ -32,6 +32,12 @@ fn main() {
     };
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     fs::write(out.join("memory.x"), memory).expect("OUT_DIR is writable");
+    if mps2 {
+        // cortex-m-rt's `device` feature includes `device.x`; the board binary defines
+        // its own `__INTERRUPTS`, naming every handler, so nothing needs providing.
+        fs::write(out.join("device.x"), "/* mps2-an386: __INTERRUPTS is in the board binary */\n")
+            .expect("OUT_DIR is writable");
+    }
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=build.rs");
 }

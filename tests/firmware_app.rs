@@ -264,17 +264,16 @@ fn invalid_or_stale_poses_hold_without_motion() {
             assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason }]);
             assert_eq!(s.wire.state().unwrap(), State::Hold);
         }
-        // Stale: measured 60 ms before the device's clock, timeout 50 ms.
-        let stale = approach_pose(5, 500_000);
-        s.wire.set_time(560_000);
-        let replies = s.wire.exchange(&HostMessage::Pose(stale));
-        assert!(
-            matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::StalePose, .. }, DeviceMessage::Twist(t)] if is_zero(t) && t.seq == 5)
-        );
-        // Stale by its age alone (a clock difference on the host): sent at the device's
-        // time, acquired 60 ms before.
+        // One clock domain: a `t_us` an hour behind the device's clock says nothing about
+        // the pose's age (the host's clock is not the device's); fresh by its age, it is
+        // accepted, and the run goes on from Hold.
+        s.wire.set_time(3_600_000_000);
+        let r = s.pose(approach_pose(5, 500_000)).unwrap();
+        assert!(!is_zero(&r.twist) && r.others.is_empty(), "{kind:?} {r:?}");
+        assert_eq!(s.wire.state().unwrap(), State::Running);
+        // Stale by its age (a clock difference on the host): acquired 60 ms before its
+        // control instant, timeout 50 ms.
         let old = PoseMsg { age_us: 60_000, ..approach_pose(6, 600_000) };
-        s.wire.set_time(600_000);
         let replies = s.wire.exchange(&HostMessage::Pose(old));
         assert!(
             matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::StalePose, .. }, DeviceMessage::Twist(t)] if is_zero(t) && t.seq == 6)

@@ -1,16 +1,30 @@
-//! Host-in-the-loop under QEMU: the firmware binary, on the emulated Cortex-M4F board,
-//! computes bit for bit what the host computes; a firmware that panics fails the run with
-//! its exit status.
+//! Host-in-the-loop under QEMU: the firmware binary on the emulated Cortex-M4F board.
+//!
+//! - Lockstep: it computes the host's bits, also when the host connects 5 s after boot;
+//!   its pose → twist latency is measured; a firmware that panics fails the run with its
+//!   exit status.
+//! - Free-running: the device's own timer paces the closed loop in real time to the end
+//!   of the default path, with its period measured on its own clock.
+//! - An `EStop` sent while the device streams telemetry on every step: the very next
+//!   twist is zero and the state latched.
+//! - A build whose control step stalls is reset by its watchdog, and the host sees it.
 //!
 //! Needs `qemu-system-arm`, the thumbv7em-none-eabihf target and flip-link. Without QEMU
-//! the test says so and passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails.
+//! each test says so and passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
+//! tests take turns (a lock): the real-time ones must not share the two cores.
 
 use std::process::Command;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
-use host_sim::hil::{HilError, build_qemu_firmware, run_qemu, workspace_root};
+use host_sim::hil::{HilError, HilOptions, build_qemu_firmware, finish_qemu, run_qemu, start_qemu, workspace_root};
+use host_sim::remote::{REPLY_TIMEOUT, RemoteWire};
 use host_sim::scenario::Scenario;
-use host_sim::session::LinkKind;
+use host_sim::session::{LinkKind, Session, Supervision, configure_message};
 use host_sim::sim::run_with;
+use protocol::{DeviceMessage, HostMessage, Mode, NackReason, PoseMsg, What};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn qemu_present() -> bool {
     let found = Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success());
@@ -25,17 +39,22 @@ fn qemu_present() -> bool {
     found
 }
 
+/// The firmware with `features`, in a target directory of its own (no contention with
+/// the test build's lock). One directory for every variant: the tests take turns, and
+/// each uses its ELF before the next build overwrites it.
+fn firmware(features: &str) -> std::path::PathBuf {
+    build_qemu_firmware(features, &workspace_root().join("target/hil-test")).unwrap()
+}
+
 #[test]
-fn the_firmware_binary_under_qemu_computes_the_host_bits_and_a_panic_fails() {
+fn lockstep_computes_the_host_bits_even_when_the_host_connects_late_and_a_panic_fails() {
     if !qemu_present() {
         return;
     }
-    // A target directory of its own: no contention with the test build's lock.
-    let target = workspace_root().join("target/hil-test");
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let scenario = Scenario::paper();
-
-    let elf = build_qemu_firmware("board-mps2-an386", &target).unwrap();
-    let hil = run_qemu(&scenario, &elf).unwrap();
+    let elf = firmware("board-mps2-an386");
+    let hil = run_qemu(&scenario, &elf, HilOptions::default()).unwrap();
     let serial = run_with(&scenario, LinkKind::Serial).unwrap();
     assert_eq!(hil.exit_code, Some(0));
     assert!(hil.run.reached_end && hil.run.fault.is_none());
@@ -49,11 +68,141 @@ fn the_firmware_binary_under_qemu_computes_the_host_bits_and_a_panic_fails() {
     assert!(hil.device.step_cycles_insertion.max < 100_000.0, "{:?}", hil.device);
     assert!(hil.device.step_cycles_approach.max < 100_000.0, "{:?}", hil.device);
     assert!(hil.stack_used_bytes.is_some_and(|u| u > 0 && Some(u) < hil.stack_size_bytes));
+    // The latency of (nearly) every pose was measured, in virtual time (instructions):
+    // tens of µs. A pose handled in the same poll as the one before it (the host's next
+    // pose arrived while the firmware was still polling) shares one measurement.
+    let latency = hil.pose_to_twist_us.unwrap();
+    let steps = hil.run.approach_steps + hil.run.insertion_steps + 1;
+    assert!(u64::from(latency.count) * 10 >= steps * 9, "{latency:?} for {steps} poses");
+    assert!(latency.mean > 1.0 && latency.max_abs_error < 1_000.0, "{latency:?}");
+    let board = hil.board.unwrap();
+    assert_eq!((board.rx_overruns, board.tx_frames_dropped), (0, 0), "{board:?}");
+
+    // A board up for 5 s before the host says Hello: the same bits (the device never
+    // compares the host's clock with its own).
+    let late = HilOptions { connect_after: Duration::from_secs(5), ..HilOptions::default() };
+    let hil = run_qemu(&scenario, &elf, late).unwrap();
+    assert!(hil.run.reached_end && hil.run.fault.is_none());
+    assert_eq!(hil.run.twist_digest, serial.twist_digest);
 
     // The same firmware built to panic while running: the run fails, with status 1.
-    let elf = build_qemu_firmware("board-mps2-an386,inject-panic", &target).unwrap();
-    match run_qemu(&scenario, &elf) {
+    let elf = firmware("board-mps2-an386,inject-panic");
+    match run_qemu(&scenario, &elf, HilOptions::default()) {
         Err(HilError::FirmwareFailed { code: Some(1), .. }) => {}
         other => panic!("expected the firmware's exit status 1, got {other:?}"),
     }
+}
+
+/// The default path in real time (3 min), paced by the device's timer. Its period,
+/// measured on its own clock, is Ts on average within 0.1 %. The errors are bounded
+/// loosely: the host's plant runs on wall time, QEMU's thread is scheduled by a loaded
+/// 2-core machine (the worst period error seen was 15–31 ms), and poses reach the device
+/// up to 10 ms before its step. Measured: RCM max 4.7e-5 mm, path max 7.7e-3 mm.
+#[test]
+fn free_running_on_the_device_timer_reaches_the_end() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386");
+    let options = HilOptions { mode: Mode::FreeRunning, ..HilOptions::default() };
+    let hil = run_qemu(&Scenario::paper(), &elf, options).unwrap();
+    assert_eq!(hil.mode, "free-running");
+    assert!(hil.run.reached_end && hil.run.fault.is_none(), "{:?}", hil.run.fault);
+    let period = hil.device_period_us.unwrap();
+    let ts_us = hil.run.ts * 1e6;
+    assert!(period.count > 1_500, "{period:?}");
+    assert!((period.mean - ts_us).abs() < 1e-3 * ts_us, "mean period {} µs against Ts {ts_us} µs", period.mean);
+    assert!(hil.run.rcm_error_mm.max < 0.05, "{:?}", hil.run.rcm_error_mm);
+    assert!(hil.run.path_error_mm.max < 0.1, "{:?}", hil.run.path_error_mm);
+    assert_eq!(hil.board.unwrap().rx_overruns, 0);
+}
+
+/// EStop in the middle of a stream of twists and telemetry (free-running, Ts = 10 ms,
+/// telemetry every step): the interrupt-driven UART takes it while the device sends, the
+/// twist just before its `Ack` is zero, nothing moves after, and the state is latched.
+#[test]
+fn estop_while_the_device_streams_telemetry_stops_at_once() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386");
+    let (child, stream) = start_qemu(&elf, false).unwrap();
+    let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT))).unwrap();
+    let scenario = Scenario::paper().with(None, Some(0.01), None);
+    let sup = Supervision { mode: Mode::FreeRunning, telemetry_every: 1, ..Supervision::default() };
+    let points = scenario.path.points().unwrap();
+    session.open(&configure_message(&scenario.config, &sup), &points).unwrap();
+    let (position_m, orientation_wxyz) = scenario.initial_pose.measured_raw();
+    let started = Instant::now();
+    let mut seq = 0;
+    let mut pose = |wire: &mut dyn host_sim::session::Exchange| {
+        seq += 1;
+        let t_us = started.elapsed().as_micros() as u64;
+        assert!(wire.send_only(&HostMessage::Pose(PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz })));
+    };
+    // One second of streaming.
+    let (mut twists, mut telemetry) = (0, 0);
+    while started.elapsed() < Duration::from_secs(1) {
+        pose(session.wire.as_mut());
+        for m in session.wire.poll(Duration::from_millis(5)) {
+            twists += usize::from(matches!(m, DeviceMessage::Twist(t) if t.v_ee.iter().any(|c| *c != 0.0)));
+            telemetry += usize::from(matches!(m, DeviceMessage::Telemetry(_)));
+        }
+    }
+    assert!(twists > 50 && telemetry > 50, "streaming: {twists} moving twists, {telemetry} telemetry");
+    assert!(session.wire.send_only(&HostMessage::EStop));
+    let until_ack = session.wire.poll(Duration::from_millis(500));
+    let ack =
+        until_ack.iter().position(|m| *m == DeviceMessage::Ack { what: What::EStop }).expect("EStop acknowledged");
+    assert!(
+        matches!(&until_ack[ack - 1], DeviceMessage::Twist(t) if t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0)),
+        "the twist just before the Ack is zero: {:?}",
+        &until_ack[ack.saturating_sub(3)..=ack]
+    );
+    // After it: poses are refused as latched, no twist moves, no step runs.
+    let mut after: Vec<DeviceMessage> = until_ack[ack + 1..].to_vec();
+    for _ in 0..20 {
+        pose(session.wire.as_mut());
+        after.extend(session.wire.poll(Duration::from_millis(10)));
+    }
+    assert!(!after.iter().any(|m| matches!(m, DeviceMessage::Telemetry(_))), "{after:?}");
+    assert!(
+        after.iter().all(|m| match m {
+            DeviceMessage::Twist(t) => t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0),
+            DeviceMessage::Nack { what: What::Pose, reason } => *reason == NackReason::Latched,
+            _ => false,
+        }),
+        "{after:?}"
+    );
+    assert!(after.iter().any(|m| matches!(m, DeviceMessage::Nack { reason: NackReason::Latched, .. })));
+    let start = session.wire.exchange(&HostMessage::Start);
+    assert!(start.contains(&DeviceMessage::Nack { what: What::Start, reason: NackReason::Latched }), "{start:?}");
+    let board = session.wire.shutdown().expect("report");
+    assert_eq!((board.rx_overruns, board.tx_frames_dropped), (0, 0), "{board:?}");
+    assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
+}
+
+/// A build whose main loop stops serving its control timer after 200 steps (the loop and
+/// the link still run): the watchdog is no longer fed, its NMI turns motion off, its
+/// reset reboots the board, and the host reports the reboot (`Ready` mid-run).
+#[test]
+fn the_watchdog_resets_a_stalled_control_step_and_the_host_sees_it() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386,inject-stall");
+    let scenario = Scenario::paper().with(None, Some(0.01), None);
+    let options = HilOptions { mode: Mode::FreeRunning, ..HilOptions::default() };
+    match run_qemu(&scenario, &elf, options) {
+        Err(HilError::DeviceRebooted(during)) => assert!(during.contains("Pose"), "{during}"),
+        other => panic!("expected a watchdog reboot, got {other:?}"),
+    }
+    // The same scenario on the normal build runs without a reboot.
+    let elf = firmware("board-mps2-an386");
+    let fast = Scenario { max_duration_s: 3.0, ..scenario };
+    let hil = run_qemu(&fast, &elf, options).unwrap();
+    assert!(hil.run.fault.is_none() && !hil.run.reached_end, "3 s of the approach: {:?}", hil.run.fault);
 }

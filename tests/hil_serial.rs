@@ -56,8 +56,8 @@ impl Clock for StdClock {
 /// messages have been handled (then it stops answering).
 fn device(end: TTYPort, go_silent_after: Option<usize>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
-        let mut fw: Firmware<SerialLink<Pty>, StdClock> =
-            Firmware::new(SerialLink::new(Pty(end)), StdClock(Instant::now()));
+        let lines = firmware::lines::fixed::released();
+        let mut fw = Firmware::<_, _, _, _, _>::new(SerialLink::new(Pty(end)), StdClock(Instant::now()), lines);
         let Ok(()) = fw.boot();
         let started = Instant::now();
         let mut handled = 0usize;

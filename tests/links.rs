@@ -4,7 +4,7 @@
 
 use controller_core::Method;
 use host_sim::scenario::Scenario;
-use host_sim::session::LinkKind;
+use host_sim::session::{DeviceClock, LinkKind};
 use host_sim::sim::run_with;
 
 #[test]
@@ -27,6 +27,26 @@ fn every_link_gives_the_direct_digest_and_metrics() {
                 assert_eq!(r.rcm_error_mm, direct.rcm_error_mm);
                 assert_eq!(r.path_error_mm, direct.path_error_mm);
                 assert_eq!(r.path_error_true_mm, direct.path_error_true_mm);
+            }
+        }
+    }
+}
+
+/// One clock domain: a device clock an hour ahead of the host's (a board powered long
+/// before the host connected) and running ±200 ppm off changes no bit, for both methods
+/// and every link, because the device never compares the host's `t_us` with its clock.
+#[test]
+fn a_device_clock_an_hour_ahead_and_drifting_changes_nothing() {
+    for method in [Method::Paper, Method::Precise] {
+        let scenario = Scenario::paper().with(Some(method), None, None);
+        let direct = run_with(&scenario, LinkKind::Direct).unwrap();
+        for drift_ppm in [200.0, -200.0, 0.0] {
+            let mut s = scenario.clone();
+            s.device_clock = DeviceClock { offset_us: 3_600_000_000, drift_ppm };
+            for link in [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd] {
+                let r = run_with(&s, link).unwrap();
+                assert_eq!(r.fault, None, "{method:?} {drift_ppm} {link:?}");
+                assert_eq!(r.twist_digest, direct.twist_digest, "{method:?} {drift_ppm} {link:?}");
             }
         }
     }

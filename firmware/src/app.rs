@@ -21,6 +21,12 @@
 //!   replace the path only on a `PathCommit` whose CRC and contents check out.
 //! - `EStop` is accepted in every state, even before `Hello`, and answered at once with
 //!   a zero twist.
+//! - The hardware E-stop input ([`App::estop_input`]) latches EStop like the message;
+//!   `Reset` is refused (`EStopInputAsserted`) until the input is released.
+//! - The motion-enable line is high only while [`App::motion_allowed`].
+//! - Staleness uses the pose's `age_us` and the device's own clock only: the host's
+//!   `t_us` is never compared with the device's clock, so a board that booted long before
+//!   the host connected, or whose clock drifts, judges poses the same way.
 
 use controller_core::{Config, Controller, Path, Pose, PoseError, Twist};
 use heapless::Vec;
@@ -86,6 +92,10 @@ pub struct App<const N: usize> {
     latest: Option<LatestPose>,
     steps: u32,
     shutdown: bool,
+    /// The hardware E-stop input's level as last seen.
+    estop_input: bool,
+    /// When the controller last produced a command in Running (device clock, µs).
+    last_command_us: Option<u64>,
 }
 
 impl<const N: usize> Default for App<N> {
@@ -141,6 +151,8 @@ impl<const N: usize> App<N> {
             latest: None,
             steps: 0,
             shutdown: false,
+            estop_input: false,
+            last_command_us: None,
         }
     }
 
@@ -148,6 +160,12 @@ impl<const N: usize> App<N> {
     #[must_use]
     pub fn shutdown_requested(&self) -> bool {
         self.shutdown
+    }
+
+    /// Whether the host asked to end the session, once: a board that keeps running
+    /// after `Shutdown` (a real one) answers each request with one `Report`.
+    pub fn take_shutdown_request(&mut self) -> bool {
+        core::mem::take(&mut self.shutdown)
     }
 
     /// The configured control period, µs: the board's tick period in free-running mode.
@@ -172,6 +190,38 @@ impl<const N: usize> App<N> {
     #[must_use]
     pub fn path(&self) -> Option<&Path<N>> {
         self.armed.then(|| self.controller.path())
+    }
+
+    /// The supervisor's settings (`Configure`), once configured.
+    #[must_use]
+    pub fn supervision(&self) -> Option<Supervision> {
+        self.settings.map(|(_, s)| s)
+    }
+
+    /// Whether the motion-enable line may be high at `now_us` (device clock): Running,
+    /// with a command computed from an accepted pose no more than `pose_timeout_us`
+    /// ago. Low in every other state (Idle, Configured, Armed, Hold, Done, Fault, EStop)
+    /// and as soon as the commands go stale, before the link watchdog faults.
+    #[must_use]
+    pub fn motion_allowed(&self, now_us: u64) -> bool {
+        let (State::Running, Some((_, sup)), Some(t)) = (self.state, self.settings, self.last_command_us) else {
+            return false;
+        };
+        now_us.saturating_sub(t) <= u64::from(sup.pose_timeout_us)
+    }
+
+    /// The hardware E-stop input's level at `now_us`. Asserted, it latches EStop at once
+    /// (zero twist, then `EStopInput { asserted: true }`); each change of level is
+    /// reported once. Released, it lets a later `Reset` clear the latch.
+    pub fn estop_input(&mut self, asserted: bool, now_us: u64, out: &mut Outbox) {
+        if asserted && self.state != State::EStop {
+            self.state = State::EStop;
+            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+        }
+        if asserted != self.estop_input {
+            self.estop_input = asserted;
+            let _ = out.push(DeviceMessage::EStopInput { asserted });
+        }
     }
 
     fn latched(&self) -> bool {
@@ -227,6 +277,7 @@ impl<const N: usize> App<N> {
         }
         match message {
             HostMessage::Hello(_) | HostMessage::EStop => {}
+            HostMessage::Reset if self.estop_input => nack(out, NackReason::EStopInputAsserted),
             HostMessage::Reset => {
                 if self.latched() {
                     self.state = self.at_rest_state();
@@ -286,6 +337,7 @@ impl<const N: usize> App<N> {
                     self.state = State::Running;
                     self.last_seq = None;
                     self.latest = None;
+                    self.last_command_us = None;
                     self.steps = 0;
                     ack(out);
                 } else {
@@ -395,7 +447,9 @@ impl<const N: usize> App<N> {
             }
             Err(_) => return refuse(self, out, NackReason::NonFinitePose),
         };
-        if now_us.saturating_sub(p.t_us).saturating_add(u64::from(p.age_us)) > u64::from(sup.pose_timeout_us) {
+        // Its age on arrival, as the host measured it: a difference on the host's clock.
+        // `p.t_us` is never compared with `now_us`, which is on the device's clock.
+        if p.age_us > sup.pose_timeout_us {
             return refuse(self, out, NackReason::StalePose);
         }
         self.last_seq = Some(p.seq);
@@ -437,6 +491,9 @@ impl<const N: usize> App<N> {
             return;
         }
         self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
+        if self.state == State::Running {
+            self.last_command_us = Some(clock.now_us());
+        }
         // The controller saturates already; this is the firmware's own guarantee.
         let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
         let _ = out.push(twist_msg(seq, t_us, &twist));

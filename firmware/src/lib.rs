@@ -2,7 +2,7 @@
 //!
 //! The RCM controller firmware as a library: [`App`] is the supervisor around
 //! `controller-core`'s controller, [`Firmware`] drives it over a [`Link`] (serial or
-//! CAN) with a [`Clock`]. Nothing here touches hardware, so the very same code runs in
+//! CAN) with a [`Clock`] and the hardware [`SafetyLines`] (embedded-hal pins). Nothing here touches hardware, so the very same code runs in
 //! host tests and in the host simulator's closed loop, and on a board behind a thin
 //! board layer.
 //!
@@ -10,6 +10,9 @@
 //! |---|---|
 //! | [`app`] | the supervisor: handshake, configuration, path upload, lockstep and free-running control, Hold, Fault, EStop |
 //! | [`link`] | the [`Link`] trait, [`SerialLink`] (embedded-io) and [`CanLink`] (embedded-can) |
+//! | [`queued`] | the main-context end of an interrupt-driven link: lock-free RX/TX queues |
+//! | [`lines`] | the hardware safety lines (E-stop in, motion enable out, status LED) via embedded-hal |
+//! | [`timing`] | the control period and pose → twist latency, measured on the device clock |
 //! | [`wire`] | wire ↔ controller types, with the `Nack` reasons |
 //! | [`clock`] | the [`Clock`] trait |
 //!
@@ -25,28 +28,60 @@
 
 pub mod app;
 pub mod clock;
+pub mod lines;
 pub mod link;
+pub mod queued;
+pub mod timing;
 pub mod wire;
 
 pub use app::{App, Outbox};
 pub use clock::Clock;
+pub use lines::{EStopPolarity, SafetyLines};
 pub use link::{CanLink, Link, SerialLink};
+pub use queued::{QueuedCan, QueuedSerial};
+
+use embedded_hal::digital::{InputPin, OutputPin};
+use protocol::{DeviceMessage, HostMessage, Mode, State};
+use timing::PeriodStats;
 
 /// Path capacity of the firmware build, points.
 pub const PATH_CAPACITY: usize = 512;
 
-/// The application on a link, with a clock.
+/// How late a free-running control step may be, beyond one period, before the watchdog
+/// stops being fed, µs.
+pub const CONTROL_LATE_US: u64 = 10_000;
+
+/// The application on a link, with a clock and the safety lines.
 #[derive(Debug)]
-pub struct Firmware<L, C, const N: usize = PATH_CAPACITY> {
+pub struct Firmware<L, C, E, M, S, const N: usize = PATH_CAPACITY> {
     app: App<N>,
     link: L,
     clock: C,
+    lines: SafetyLines<E, M, S>,
+    period: PeriodStats,
+    /// A poll ran to its end since the last watchdog check.
+    polled: bool,
+    /// Start of the last free-running control step (or of the run), device µs.
+    last_step_us: Option<u64>,
+    /// Lockstep poses answered with their twist, since boot.
+    pose_replies: u32,
 }
 
-impl<L: Link, C: Clock, const N: usize> Firmware<L, C, N> {
-    /// A booted firmware; call [`Firmware::boot`] to announce it.
-    pub fn new(link: L, clock: C) -> Self {
-        Self { app: App::new(), link, clock }
+impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize> Firmware<L, C, E, M, S, N> {
+    /// A booted firmware with motion disabled; call [`Firmware::boot`] to announce it.
+    pub fn new(link: L, clock: C, lines: SafetyLines<E, M, S>) -> Self {
+        let mut fw = Self {
+            app: App::new(),
+            link,
+            clock,
+            lines,
+            period: PeriodStats::new(),
+            polled: false,
+            last_step_us: None,
+            pose_replies: 0,
+        };
+        fw.lines.set_motion_enable(false);
+        fw
     }
 
     /// Sends `Ready`.
@@ -54,44 +89,150 @@ impl<L: Link, C: Clock, const N: usize> Firmware<L, C, N> {
     /// # Errors
     /// The link's error.
     pub fn boot(&mut self) -> Result<(), L::Error> {
+        self.lines.set_motion_enable(false);
         self.link.send(&App::<N>::ready())
     }
 
-    /// Handles every message that has arrived.
+    /// Reads the E-stop input first (an asserted input latches EStop before any message
+    /// is looked at), then handles every message that has arrived, then drives the
+    /// outputs.
     ///
     /// # Errors
-    /// The link's error.
+    /// The link's error (the outputs are driven all the same).
     pub fn poll(&mut self) -> Result<(), L::Error> {
+        let result = self.check_estop().and_then(|()| self.handle_messages());
+        self.drive_outputs();
+        self.polled |= result.is_ok();
+        result
+    }
+
+    fn handle_messages(&mut self) -> Result<(), L::Error> {
         loop {
             let now = self.clock.now_us();
             let Some(message) = self.link.receive(now)? else {
                 return Ok(());
             };
+            let was_controlling = self.controlling();
             let mut out = Outbox::new();
             self.app.handle(&message, now, &mut self.clock, &mut out);
+            self.on_state_change(was_controlling, now);
+            let lockstep_pose = matches!(message, HostMessage::Pose(_))
+                && self.app.supervision().is_none_or(|s| s.mode == Mode::Lockstep);
             for m in &out {
                 self.link.send(m)?;
+            }
+            if lockstep_pose && out.iter().any(|m| matches!(m, DeviceMessage::Twist(_))) {
+                self.pose_replies = self.pose_replies.wrapping_add(1);
             }
         }
     }
 
-    /// The periodic tick (watchdog; control in free-running mode).
-    ///
-    /// # Errors
-    /// The link's error.
-    pub fn tick(&mut self) -> Result<(), L::Error> {
+    fn check_estop(&mut self) -> Result<(), L::Error> {
+        let asserted = self.lines.estop_asserted();
         let now = self.clock.now_us();
+        let was_controlling = self.controlling();
         let mut out = Outbox::new();
-        self.app.tick(now, &mut self.clock, &mut out);
+        self.app.estop_input(asserted, now, &mut out);
+        self.on_state_change(was_controlling, now);
         for m in &out {
             self.link.send(m)?;
         }
         Ok(())
     }
 
+    /// Running or Hold: the states in which control steps are due.
+    fn controlling(&self) -> bool {
+        matches!(self.app.state(), State::Running | State::Hold)
+    }
+
+    fn on_state_change(&mut self, was_controlling: bool, now_us: u64) {
+        match (was_controlling, self.controlling()) {
+            (false, true) => self.last_step_us = Some(now_us),
+            (true, false) => self.period.break_series(),
+            _ => {}
+        }
+    }
+
+    fn drive_outputs(&mut self) {
+        let now = self.clock.now_us();
+        self.lines.set_motion_enable(self.app.motion_allowed(now));
+        self.lines.set_led(lines::led_on(self.app.state(), now));
+    }
+
+    /// The periodic tick (link watchdog; the control step in free-running mode), with
+    /// the E-stop input read first and the outputs driven after.
+    ///
+    /// # Errors
+    /// The link's error.
+    pub fn tick(&mut self) -> Result<(), L::Error> {
+        let result = self.check_estop().and_then(|()| self.run_tick());
+        self.drive_outputs();
+        result
+    }
+
+    fn run_tick(&mut self) -> Result<(), L::Error> {
+        let now = self.clock.now_us();
+        let free_running = self.app.supervision().is_some_and(|s| s.mode == Mode::FreeRunning);
+        let was_controlling = self.controlling();
+        if free_running && was_controlling {
+            let period_ns = self.app.period_us().unwrap_or(0).saturating_mul(1000);
+            let now_ns = self.clock.now_ns();
+            self.period.step_started(now_ns, period_ns);
+            self.last_step_us = Some(now);
+        }
+        let mut out = Outbox::new();
+        self.app.tick(now, &mut self.clock, &mut out);
+        self.on_state_change(was_controlling, now);
+        for m in &out {
+            self.link.send(m)?;
+        }
+        Ok(())
+    }
+
+    /// Whether the hardware watchdog may be fed now: a poll ran to its end since the
+    /// last check (the main loop and the link made progress) and, while a free-running
+    /// run is controlling, its last control step started no more than one period plus
+    /// [`CONTROL_LATE_US`] ago. Each call starts a new check.
+    pub fn watchdog_may_feed(&mut self) -> bool {
+        let polled = core::mem::take(&mut self.polled);
+        let now = self.clock.now_us();
+        let free_running = self.app.supervision().is_some_and(|s| s.mode == Mode::FreeRunning);
+        let control_ok = !(free_running && self.controlling())
+            || self.last_step_us.is_some_and(|t| {
+                now.saturating_sub(t) <= self.app.period_us().unwrap_or(0).saturating_add(CONTROL_LATE_US)
+            });
+        polled && control_ok
+    }
+
+    /// Intervals between free-running control-step starts.
+    pub fn period_stats(&self) -> &PeriodStats {
+        &self.period
+    }
+
+    /// Lockstep poses answered with their twist since boot (wrapping): a board that
+    /// times replies compares it before and after a poll.
+    pub fn pose_replies(&self) -> u32 {
+        self.pose_replies
+    }
+
+    /// Whether the host asked to end the session (`Shutdown`), once.
+    pub fn take_shutdown_request(&mut self) -> bool {
+        self.app.take_shutdown_request()
+    }
+
     /// The application.
     pub fn app(&self) -> &App<N> {
         &self.app
+    }
+
+    /// The safety lines.
+    pub fn lines(&self) -> &SafetyLines<E, M, S> {
+        &self.lines
+    }
+
+    /// The safety lines, mutable (a test asserts the E-stop through them).
+    pub fn lines_mut(&mut self) -> &mut SafetyLines<E, M, S> {
+        &mut self.lines
     }
 
     /// The link.

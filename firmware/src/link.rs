@@ -108,6 +108,11 @@ impl<T> CanLink<T> {
     pub fn stats(&self) -> protocol::can::CanStats {
         self.reassembler.stats()
     }
+
+    /// The CAN controller.
+    pub fn can_mut(&mut self) -> &mut T {
+        &mut self.can
+    }
 }
 
 impl<T: embedded_can::nb::Can> Link for CanLink<T> {

@@ -151,7 +151,15 @@ impl Exchange for Faulty {
         self.inner.committed_path()
     }
 
-    fn shutdown(&mut self) -> Option<(u32, u32)> {
+    fn shutdown(&mut self) -> Option<protocol::BoardReport> {
         self.inner.shutdown()
+    }
+
+    fn poll(&mut self, wait: std::time::Duration) -> Vec<DeviceMessage> {
+        self.inner.poll(wait)
+    }
+
+    fn send_only(&mut self, message: &HostMessage) -> bool {
+        self.inner.send_only(message)
     }
 }

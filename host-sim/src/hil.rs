@@ -17,12 +17,52 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use protocol::{BoardReport, Mode};
 use serde::Serialize;
 
 use crate::remote::{REPLY_TIMEOUT, RemoteWire};
 use crate::scenario::Scenario;
-use crate::session::{Exchange, Session};
+use crate::session::{Exchange, Session, SessionError};
 use crate::sim::{DeviceFigures, RunReport, SimError, run_on_device};
+
+/// How a host-in-the-loop run is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HilOptions {
+    /// Lockstep (one twist per pose, bit for bit) or free-running (the device's timer,
+    /// real time).
+    pub mode: Mode,
+    /// How long the host waits after the device is up before it says `Hello` (a board
+    /// that was powered long before the host connected).
+    pub connect_after: Duration,
+}
+
+impl Default for HilOptions {
+    /// Lockstep, connecting at once.
+    fn default() -> Self {
+        Self { mode: Mode::Lockstep, connect_after: Duration::ZERO }
+    }
+}
+
+/// A mean and a worst figure, µs.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct MeanMaxUs {
+    /// How many were measured.
+    pub count: u32,
+    /// Mean, µs.
+    pub mean: f64,
+    /// For the period: the largest |interval − Ts|; for a latency: the largest, µs.
+    pub max_abs_error: f64,
+}
+
+impl MeanMaxUs {
+    fn from(t: protocol::TimingStats) -> Option<Self> {
+        (t.count > 0).then(|| Self {
+            count: t.count,
+            mean: f64::from(t.mean_ns) / 1e3,
+            max_abs_error: f64::from(t.max_ns) / 1e3,
+        })
+    }
+}
 
 /// Everything a host-in-the-loop run measured.
 #[derive(Debug, Clone, Serialize)]
@@ -36,6 +76,17 @@ pub struct HilReport {
     pub stack_used_bytes: Option<u32>,
     /// Its stack size, bytes.
     pub stack_size_bytes: Option<u32>,
+    /// `lockstep` or `free-running`.
+    pub mode: &'static str,
+    /// Everything the board reported about itself (`Report`): overrun counters, period
+    /// and latency statistics.
+    pub board: Option<BoardReport>,
+    /// Free-running: the intervals between the device's control-step starts on its own
+    /// clock (`max_abs_error` the largest |interval − Ts|), µs.
+    pub device_period_us: Option<MeanMaxUs>,
+    /// Lockstep: from the last byte of a `Pose` received to the first byte of its `Twist`
+    /// sent, on the device's clock (`max_abs_error` the largest), µs.
+    pub pose_to_twist_us: Option<MeanMaxUs>,
     /// QEMU's exit status (the firmware's semihosting exit); `None` on a real board.
     pub exit_code: Option<i32>,
 }
@@ -58,6 +109,9 @@ pub enum HilError {
     Port(String),
     /// The session or the closed loop failed.
     Sim(SimError),
+    /// The device sent `Ready` again in the middle of the run: it was reset (by its
+    /// watchdog, or a power cycle).
+    DeviceRebooted(String),
     /// Anything else on the host side.
     Io(String),
 }
@@ -75,6 +129,9 @@ impl std::fmt::Display for HilError {
             },
             Self::Port(e) => write!(f, "cannot open the serial port: {e}"),
             Self::Sim(e) => write!(f, "{e}"),
+            Self::DeviceRebooted(during) => {
+                write!(f, "the firmware rebooted during the run ({during}): its watchdog reset it, or it lost power")
+            }
             Self::Io(e) => write!(f, "{e}"),
         }
     }
@@ -127,13 +184,48 @@ fn wait_exit(child: &mut Child, within: Duration) -> Option<i32> {
 /// # Errors
 /// [`HilError`]: QEMU missing, the firmware failing (with its exit status) or hanging,
 /// the session refused.
-pub fn run_qemu(scenario: &Scenario, elf: &Path) -> Result<HilReport, HilError> {
+pub fn run_qemu(scenario: &Scenario, elf: &Path, options: HilOptions) -> Result<HilReport, HilError> {
+    let (mut child, stream) = start_qemu(elf, options.mode == Mode::Lockstep)?;
+    std::thread::sleep(options.connect_after);
+    let outcome = drive(scenario, Box::new(RemoteWire::new(stream, REPLY_TIMEOUT)), "qemu", options.mode);
+    if matches!(outcome, Err(HilError::DeviceRebooted(_))) {
+        let _ = child.kill();
+        let _ = child.wait();
+        return outcome;
+    }
+    // The firmware exits after `Shutdown`; the socket stays open until it has (closing
+    // it early loses bytes QEMU has not read yet).
+    let code = wait_exit(&mut child, Duration::from_secs(5));
+    match outcome {
+        Ok(mut report) if code == Some(0) => {
+            report.exit_code = code;
+            Ok(report)
+        }
+        Ok(_) => Err(HilError::FirmwareFailed { code, during: "at shutdown".into() }),
+        Err(HilError::Sim(e)) if code != Some(0) => {
+            Err(HilError::FirmwareFailed { code, during: format!("during the run: {e}") })
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// A QEMU process running the firmware, and the socket its UART0 is connected to.
+///
+/// `count_instructions`: `-icount shift=0`, one instruction one virtual nanosecond, so
+/// the board's clock counts instructions (lockstep: exact, repeatable step costs). Off,
+/// the board's clock is the host's real time, as the free-running loop needs: under
+/// `-icount` an idle guest's virtual time falls behind real time (about 10 % here).
+///
+/// # Errors
+/// QEMU missing, or the firmware failing before it connects.
+pub fn start_qemu(elf: &Path, count_instructions: bool) -> Result<(Child, std::net::TcpStream), HilError> {
     let listener = TcpListener::bind("127.0.0.1:0").map_err(|e| HilError::Io(e.to_string()))?;
     let port = listener.local_addr().map_err(|e| HilError::Io(e.to_string()))?.port();
     let defmt_log = std::fs::File::create(elf.with_extension("defmt")).map_err(|e| HilError::Io(e.to_string()))?;
     let mut child = Command::new("qemu-system-arm")
         .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none"])
-        .args(["-semihosting-config", "enable=on,target=native", "-icount", "shift=0"])
+        .args(["-semihosting-config", "enable=on,target=native"])
+        .args(if count_instructions { &["-icount", "shift=0"][..] } else { &[] })
         .arg("-chardev")
         .arg(format!("socket,id=u0,host=127.0.0.1,port={port},server=off,nodelay=on"))
         .args(["-serial", "chardev:u0", "-kernel"])
@@ -173,38 +265,31 @@ pub fn run_qemu(scenario: &Scenario, elf: &Path) -> Result<HilReport, HilError> 
     let setup = stream
         .set_nonblocking(false)
         .and_then(|()| stream.set_nodelay(true))
-        .and_then(|()| stream.set_read_timeout(Some(Duration::from_millis(50))));
+        // Short reads: a free-running host polls between its pose instants.
+        .and_then(|()| stream.set_read_timeout(Some(Duration::from_millis(1))));
     if let Err(e) = setup {
         let _ = child.kill();
         return Err(HilError::Io(e.to_string()));
     }
-    let outcome = drive(scenario, Box::new(RemoteWire::new(stream, REPLY_TIMEOUT)), "qemu");
-    // The firmware exits after `Shutdown`; the socket stays open until it has (closing
-    // it early loses bytes QEMU has not read yet).
-    let code = wait_exit(&mut child, Duration::from_secs(5));
-    match outcome {
-        Ok(mut report) if code == Some(0) => {
-            report.exit_code = code;
-            Ok(report)
-        }
-        Ok(_) => Err(HilError::FirmwareFailed { code, during: "at shutdown".into() }),
-        Err(HilError::Sim(e)) if code != Some(0) => {
-            Err(HilError::FirmwareFailed { code, during: format!("during the run: {e}") })
-        }
-        Err(e) => Err(e),
-    }
+    Ok((child, stream))
+}
+
+/// Waits for QEMU to exit within `within`, else kills it; its exit status.
+pub fn finish_qemu(mut child: Child, within: Duration) -> Option<i32> {
+    wait_exit(&mut child, within)
 }
 
 /// Runs `scenario` against a board on a serial port.
 ///
 /// # Errors
 /// [`HilError`]: the port, the session, a lost board.
-pub fn run_serial(scenario: &Scenario, port: &str, baud: u32) -> Result<HilReport, HilError> {
+pub fn run_serial(scenario: &Scenario, port: &str, baud: u32, options: HilOptions) -> Result<HilReport, HilError> {
     let io = serialport::new(port, baud)
-        .timeout(Duration::from_millis(50))
+        .timeout(Duration::from_millis(1))
         .open()
         .map_err(|e| HilError::Port(format!("{port}: {e}")))?;
-    run_on_stream(scenario, io)
+    std::thread::sleep(options.connect_after);
+    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port", options.mode)
 }
 
 /// Runs `scenario` against a device on an open byte stream whose reads time out (a
@@ -216,18 +301,35 @@ pub fn run_on_stream<T: std::io::Read + std::io::Write + 'static>(
     scenario: &Scenario,
     io: T,
 ) -> Result<HilReport, HilError> {
-    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port")
+    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port", Mode::Lockstep)
 }
 
-fn drive(scenario: &Scenario, wire: Box<dyn Exchange>, link: &'static str) -> Result<HilReport, HilError> {
-    let session = Session::attach(wire).map_err(|e| HilError::Sim(SimError::Session(e)))?;
-    let (run, device, mut session) = run_on_device(scenario, session, link).map_err(HilError::Sim)?;
-    let report = session.wire.shutdown();
+fn drive(scenario: &Scenario, wire: Box<dyn Exchange>, link: &'static str, mode: Mode) -> Result<HilReport, HilError> {
+    let sim_error = |e: SimError| match e {
+        SimError::Session(SessionError::DeviceRebooted { what }) => {
+            HilError::DeviceRebooted(format!("while answering {what:?}"))
+        }
+        other => HilError::Sim(other),
+    };
+    let session = Session::attach(wire).map_err(|e| sim_error(SimError::Session(e)))?;
+    let (run, device, mut session) = match mode {
+        Mode::Lockstep => run_on_device(scenario, session, link),
+        Mode::FreeRunning => crate::realtime::run_free_running(scenario, session, link),
+    }
+    .map_err(sim_error)?;
+    let board = session.wire.shutdown();
     Ok(HilReport {
         run,
         device,
-        stack_used_bytes: report.map(|r| r.0),
-        stack_size_bytes: report.map(|r| r.1),
+        stack_used_bytes: board.map(|r| r.stack_used_bytes),
+        stack_size_bytes: board.map(|r| r.stack_size_bytes),
+        mode: match mode {
+            Mode::Lockstep => "lockstep",
+            Mode::FreeRunning => "free-running",
+        },
+        device_period_us: board.and_then(|b| MeanMaxUs::from(b.period)),
+        pose_to_twist_us: board.and_then(|b| MeanMaxUs::from(b.pose_to_twist)),
+        board,
         exit_code: None,
     })
 }

@@ -16,6 +16,7 @@
 //! | [`sweep`] | parameter sweeps in parallel, as CSV and heatmaps |
 //! | [`metrics`] | RCM and path errors against the true pose, statistics |
 //! | [`sim`] | the closed loop, in process or through the firmware over a link |
+//! | [`realtime`] | the free-running closed loop in real time, against a device's own timer |
 //! | [`session`] | the host's session with the firmware: handshake, upload, pose/twist |
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
 //! | [`faults`] | link faults as middleware: lost and damaged pose frames, host retries |
@@ -28,6 +29,7 @@ pub mod metrics;
 pub mod output;
 pub mod paths;
 pub mod plots;
+pub mod realtime;
 pub mod remote;
 pub mod report;
 pub mod robot;

@@ -138,6 +138,14 @@ struct HilArgs {
     /// Baud rate of the serial port.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
+    /// lockstep: one twist per pose, bit for bit; free-running: the device's own timer
+    /// paces the control steps and the host runs the plant in real time.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    mode: ModeArg,
+    /// Wait this long after the device is up before saying `Hello`, s (a board powered
+    /// long before the host connects).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    connect_after_s: f64,
     #[command(flatten)]
     scenario: ScenarioArgs,
 }
@@ -165,6 +173,14 @@ struct ScenarioArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// The in-process device's clock reads this much when the host's reads 0, s
+    /// (`--link serial|can|canfd`: a board that booted long before the host).
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    device_clock_offset_s: f64,
+    /// The in-process device's clock runs this much faster than the host's, ppm
+    /// (negative: slower).
+    #[arg(long, value_name = "PPM", default_value_t = 0.0, allow_negative_numbers = true)]
+    device_clock_drift_ppm: f64,
 }
 
 impl ScenarioArgs {
@@ -177,21 +193,41 @@ impl ScenarioArgs {
         if let Some(seed) = self.seed {
             s.seed = seed;
         }
+        if !(0.0..=1e9).contains(&self.device_clock_offset_s) {
+            return Err(format!("--device-clock-offset-s {} must be between 0 and 1e9 s", self.device_clock_offset_s));
+        }
+        if !(-1e4..=1e4).contains(&self.device_clock_drift_ppm) {
+            return Err(format!("--device-clock-drift-ppm {} must be within ±10,000 ppm", self.device_clock_drift_ppm));
+        }
+        s.device_clock = host_sim::session::DeviceClock {
+            offset_us: (self.device_clock_offset_s * 1e6).round() as u64,
+            drift_ppm: self.device_clock_drift_ppm,
+        };
         Ok(s)
     }
 }
 
 fn run_hil(args: &HilArgs) -> Result<(), String> {
     let scenario = args.scenario.scenario()?;
+    if !(args.connect_after_s >= 0.0 && args.connect_after_s <= 3600.0) {
+        return Err(format!("--connect-after-s {} must be between 0 and 3600 s", args.connect_after_s));
+    }
+    let options = hil::HilOptions {
+        mode: match args.mode {
+            ModeArg::Lockstep => protocol::Mode::Lockstep,
+            ModeArg::FreeRunning => protocol::Mode::FreeRunning,
+        },
+        connect_after: std::time::Duration::from_secs_f64(args.connect_after_s),
+    };
     let report = if let Some(port) = &args.serial {
-        hil::run_serial(&scenario, port, args.baud)
+        hil::run_serial(&scenario, port, args.baud, options)
     } else {
         let elf = match &args.elf {
             Some(p) => p.clone(),
             None => hil::build_qemu_firmware("board-mps2-an386", &hil::workspace_root().join("target"))
                 .map_err(|e| e.to_string())?,
         };
-        hil::run_qemu(&scenario, &elf)
+        hil::run_qemu(&scenario, &elf, options)
     }
     .map_err(|e| e.to_string())?;
     if args.scenario.json {
@@ -210,6 +246,25 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
         if let (Some(used), Some(size)) = (report.stack_used_bytes, report.stack_size_bytes) {
             println!("  stack: {used} of {size} bytes used");
         }
+        println!("  mode: {}", report.mode);
+        if let Some(p) = &report.device_period_us {
+            println!(
+                "  device control period: {} intervals, mean {:.3} µs, worst |interval − Ts| {:.3} µs",
+                p.count, p.mean, p.max_abs_error
+            );
+        }
+        if let Some(l) = &report.pose_to_twist_us {
+            println!(
+                "  pose → twist latency (device clock): {} poses, mean {:.3} µs, max {:.3} µs",
+                l.count, l.mean, l.max_abs_error
+            );
+        }
+        if let Some(b) = &report.board {
+            println!(
+                "  link: {} receive overruns, {} replies dropped (TX queue full), {} control overruns",
+                b.rx_overruns, b.tx_frames_dropped, b.control_overruns
+            );
+        }
         if let Some(code) = report.exit_code {
             println!("  firmware exit status: {code}");
         }
@@ -218,6 +273,14 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
         return Err(format!("the run stopped on a fault: {f}"));
     }
     Ok(())
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ModeArg {
+    /// One twist for each pose, computed when it arrives.
+    Lockstep,
+    /// The device's control timer; the host in real time.
+    FreeRunning,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

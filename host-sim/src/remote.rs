@@ -11,7 +11,7 @@ use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State, What};
+use protocol::{BoardReport, DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State, What};
 
 use crate::session::Exchange;
 
@@ -38,6 +38,8 @@ impl<T> std::fmt::Debug for RemoteWire<T> {
 
 fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
     match (request, reply) {
+        // The device rebooted (a watchdog reset, a power cycle): nothing else will come.
+        (_, DeviceMessage::Ready(_)) => true,
         (HostMessage::Pose(p), DeviceMessage::Twist(t)) => t.seq == p.seq,
         (HostMessage::Pose(_), _) => false,
         (HostMessage::Hello(_), DeviceMessage::HelloAck(_)) => true,
@@ -138,28 +140,32 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
         None
     }
 
-    fn shutdown(&mut self) -> Option<(u32, u32)> {
+    fn shutdown(&mut self) -> Option<BoardReport> {
         shutdown(self)
+    }
+
+    fn poll(&mut self, wait: Duration) -> Vec<DeviceMessage> {
+        self.read_for(wait, |_| false)
+    }
+
+    fn send_only(&mut self, message: &HostMessage) -> bool {
+        self.send(message)
     }
 }
 
-/// Sends `Shutdown`, returns the device's `Report` if it sends one.
-pub fn shutdown<T: Read + Write>(wire: &mut RemoteWire<T>) -> Option<(u32, u32)> {
-    let replies = wire.exchange(&HostMessage::Shutdown);
-    let mut report = replies.iter().find_map(|m| match m {
-        DeviceMessage::Report { stack_used_bytes, stack_size_bytes } => Some((*stack_used_bytes, *stack_size_bytes)),
+fn board_report(replies: &[DeviceMessage]) -> Option<BoardReport> {
+    replies.iter().find_map(|m| match m {
+        DeviceMessage::Report(r) => Some(*r),
         _ => None,
-    });
+    })
+}
+
+/// Sends `Shutdown`, returns the device's `Report` if it sends one.
+pub fn shutdown<T: Read + Write>(wire: &mut RemoteWire<T>) -> Option<BoardReport> {
+    let replies = wire.exchange(&HostMessage::Shutdown);
+    let mut report = board_report(&replies);
     if report.is_none() && replies.iter().any(|m| matches!(m, DeviceMessage::Ack { what: What::Shutdown })) {
-        report =
-            wire.read_for(Duration::from_secs(2), |m| matches!(m, DeviceMessage::Report { .. })).iter().find_map(|m| {
-                match m {
-                    DeviceMessage::Report { stack_used_bytes, stack_size_bytes } => {
-                        Some((*stack_used_bytes, *stack_size_bytes))
-                    }
-                    _ => None,
-                }
-            });
+        report = board_report(&wire.read_for(Duration::from_secs(2), |m| matches!(m, DeviceMessage::Report(_))));
     }
     report
 }
@@ -197,12 +203,13 @@ mod tests {
         let mut frame = [0u8; DEVICE_FRAME_MAX];
         for m in [
             DeviceMessage::Ack { what: What::Shutdown },
-            DeviceMessage::Report { stack_used_bytes: 1500, stack_size_bytes: 9000 },
+            DeviceMessage::Report(BoardReport { stack_used_bytes: 1500, stack_size_bytes: 9000, ..Default::default() }),
         ] {
             let n = protocol::encode(&m, &mut frame).unwrap();
             bytes.extend_from_slice(&frame[..n]);
         }
         let mut wire = RemoteWire::new(OneChunk(std::io::Cursor::new(bytes), Vec::new()), Duration::from_millis(50));
-        assert_eq!(shutdown(&mut wire), Some((1500, 9000)));
+        let report = shutdown(&mut wire).unwrap();
+        assert_eq!((report.stack_used_bytes, report.stack_size_bytes), (1500, 9000));
     }
 }

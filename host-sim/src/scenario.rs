@@ -24,7 +24,7 @@ use controller_core::{Config, EstimatorConfig, Method, PaperPath};
 use crate::faults::LinkFaults;
 use crate::paths::{PathSpec, parse_csv_points};
 use crate::robot::{RobotModel, RobotPose};
-use crate::session::LinkKind;
+use crate::session::{DeviceClock, LinkKind};
 use crate::tracker::TrackerModel;
 
 /// The shipped polyline of the `polyline` scenario.
@@ -59,6 +59,8 @@ pub struct Scenario {
     pub link_faults: LinkFaults,
     /// Seed of the tracker's noise.
     pub seed: u64,
+    /// The in-process device's clock against the host's (links other than `Direct`).
+    pub device_clock: DeviceClock,
 }
 
 impl Scenario {
@@ -78,6 +80,7 @@ impl Scenario {
             link: LinkKind::Direct,
             link_faults: LinkFaults::NONE,
             seed: 1,
+            device_clock: DeviceClock::default(),
         }
     }
 

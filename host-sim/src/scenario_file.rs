@@ -338,6 +338,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         link,
         link_faults,
         seed: f.seed,
+        device_clock: crate::session::DeviceClock::default(),
     })
 }
 

@@ -69,6 +69,12 @@ pub enum SessionError {
         /// What the device announced.
         device: protocol::Hello,
     },
+    /// The device announced itself again (`Ready`) in the middle of the session: it
+    /// rebooted (watchdog reset, power cycle) and has lost the session.
+    DeviceRebooted {
+        /// The request it was answering.
+        what: What,
+    },
     /// No answer in time: the firmware is lost, hung or not running.
     NoAnswer {
         /// Which request.
@@ -92,6 +98,10 @@ impl std::fmt::Display for SessionError {
                 "device speaks protocol {} with schema {:#018x}; this host speaks {} with {:#018x}: rebuild one of them",
                 device.protocol_version, device.schema_hash, HELLO.protocol_version, HELLO.schema_hash
             ),
+            Self::DeviceRebooted { what } => write!(
+                f,
+                "the device rebooted (it sent Ready again) while answering {what:?}: a watchdog reset or a power cycle; the session is lost"
+            ),
             Self::NoAnswer { what } => {
                 write!(f, "no answer to {what:?} from the firmware in time: is it running, or hung?")
             }
@@ -100,15 +110,43 @@ impl std::fmt::Display for SessionError {
     }
 }
 
-/// The simulated clock shared by host and firmware.
+/// How the simulated device's clock relates to the host's: `device = offset + host ·
+/// (1 + drift)`. A real board's clock starts at its own boot and runs at its own crystal's
+/// rate; the device must work the same whatever these are.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DeviceClock {
+    /// The device clock's reading when the host's reads 0, µs.
+    pub offset_us: u64,
+    /// How much faster the device clock runs, parts per million (negative: slower).
+    pub drift_ppm: f64,
+}
+
+impl DeviceClock {
+    /// The device's reading at host time `host_us`.
+    #[must_use]
+    pub fn at(&self, host_us: u64) -> u64 {
+        let drift = (host_us as f64 * self.drift_ppm * 1e-6).round() as i64;
+        self.offset_us.saturating_add(host_us).saturating_add_signed(drift)
+    }
+}
+
+/// The firmware's clock in simulation: the host's simulated time, through the device
+/// clock's offset and drift.
 #[derive(Debug, Clone, Default)]
-pub struct SimClock(Rc<Cell<u64>>);
+pub struct SimClock {
+    host_us: Rc<Cell<u64>>,
+    model: DeviceClock,
+}
 
 impl Clock for SimClock {
     fn now_us(&mut self) -> u64 {
-        self.0.get()
+        self.model.at(self.host_us.get())
     }
 }
+
+/// The in-process firmware's safety lines: E-stop released, outputs that remember.
+pub type SimLines =
+    firmware::SafetyLines<firmware::lines::fixed::Level, firmware::lines::fixed::Latch, firmware::lines::fixed::Latch>;
 
 /// A host end and the firmware, wired together.
 pub trait Exchange {
@@ -128,29 +166,48 @@ pub trait Exchange {
     fn state(&self) -> Option<State>;
     /// The firmware's committed path, if any; `None` for a remote device.
     fn committed_path(&self) -> Option<Vec<Vector3<f32>>>;
-    /// Ends the session with `Shutdown`; a remote device answers with its stack report
-    /// `(used, size)` in bytes. In process there is no board to report on.
-    fn shutdown(&mut self) -> Option<(u32, u32)> {
+    /// Ends the session with `Shutdown`; a remote device answers with its `Report`. In
+    /// process there is no board to report on.
+    fn shutdown(&mut self) -> Option<protocol::BoardReport> {
         None
+    }
+    /// Whatever the device sends on its own within `wait` (free-running twists and
+    /// telemetry); in process, nothing (use [`Exchange::tick`]).
+    fn poll(&mut self, _wait: std::time::Duration) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+    /// Sends a message without waiting for its reply (a free-running pose, an EStop in the
+    /// middle of a stream of telemetry); whether it was written.
+    fn send_only(&mut self, _message: &HostMessage) -> bool {
+        false
     }
 }
 
+type SimFirmware<L> = Firmware<
+    L,
+    SimClock,
+    firmware::lines::fixed::Level,
+    firmware::lines::fixed::Latch,
+    firmware::lines::fixed::Latch,
+    { firmware::PATH_CAPACITY },
+>;
+
 struct Wired<H, L> {
     host: H,
-    fw: Firmware<L, SimClock, { firmware::PATH_CAPACITY }>,
+    fw: SimFirmware<L>,
     clock: SimClock,
 }
 
 impl<H: HostEnd, L: Link<Error = Infallible>> Wired<H, L> {
     fn drain(&mut self) -> Vec<DeviceMessage> {
-        let now = self.clock.0.get();
+        let now = self.clock.host_us.get();
         std::iter::from_fn(|| self.host.receive(now)).collect()
     }
 }
 
 impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
     fn set_time(&mut self, t_us: u64) {
-        self.clock.0.set(t_us);
+        self.clock.host_us.set(t_us);
     }
 
     fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
@@ -187,13 +244,20 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
 /// Wires a fresh firmware to a host end over `kind` (not `Direct`).
 #[must_use]
 pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
-    let clock = SimClock::default();
+    connect_with_clock(kind, DeviceClock::default())
+}
+
+/// As [`connect`], with the device's clock offset and drifting against the host's.
+#[must_use]
+pub fn connect_with_clock(kind: LinkKind, model: DeviceClock) -> Box<dyn Exchange> {
+    let clock = SimClock { host_us: Rc::default(), model };
+    let lines = firmware::lines::fixed::released;
     match kind {
         LinkKind::Direct | LinkKind::Serial => {
             let (host, device): (PipeEnd, PipeEnd) = pipe_pair();
             Box::new(Wired {
                 host: SerialHost::new(host),
-                fw: Firmware::new(SerialLink::new(device), clock.clone()),
+                fw: Firmware::new(SerialLink::new(device), clock.clone(), lines()),
                 clock,
             })
         }
@@ -201,7 +265,7 @@ pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
             let (host, device): (BusEnd<ClassicFrame>, BusEnd<ClassicFrame>) = bus_pair();
             Box::new(Wired {
                 host: CanHost::new(host, 8),
-                fw: Firmware::new(CanLink::classic(device), clock.clone()),
+                fw: Firmware::new(CanLink::classic(device), clock.clone(), lines()),
                 clock,
             })
         }
@@ -209,7 +273,7 @@ pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
             let (host, device): (BusEnd<FdFrame>, BusEnd<FdFrame>) = bus_pair();
             Box::new(Wired {
                 host: CanHost::new(host, 64),
-                fw: Firmware::new(CanLink::fd(device), clock.clone()),
+                fw: Firmware::new(CanLink::fd(device), clock.clone(), lines()),
                 clock,
             })
         }
@@ -232,6 +296,7 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
     if replies.is_empty() {
         return Err(SessionError::NoAnswer { what });
     }
+    rebooted(what, replies)?;
     for r in replies {
         match r {
             DeviceMessage::Ack { what: w } if *w == what => return Ok(()),
@@ -243,6 +308,17 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
         }
     }
     Err(SessionError::Unexpected { what, got: format!("{replies:?}") })
+}
+
+/// A `Ready` among the replies: the device rebooted.
+///
+/// # Errors
+/// [`SessionError::DeviceRebooted`].
+pub fn rebooted(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError> {
+    if replies.iter().any(|m| matches!(m, DeviceMessage::Ready(_))) {
+        return Err(SessionError::DeviceRebooted { what });
+    }
+    Ok(())
 }
 
 /// Checks the device's boot announcement: exactly one `Ready` with this build's
@@ -276,7 +352,15 @@ impl Session {
     /// # Errors
     /// If the firmware does not announce itself.
     pub fn connect(kind: LinkKind) -> Result<Self, SessionError> {
-        let mut wire = connect(kind);
+        Self::connect_with_clock(kind, DeviceClock::default())
+    }
+
+    /// As [`Session::connect`], with the device's clock offset and drifting.
+    ///
+    /// # Errors
+    /// If the firmware does not announce itself.
+    pub fn connect_with_clock(kind: LinkKind, clock: DeviceClock) -> Result<Self, SessionError> {
+        let mut wire = connect_with_clock(kind, clock);
         check_ready(&wire.boot())?;
         Ok(Self { wire })
     }
@@ -346,6 +430,7 @@ impl Session {
     pub fn pose(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
         self.wire.set_time(pose.t_us);
         let replies = self.wire.exchange(&HostMessage::Pose(pose));
+        rebooted(What::Pose, &replies)?;
         let mut twists = replies.iter().filter_map(|r| match r {
             DeviceMessage::Twist(t) => Some(*t),
             _ => None,

@@ -19,7 +19,7 @@ use protocol::PoseMsg;
 use crate::faults::{FaultCounts, Faulty};
 use crate::metrics::{Continuous, PathTruth, Stats, Summary};
 use crate::paths::PathSpecError;
-use crate::robot::Robot;
+use crate::robot::{Robot, RobotPose};
 use crate::scenario::Scenario;
 use crate::session::{LinkKind, Session, SessionError, Supervision, configure_message};
 use crate::tracker::{Sample, Tracker};
@@ -103,11 +103,15 @@ impl std::fmt::Display for SimError {
 }
 
 /// One period's answer, whichever way it was computed.
-struct StepOutcome {
-    twist: Twist,
-    phase: Phase,
-    saturated: bool,
-    step_cycles: u32,
+pub(crate) struct StepOutcome {
+    /// The commanded twist.
+    pub twist: Twist,
+    /// The controller's phase.
+    pub phase: Phase,
+    /// Whether the velocity limits scaled it.
+    pub saturated: bool,
+    /// Its cost on the device (0 in process).
+    pub step_cycles: u32,
 }
 
 /// The controller under test: in process, or the firmware behind a link.
@@ -262,7 +266,9 @@ pub fn simulate(scenario: &Scenario, link: LinkKind, record: bool) -> Result<Run
     Controller::check(&config, &path).map_err(SimError::Controller)?;
     let stepper = match link {
         LinkKind::Direct => Stepper::Direct(Box::new(Controller::new(config, path).map_err(SimError::Controller)?)),
-        other => Stepper::Link(Box::new(Session::connect(other).map_err(SimError::Session)?)),
+        other => Stepper::Link(Box::new(
+            Session::connect_with_clock(other, scenario.device_clock).map_err(SimError::Session)?,
+        )),
     };
     run_loop(scenario, stepper, link.name(), &points, record).map(|(out, _, _)| out)
 }
@@ -312,28 +318,12 @@ fn run_loop(
         other => (other, None),
     };
     let started = std::time::Instant::now();
-    let (mut cycles_app, mut cycles_ins) = (Stats::default(), Stats::default());
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
     tracker.prime(robot.pose());
-    let r = scenario.incision_point();
-    let tool = f64::from(config.tool_length_m);
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
-    let continuous = match scenario.path.line_helix() {
-        Some(p) => Continuous::LineHelix(p),
-        None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
-    };
-
-    let mut digest = FnvHasher::default();
-    let (mut approach_steps, mut insertion_steps, mut saturated_steps) = (0u64, 0u64, 0u64);
-    let (mut rcm, mut path_err, mut path_true) = (Stats::default(), Stats::default(), Stats::default());
-    let (mut app_rcm, mut app_tip) = (Stats::default(), Stats::default());
-    let (mut meas_pos, mut meas_rot) = (Stats::default(), Stats::default());
-    let mut truth: Option<PathTruth> = None;
-    let mut reached_end = false;
-    let mut fault = None;
-    let mut rows = Vec::new();
+    let mut rec = Recorder::new(scenario, points, record);
 
     for k in 0..max_steps {
         let pose = *robot.pose();
@@ -341,7 +331,7 @@ fn run_loop(
         let t_us = (t_s * 1e6).round() as u64;
         let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
         let Some(sample) = tracker.newest(t_s, &pose) else {
-            fault = Some(format!("step {seq}: no tracker sample has arrived"));
+            rec.fault = Some(format!("step {seq}: no tracker sample has arrived"));
             break;
         };
         let age_s = (t_s - sample.t_s).max(0.0);
@@ -349,69 +339,12 @@ fn run_loop(
         let out = match stepper.step(&sample, seq, t_us, age_us, scenario.link_faults.retries) {
             Ok(o) => o,
             Err(e) => {
-                fault = Some(e);
+                rec.fault = Some(e);
                 break;
             }
         };
-        for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
-            digest.write(&c.to_le_bytes());
-        }
-        saturated_steps += u64::from(out.saturated);
-        match out.phase {
-            Phase::Approach => cycles_app.push(f64::from(out.step_cycles)),
-            Phase::Insertion => cycles_ins.push(f64::from(out.step_cycles)),
-            Phase::Done => {}
-        }
-        let measured_position = Vector3::from(sample.position_m).cast::<f64>();
-        let [qw, qx, qy, qz] = sample.orientation_wxyz.map(f64::from);
-        let measured_orientation = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
-        meas_pos.push((measured_position - pose.position_world_m).norm());
-        meas_rot.push(measured_orientation.angle_to(&pose.orientation_world));
-        let axis = pose.tool_axis_world();
-        let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
-        let tip = pose.position_world_m + axis * tool;
-        let mut path_error_m = f64::NAN;
-        match out.phase {
-            Phase::Approach => {
-                approach_steps += 1;
-                app_rcm.push(rcm_m);
-                app_tip.push((tip - r).norm());
-            }
-            Phase::Insertion => {
-                insertion_steps += 1;
-                let truth = truth.get_or_insert_with(|| {
-                    PathTruth::new(r, pose.rotation(), points.iter().copied(), continuous.clone())
-                });
-                let d = truth.distance_sampled(&tip);
-                path_error_m = d;
-                if truth.depth(&tip) > 0.0 {
-                    rcm.push(rcm_m);
-                    path_err.push(d);
-                    path_true.push(truth.distance_continuous(&tip));
-                }
-            }
-            Phase::Done => reached_end = true,
-        }
-        if record {
-            let q = pose.orientation_world.quaternion();
-            let v = out.twist.v_ee.cast::<f64>();
-            let w = out.twist.w_ee.cast::<f64>();
-            rows.push(Row {
-                t_s,
-                phase: phase_name(out.phase),
-                true_position_m: pose.position_world_m.into(),
-                true_orientation_wxyz: [q.w, q.i, q.j, q.k],
-                measured_position_m: measured_position.into(),
-                measured_orientation_wxyz: [qw, qx, qy, qz],
-                measured_age_s: age_s,
-                tip_m: tip.into(),
-                rcm_error_m: rcm_m,
-                path_error_m,
-                tip_to_incision_m: (tip - r).norm(),
-                twist_ee: [v.x, v.y, v.z, w.x, w.y, w.z],
-            });
-        }
-        if reached_end {
+        rec.observe(t_s, &out, &pose, Some((&sample, age_s)));
+        if rec.reached_end {
             break;
         }
         // Through the period: the robot moves to each tracker sample instant in turn.
@@ -426,46 +359,207 @@ fn run_loop(
         robot.advance(ts - offset);
     }
     let elapsed = started.elapsed().as_secs_f64();
-    let steps = approach_steps + insertion_steps + u64::from(reached_end);
     let session = stepper.finish();
-    let count = |s: &Stats| {
-        let m = s.summary(1.0);
-        CountSummary { mean: m.mean, max: m.max }
-    };
-    let figures = DeviceFigures {
-        step_cycles_approach: count(&cycles_app),
-        step_cycles_insertion: count(&cycles_ins),
-        round_trips_per_s: if elapsed > 0.0 { steps as f64 / elapsed } else { 0.0 },
-    };
-
-    let report = RunReport {
-        scenario: scenario.name.clone(),
-        method: method_name(config.method),
-        link: link_name,
-        seed: scenario.seed,
-        path_kind: scenario.path.kind(),
-        ts,
-        v_tissue: f64::from(config.v_tissue_m_s),
-        approach_steps,
-        insertion_steps,
-        reached_end,
-        insertion_samples: rcm.count(),
-        rcm_error_mm: rcm.summary(1e3),
-        path_error_mm: path_err.summary(1e3),
-        path_error_true_mm: path_true.summary(1e3),
-        approach_rcm_error_mm: app_rcm.summary(1e3),
-        approach_tip_to_incision_mm: app_tip.summary(1e3),
-        saturated_steps,
-        measured_vs_true_position_mm: meas_pos.summary(1e3),
-        measured_vs_true_rotation_mrad: meas_rot.summary(1e3),
-        tracker_samples_lost: tracker.lost,
-        tracker_outliers: tracker.outliers,
-        link_faults: fault_counts.map(|c| c.get()).unwrap_or_default(),
-        twist_digest: format!("{:016x}", digest.finish()),
-        fault,
-    };
-    let path_world_m = truth.map(|t| t.path_world()).unwrap_or_default();
+    let figures = rec.figures(elapsed);
+    let (report, rows, path_world_m) =
+        rec.finish(link_name, &tracker, fault_counts.map(|c| c.get()).unwrap_or_default());
     Ok((RunOutput { report, rows, path_world_m }, figures, session))
+}
+
+/// What a run measures, one control period at a time: the digest of the commanded
+/// twists, the errors of the true pose against R and the path, the step costs. Shared by
+/// the lockstep loop and the real-time (free-running) host-in-the-loop.
+pub(crate) struct Recorder {
+    scenario_name: String,
+    method: Method,
+    seed: u64,
+    path_kind: &'static str,
+    ts: f64,
+    v_tissue: f64,
+    r: Vector3<f64>,
+    tool: f64,
+    points: Vec<Vector3<f32>>,
+    continuous: Continuous,
+    record: bool,
+    digest: FnvHasher,
+    approach_steps: u64,
+    insertion_steps: u64,
+    saturated_steps: u64,
+    rcm: Stats,
+    path_err: Stats,
+    path_true: Stats,
+    app_rcm: Stats,
+    app_tip: Stats,
+    meas_pos: Stats,
+    meas_rot: Stats,
+    cycles_app: Stats,
+    cycles_ins: Stats,
+    truth: Option<PathTruth>,
+    rows: Vec<Row>,
+    /// Whether the controller reached the end of the path.
+    pub reached_end: bool,
+    /// Why the run stopped early.
+    pub fault: Option<String>,
+}
+
+impl Recorder {
+    pub(crate) fn new(scenario: &Scenario, points: &[Vector3<f32>], record: bool) -> Self {
+        let config = scenario.config;
+        Self {
+            scenario_name: scenario.name.clone(),
+            method: config.method,
+            seed: scenario.seed,
+            path_kind: scenario.path.kind(),
+            ts: f64::from(config.period_s),
+            v_tissue: f64::from(config.v_tissue_m_s),
+            r: scenario.incision_point(),
+            tool: f64::from(config.tool_length_m),
+            points: points.to_vec(),
+            continuous: match scenario.path.line_helix() {
+                Some(p) => Continuous::LineHelix(p),
+                None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
+            },
+            record,
+            digest: FnvHasher::default(),
+            approach_steps: 0,
+            insertion_steps: 0,
+            saturated_steps: 0,
+            rcm: Stats::default(),
+            path_err: Stats::default(),
+            path_true: Stats::default(),
+            app_rcm: Stats::default(),
+            app_tip: Stats::default(),
+            meas_pos: Stats::default(),
+            meas_rot: Stats::default(),
+            cycles_app: Stats::default(),
+            cycles_ins: Stats::default(),
+            truth: None,
+            rows: Vec::new(),
+            reached_end: false,
+            fault: None,
+        }
+    }
+
+    /// One period at `t_s`: its outcome, the true pose then, and the measurement the
+    /// controller was given with its age (s), if the host knows which one it was.
+    pub(crate) fn observe(&mut self, t_s: f64, out: &StepOutcome, pose: &RobotPose, measured: Option<(&Sample, f64)>) {
+        for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
+            self.digest.write(&c.to_le_bytes());
+        }
+        self.saturated_steps += u64::from(out.saturated);
+        match out.phase {
+            Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
+            Phase::Insertion => self.cycles_ins.push(f64::from(out.step_cycles)),
+            Phase::Done => {}
+        }
+        let measured = measured.map(|(sample, age_s)| {
+            let position = Vector3::from(sample.position_m).cast::<f64>();
+            let [qw, qx, qy, qz] = sample.orientation_wxyz.map(f64::from);
+            let orientation = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
+            self.meas_pos.push((position - pose.position_world_m).norm());
+            self.meas_rot.push(orientation.angle_to(&pose.orientation_world));
+            (position, [qw, qx, qy, qz], age_s)
+        });
+        let r = self.r;
+        let axis = pose.tool_axis_world();
+        let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
+        let tip = pose.position_world_m + axis * self.tool;
+        let mut path_error_m = f64::NAN;
+        match out.phase {
+            Phase::Approach => {
+                self.approach_steps += 1;
+                self.app_rcm.push(rcm_m);
+                self.app_tip.push((tip - r).norm());
+            }
+            Phase::Insertion => {
+                self.insertion_steps += 1;
+                let (points, continuous) = (&self.points, &self.continuous);
+                let truth = self.truth.get_or_insert_with(|| {
+                    PathTruth::new(r, pose.rotation(), points.iter().copied(), continuous.clone())
+                });
+                let d = truth.distance_sampled(&tip);
+                path_error_m = d;
+                if truth.depth(&tip) > 0.0 {
+                    self.rcm.push(rcm_m);
+                    self.path_err.push(d);
+                    self.path_true.push(truth.distance_continuous(&tip));
+                }
+            }
+            Phase::Done => self.reached_end = true,
+        }
+        if self.record {
+            let q = pose.orientation_world.quaternion();
+            let v = out.twist.v_ee.cast::<f64>();
+            let w = out.twist.w_ee.cast::<f64>();
+            let (measured_position_m, measured_orientation_wxyz, measured_age_s) =
+                measured.map_or(([f64::NAN; 3], [f64::NAN; 4], f64::NAN), |(p, q, a)| (p.into(), q, a));
+            self.rows.push(Row {
+                t_s,
+                phase: phase_name(out.phase),
+                true_position_m: pose.position_world_m.into(),
+                true_orientation_wxyz: [q.w, q.i, q.j, q.k],
+                measured_position_m,
+                measured_orientation_wxyz,
+                measured_age_s,
+                tip_m: tip.into(),
+                rcm_error_m: rcm_m,
+                path_error_m,
+                tip_to_incision_m: (tip - r).norm(),
+                twist_ee: [v.x, v.y, v.z, w.x, w.y, w.z],
+            });
+        }
+    }
+
+    /// Step costs, and round trips per second over `elapsed_s` of wall time.
+    pub(crate) fn figures(&self, elapsed_s: f64) -> DeviceFigures {
+        let steps = self.approach_steps + self.insertion_steps + u64::from(self.reached_end);
+        let count = |s: &Stats| {
+            let m = s.summary(1.0);
+            CountSummary { mean: m.mean, max: m.max }
+        };
+        DeviceFigures {
+            step_cycles_approach: count(&self.cycles_app),
+            step_cycles_insertion: count(&self.cycles_ins),
+            round_trips_per_s: if elapsed_s > 0.0 { steps as f64 / elapsed_s } else { 0.0 },
+        }
+    }
+
+    /// The report, the recorded rows and the path in the world frame.
+    pub(crate) fn finish(
+        self,
+        link_name: &'static str,
+        tracker: &Tracker,
+        link_faults: FaultCounts,
+    ) -> (RunReport, Vec<Row>, Vec<Vector3<f64>>) {
+        let report = RunReport {
+            scenario: self.scenario_name,
+            method: method_name(self.method),
+            link: link_name,
+            seed: self.seed,
+            path_kind: self.path_kind,
+            ts: self.ts,
+            v_tissue: self.v_tissue,
+            approach_steps: self.approach_steps,
+            insertion_steps: self.insertion_steps,
+            reached_end: self.reached_end,
+            insertion_samples: self.rcm.count(),
+            rcm_error_mm: self.rcm.summary(1e3),
+            path_error_mm: self.path_err.summary(1e3),
+            path_error_true_mm: self.path_true.summary(1e3),
+            approach_rcm_error_mm: self.app_rcm.summary(1e3),
+            approach_tip_to_incision_mm: self.app_tip.summary(1e3),
+            saturated_steps: self.saturated_steps,
+            measured_vs_true_position_mm: self.meas_pos.summary(1e3),
+            measured_vs_true_rotation_mrad: self.meas_rot.summary(1e3),
+            tracker_samples_lost: tracker.lost,
+            tracker_outliers: tracker.outliers,
+            link_faults,
+            twist_digest: format!("{:016x}", self.digest.finish()),
+            fault: self.fault,
+        };
+        let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
+        (report, self.rows, path_world_m)
+    }
 }
 
 /// The CSV name of a phase.

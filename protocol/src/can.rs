@@ -8,11 +8,11 @@
 //! |---|---|---|
 //! | `0x010` | host → device | `EStop` |
 //! | `0x011` | host → device | `Stop` |
-//! | `0x020` | device → host | `Fault` |
+//! | `0x020` | device → host | `Fault`, `EStopInput` |
 //! | `0x100` | host → device | `Pose` |
 //! | `0x101` | device → host | `Twist` |
 //! | `0x200` | host → device | `Hello`, `Configure`, `PathBegin`, `PathPoints`, `PathCommit`, `Start`, `Reset`, `Heartbeat` |
-//! | `0x201` | device → host | `Ready`, `HelloAck`, `Ack`, `Nack` |
+//! | `0x201` | device → host | `Ready`, `HelloAck`, `Ack`, `Nack`, `Report` |
 //! | `0x300` | device → host | `Telemetry` |
 //!
 //! # Segmentation
@@ -46,7 +46,7 @@ use crate::messages::{DeviceMessage, HostMessage};
 pub const ID_ESTOP: u16 = 0x010;
 /// `Stop`.
 pub const ID_STOP: u16 = 0x011;
-/// `Fault`.
+/// `Fault` and `EStopInput`.
 pub const ID_FAULT: u16 = 0x020;
 /// `Pose`.
 pub const ID_POSE: u16 = 0x100;
@@ -91,7 +91,7 @@ impl CanMessage for HostMessage {
 impl CanMessage for DeviceMessage {
     fn can_id(&self) -> u16 {
         match self {
-            Self::Fault { .. } => ID_FAULT,
+            Self::Fault { .. } | Self::EStopInput { .. } => ID_FAULT,
             Self::Twist(_) => ID_TWIST,
             Self::Telemetry(_) => ID_TELEMETRY,
             _ => ID_DEVICE_CONTROL,

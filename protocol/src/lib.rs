@@ -32,7 +32,7 @@ use postcard::experimental::max_size::MaxSize;
 use postcard_schema::key::Key;
 
 /// Protocol version: bump it for a change of meaning that keeps the same schema.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Hash of the message definitions (both directions), computed at compile time.
 pub const SCHEMA_HASH: u64 = {

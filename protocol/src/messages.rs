@@ -66,9 +66,11 @@ pub struct Configure {
     pub min_lever_arm_m: f32,
     /// Fault when the measured RCM error exceeds this during insertion, m.
     pub rcm_fault_limit_m: f32,
-    /// A pose older than this (device clock − `t_us` + `age_us`) is stale: Hold, µs.
+    /// A pose older than this is stale: Hold, µs. Its age is `age_us` when it arrives,
+    /// plus the time since it arrived on the device's clock (free-running); the host's
+    /// `t_us` is never compared with the device's clock.
     pub pose_timeout_us: u32,
-    /// No message for this long while running: Fault, µs.
+    /// No message for this long while running: Fault, µs (device clock).
     pub link_timeout_us: u32,
     /// Pacing.
     pub mode: Mode,
@@ -107,8 +109,9 @@ pub struct PathPoints {
 pub struct PoseMsg {
     /// Strictly increasing sequence number.
     pub seq: u32,
-    /// The control instant this pose is for, µs, on the host's clock (the device's
-    /// clock in lockstep simulation).
+    /// The control instant this pose is for, µs, on the host's clock. The controller
+    /// uses only differences of these (lockstep); the device never compares it with
+    /// its own clock.
     pub t_us: u64,
     /// How long before `t_us` the pose was acquired, µs: the tracker's latency plus the
     /// time since its last frame. A clock difference, so it needs no clock sync.
@@ -327,6 +330,8 @@ pub enum NackReason {
     PoseRefused,
     /// EStop or Fault is latched: send `Reset`.
     Latched,
+    /// `Reset` while the hardware E-stop input is still asserted: release it first.
+    EStopInputAsserted,
 }
 
 /// Supervisor state.
@@ -437,11 +442,46 @@ pub enum DeviceMessage {
         /// Why.
         code: FaultCode,
     },
-    /// The board's resource report, sent after the `Ack` to `Shutdown`.
-    Report {
-        /// Deepest stack use seen since boot (painted-stack high-water mark), bytes.
-        stack_used_bytes: u32,
-        /// Stack size, bytes.
-        stack_size_bytes: u32,
+    /// The board's resource and timing report, sent after the `Ack` to `Shutdown`.
+    Report(BoardReport),
+    /// The hardware E-stop input changed: `asserted` latches EStop (with a zero twist
+    /// before this message); after `asserted: false` a `Reset` may clear the latch.
+    EStopInput {
+        /// Whether the input is now asserted.
+        asserted: bool,
     },
+}
+
+/// Durations of one kind measured on the device's own clock, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct TimingStats {
+    /// How many were measured.
+    pub count: u32,
+    /// Their mean, ns (0 if none).
+    pub mean_ns: u32,
+    /// The largest, ns; for the control period, the largest |interval − period|.
+    pub max_ns: u32,
+}
+
+/// What a board measured about itself since boot ([`DeviceMessage::Report`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct BoardReport {
+    /// Deepest stack use seen since boot (painted-stack high-water mark), bytes.
+    pub stack_used_bytes: u32,
+    /// Stack size, bytes.
+    pub stack_size_bytes: u32,
+    /// Received bytes (serial) or frames (CAN) lost: the receive queue was full or the
+    /// peripheral overran.
+    pub rx_overruns: u32,
+    /// Replies dropped whole because the transmit queue had no room for them.
+    pub tx_frames_dropped: u32,
+    /// Control-timer periods that passed with no control step (the step before ran
+    /// over, or the loop was late).
+    pub control_overruns: u32,
+    /// Intervals between the starts of consecutive free-running control steps:
+    /// `mean_ns` their mean, `max_ns` the largest deviation from `period_s`.
+    pub period: TimingStats,
+    /// From the last byte (or frame) of a `Pose` received to the first byte (or frame) of
+    /// its `Twist` handed to the transmitter, lockstep mode.
+    pub pose_to_twist: TimingStats,
 }

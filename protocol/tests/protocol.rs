@@ -115,7 +115,16 @@ fn device_messages() -> Vec<DeviceMessage> {
             step_cycles: 12_345,
         }),
         DeviceMessage::Fault { code: FaultCode::RcmErrorLimit },
-        DeviceMessage::Report { stack_used_bytes: 3000, stack_size_bytes: 16384 },
+        DeviceMessage::Report(BoardReport {
+            stack_used_bytes: 3000,
+            stack_size_bytes: 16384,
+            rx_overruns: u32::MAX,
+            tx_frames_dropped: 1,
+            control_overruns: 2,
+            period: TimingStats { count: u32::MAX, mean_ns: u32::MAX, max_ns: u32::MAX },
+            pose_to_twist: TimingStats { count: 7, mean_ns: 12_000, max_ns: 15_000 },
+        }),
+        DeviceMessage::EStopInput { asserted: true },
     ]
 }
 
@@ -471,14 +480,29 @@ fn readme_enum_indices() {
         reason: NackReason::InvalidConfig { field: ConfigField::LinkTimeout, problem: ConfigProblem::TooLarge },
     };
     assert_eq!(bytes(&m, &mut buf), [3, 1, 3, 13, 4]);
-    // Fault (6) { FaultCode::RcmErrorLimit (1) }; Report is 7.
+    // Fault (6) { FaultCode::RcmErrorLimit (1) }; Report is 7, its fields in order;
+    // EStopInput is 8; NackReason::EStopInputAsserted is 17.
     assert_eq!(bytes(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, &mut buf), [6, 1]);
-    assert_eq!(bytes(&DeviceMessage::Report { stack_used_bytes: 1, stack_size_bytes: 2 }, &mut buf), [7, 1, 2]);
+    let report = BoardReport {
+        stack_used_bytes: 1,
+        stack_size_bytes: 2,
+        rx_overruns: 3,
+        tx_frames_dropped: 4,
+        control_overruns: 5,
+        period: TimingStats { count: 6, mean_ns: 7, max_ns: 8 },
+        pose_to_twist: TimingStats { count: 9, mean_ns: 10, max_ns: 11 },
+    };
+    assert_eq!(bytes(&DeviceMessage::Report(report), &mut buf), [7, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]);
+    assert_eq!(bytes(&DeviceMessage::EStopInput { asserted: true }, &mut buf), [8, 1]);
+    assert_eq!(
+        bytes(&DeviceMessage::Nack { what: What::Reset, reason: NackReason::EStopInputAsserted }, &mut buf),
+        [3, 8, 17]
+    );
     assert_eq!(postcard::to_slice(&HostMessage::Shutdown, &mut buf).unwrap(), [11]);
 }
 
 /// The longest frames, as the README gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 57));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 63));
 }

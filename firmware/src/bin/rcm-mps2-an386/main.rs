@@ -1,6 +1,17 @@
-//! The firmware on QEMU's mps2-an386 (Cortex-M4F with FPU): the application over UART0,
-//! a SysTick clock, defmt logs over semihosting, and semihosting exit so that a test
-//! sees how it ended: 0 after `Shutdown`, 1 after a panic or a HardFault.
+//! The firmware on QEMU's mps2-an386 (Cortex-M4F with FPU), interrupt- and timer-driven:
+//!
+//! - UART0's RX and TX interrupts move bytes between the UART and two lock-free queues
+//!   (`uart.rs`); the main loop decodes and answers from them.
+//! - Timer 0 fires every control period (`clock.rs`); the main loop runs the control
+//!   step when it has fired (free-running), or the link watchdog (lockstep).
+//! - The main loop sleeps (`wfi`) when there is nothing to do; SysTick wakes it every
+//!   10 ms at least, to blink the LED, check the E-stop input and feed the watchdog.
+//! - The CMSDK watchdog (`watchdog.rs`) is fed only while `Firmware::watchdog_may_feed`.
+//!   Its first expiry raises the NMI, which drives motion-enable low and waits; the
+//!   second resets the board.
+//! - FPGAIO LED 0 is the status LED, LED 1 the motion-enable line (`fpgaio.rs`).
+//! - defmt logs over semihosting; semihosting exit so that a test sees how it ended: 0
+//!   after `Shutdown`, 1 after a panic or a HardFault.
 //!
 //! Run it with `host-sim hil --qemu`, or by hand:
 //! `qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic -monitor none
@@ -13,23 +24,28 @@
 //! is then the instruction count of the control step.
 #![no_std]
 #![no_main]
-#![allow(unsafe_code)] // board code: registers, the stack paint, exception handlers
+#![allow(unsafe_code)] // board code: registers, the vector table, the stack paint, handlers
 
+mod clock;
+mod fpgaio;
+mod mmio;
 mod uart;
+mod watchdog;
 
-use cortex_m::peripheral::syst::SystClkSource;
+use core::sync::atomic::Ordering;
+
+use cortex_m::peripheral::NVIC;
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use cortex_m_semihosting::debug;
 use defmt_semihosting as _;
-use firmware::{Clock, Firmware, SerialLink};
-use protocol::DeviceMessage;
+use firmware::lines::fixed::Level;
+use firmware::timing::Durations;
+use firmware::{EStopPolarity, Firmware, SafetyLines, SerialLink};
+use protocol::{BoardReport, DeviceMessage};
 
-/// SysTick input clock of the board, Hz.
-const SYSTICK_HZ: u32 = 25_000_000;
-/// SysTick is a 24-bit down counter.
-const SYSTICK_MASK: u32 = 0x00FF_FFFF;
-/// Guest instructions per SysTick tick under `-icount shift=0` (1 ns each).
-const INSTRUCTIONS_PER_TICK: u32 = 1_000_000_000 / SYSTICK_HZ;
+use clock::BoardClock;
+use fpgaio::Led;
+
 const RAM_START: usize = 0x2000_0000;
 const PAINT: u32 = 0xCCCC_CCCC;
 
@@ -43,42 +59,59 @@ fn exit(status: debug::ExitStatus) -> ! {
 
 #[exception]
 unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+    fpgaio::motion_off();
     exit(debug::EXIT_FAILURE)
 }
 
+/// The watchdog's first expiry: motion off, then wait for its reset.
+#[exception]
+unsafe fn NonMaskableInt() {
+    fpgaio::motion_off();
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
+/// Only wakes the main loop (see `clock.rs`).
+#[exception]
+fn SysTick() {}
+
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
+    fpgaio::motion_off();
     defmt::error!("panic: {}", defmt::Display2Format(info));
     exit(debug::EXIT_FAILURE)
 }
 
-/// The free-running 24-bit SysTick, extended to 64 bits by polling: each read adds the
-/// ticks since the previous read (modulo 2^24). One register read per call and no
-/// interrupt, so no read can race a wrap (an interrupt-counted millisecond plus the
-/// current count did: a step now and then came out 1 ms long or 4 × 10^9 short). The
-/// main loop reads it far more often than the 0.67 s the counter takes to wrap.
-struct BoardClock {
-    last: u32,
-    ticks: u64,
+/// A vector-table entry: a handler's address.
+#[repr(transparent)]
+#[allow(missing_debug_implementations)]
+pub struct Vector(unsafe extern "C" fn());
+
+unsafe extern "C" {
+    fn DefaultHandler();
 }
 
-impl BoardClock {
-    fn ticks(&mut self) -> u64 {
-        let current = cortex_m::peripheral::SYST::get_current() & SYSTICK_MASK;
-        // A down counter: elapsed = previous − current (mod 2^24).
-        self.ticks += u64::from(self.last.wrapping_sub(current) & SYSTICK_MASK);
-        self.last = current;
-        self.ticks
-    }
-}
+/// The device interrupts of mps2-an386 (QEMU's `hw/arm/mps2.c`): UART0 RX 0, TX 1,
+/// timer 0 at 8; the rest go to the default handler.
+#[unsafe(link_section = ".vector_table.interrupts")]
+#[unsafe(no_mangle)]
+pub static __INTERRUPTS: [Vector; 32] = {
+    let mut v = [const { Vector(DefaultHandler) }; 32];
+    v[uart::IRQ_RX as usize] = Vector(uart::on_rx);
+    v[uart::IRQ_TX as usize] = Vector(uart::on_tx);
+    v[clock::IRQ_TIMER0 as usize] = Vector(clock::on_timer0);
+    v
+};
 
-impl Clock for BoardClock {
-    fn now_us(&mut self) -> u64 {
-        self.ticks() / u64::from(SYSTICK_HZ / 1_000_000)
-    }
+/// An NVIC interrupt number.
+#[derive(Clone, Copy)]
+struct Irq(u16);
 
-    fn cycles(&mut self) -> u32 {
-        (self.ticks() as u32).wrapping_mul(INSTRUCTIONS_PER_TICK)
+// SAFETY: the numbers are this board's device interrupts.
+unsafe impl cortex_m::interrupt::InterruptNumber for Irq {
+    fn number(self) -> u16 {
+        self.0
     }
 }
 
@@ -114,53 +147,129 @@ fn stack_used() -> u32 {
     (stack_top() - p) as u32
 }
 
-#[cfg(feature = "inject-panic")]
-use core::sync::atomic::{AtomicU32, Ordering};
+#[cfg(any(feature = "inject-panic", feature = "inject-stall"))]
+static TEST_COUNT: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(0);
 
-#[cfg(feature = "inject-panic")]
-static POSES: AtomicU32 = AtomicU32::new(0);
+/// How long the loop keeps polling after the link was last active before it sleeps, µs
+/// (lockstep only: a pose is due right after each twist, and waking from `wfi` for each
+/// byte costs QEMU dearly; free-running, the loop sleeps at once, so that under
+/// `-icount` the idle guest's virtual time keeps up with real time).
+const ACTIVE_POLL_US: u64 = 2_000;
+
+type Board = Firmware<SerialLink<uart::Stream>, BoardClock, Level, Led, Led>;
 
 #[entry]
 fn main() -> ! {
     let Some(mut core) = cortex_m::Peripherals::take() else { exit(debug::EXIT_FAILURE) };
-    core.SYST.set_clock_source(SystClkSource::Core);
-    core.SYST.set_reload(SYSTICK_MASK);
-    core.SYST.clear_current();
-    core.SYST.enable_counter();
-    let clock = BoardClock { last: cortex_m::peripheral::SYST::get_current() & SYSTICK_MASK, ticks: 0 };
-
+    fpgaio::motion_off();
+    let clock = BoardClock::start(&mut core.SYST);
+    let stream = uart::init();
+    // The E-stop input: QEMU models no input the host can drive (see `fpgaio.rs`).
+    let lines = SafetyLines::new(
+        Level(false),
+        EStopPolarity::ActiveHigh,
+        Led(fpgaio::MOTION_ENABLE_BIT),
+        Led(fpgaio::STATUS_BIT),
+    );
     // In a static, not in main's frame: the stack measures what the control loop uses.
-    let Some(fw) = cortex_m::singleton!(: Firmware<SerialLink<uart::Uart>, BoardClock> =
-        Firmware::new(SerialLink::new(uart::Uart::uart0()), clock))
-    else {
+    let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(SerialLink::new(stream), clock, lines)) else {
         exit(debug::EXIT_FAILURE)
     };
     paint_stack();
+    // SAFETY: the handlers are installed in the vector table and their state is set up.
+    unsafe {
+        NVIC::unmask(Irq(uart::IRQ_RX));
+        NVIC::unmask(Irq(uart::IRQ_TX));
+        NVIC::unmask(Irq(clock::IRQ_TIMER0));
+    }
+    watchdog::start();
     defmt::info!("rcm firmware on mps2-an386, protocol {}", protocol::PROTOCOL_VERSION);
     let Ok(()) = fw.boot();
-    let mut next_tick_us = 0u64;
+
+    let mut programmed_period_us = 0u64;
+    let mut ticks_served = clock::TIMER_TICKS.load(Ordering::Relaxed);
+    let mut control_overruns = 0u32;
+    let mut latency = Durations::new();
+    // A pose was answered and its twist is still being sent.
+    let mut twist_pending = false;
+    // The last time a byte arrived or was queued, device µs: the loop polls, rather than
+    // sleeps, for a while after (waking from `wfi` per byte costs QEMU dearly).
+    let mut last_activity_us = 0u64;
     loop {
+        let replies = fw.pose_replies();
+        let rx_before = uart::RX_LAST_BYTE_RAW.load(Ordering::Relaxed);
         let Ok(()) = fw.poll();
+        if fw.pose_replies() != replies {
+            twist_pending = true;
+        }
+        if twist_pending && uart::tx_idle() {
+            let rx = uart::RX_AT_LAST_QUEUED.load(Ordering::Relaxed);
+            let tx = uart::TX_FRAME_START_RAW.load(Ordering::Relaxed);
+            latency.push(clock::ticks_ns(clock::elapsed(rx, tx)));
+            twist_pending = false;
+        }
+        let now_us = firmware::Clock::now_us(fw.clock_mut());
+        if uart::RX_LAST_BYTE_RAW.load(Ordering::Relaxed) != rx_before || !uart::tx_idle() {
+            last_activity_us = now_us;
+        }
+
+        let period_us = fw.app().period_us().unwrap_or(0);
+        if period_us != programmed_period_us {
+            clock::set_control_period(period_us);
+            programmed_period_us = period_us;
+            ticks_served = clock::TIMER_TICKS.load(Ordering::Relaxed);
+        }
+        let ticks = clock::TIMER_TICKS.load(Ordering::Relaxed);
+        if ticks != ticks_served {
+            control_overruns = control_overruns.saturating_add(ticks.wrapping_sub(ticks_served) - 1);
+            ticks_served = ticks;
+            #[cfg(feature = "inject-stall")]
+            let stalled =
+                fw.app().state() == protocol::State::Running && TEST_COUNT.fetch_add(1, Ordering::Relaxed) > 200;
+            #[cfg(not(feature = "inject-stall"))]
+            let stalled = false;
+            if !stalled {
+                let Ok(()) = fw.tick();
+            }
+        }
         #[cfg(feature = "inject-panic")]
-        if fw.app().state() == protocol::State::Running && POSES.fetch_add(1, Ordering::Relaxed) > 5_000 {
+        if fw.app().state() == protocol::State::Running && TEST_COUNT.fetch_add(1, Ordering::Relaxed) > 5_000 {
             panic!("injected panic (feature inject-panic)");
         }
-        let now = fw.clock_mut().now_us();
-        if let Some(period) = fw.app().period_us()
-            && now >= next_tick_us
-        {
-            let Ok(()) = fw.tick();
-            next_tick_us = now + period.max(1);
+        if fw.watchdog_may_feed() {
+            watchdog::feed();
         }
+
         if fw.app().shutdown_requested() {
-            let report = DeviceMessage::Report {
+            let report = DeviceMessage::Report(BoardReport {
                 stack_used_bytes: stack_used(),
                 stack_size_bytes: (stack_top() - RAM_START) as u32,
-            };
+                rx_overruns: uart::RX_OVERRUNS.load(Ordering::Relaxed),
+                tx_frames_dropped: fw.link_mut().io_mut().dropped(),
+                control_overruns,
+                period: fw.period_stats().stats(),
+                pose_to_twist: latency.stats(),
+            });
             let _ = firmware::Link::send(fw.link_mut(), &report);
-            let _ = embedded_io::Write::flush(fw.link_mut().io_mut());
+            while !uart::tx_idle() {
+                watchdog::feed();
+            }
             defmt::info!("shutdown: stack used {} bytes", stack_used());
             exit(debug::EXIT_SUCCESS);
         }
+
+        // Sleep until an interrupt, unless one has left work: checked with interrupts
+        // masked, so none can slip in between the check and the `wfi` (a pending one
+        // still wakes it).
+        let lockstep = fw.app().supervision().is_none_or(|s| s.mode == protocol::Mode::Lockstep);
+        if lockstep && now_us.saturating_sub(last_activity_us) < ACTIVE_POLL_US {
+            continue;
+        }
+        cortex_m::interrupt::free(|_| {
+            let rx_waiting = embedded_io::ReadReady::read_ready(fw.link_mut().io_mut()).unwrap_or(true);
+            if !rx_waiting && clock::TIMER_TICKS.load(Ordering::Relaxed) == ticks_served {
+                cortex_m::asm::wfi();
+            }
+        });
     }
 }

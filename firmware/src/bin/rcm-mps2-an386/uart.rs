@@ -1,79 +1,153 @@
-//! CMSDK APB UART (ARM's example UART, UART0 of QEMU's mps2-an386 at 0x4000_4000),
-//! polled, behind `embedded-io`.
+//! CMSDK APB UART0 of QEMU's mps2-an386 (0x4000_4000), interrupt-driven: the RX
+//! interrupt (IRQ 0) moves each received byte into a lock-free queue, the TX interrupt
+//! (IRQ 1) feeds the transmitter from another, so no byte is lost while the main context
+//! sends or computes a control step (a real single-register UART overruns otherwise).
 //!
-//! Registers: DATA 0x00, STATE 0x04 (bit 0 TX full, bit 1 RX full), CTRL 0x08 (bit 0
-//! TX enable, bit 1 RX enable), INTSTATUS/INTCLEAR 0x0C, BAUDDIV 0x10 (QEMU needs ≥ 16).
+//! Registers: DATA 0x00, STATE 0x04 (bit 0 TX full, bit 1 RX full, bit 3 RX overrun),
+//! CTRL 0x08 (bit 0 TX enable, bit 1 RX enable, bit 2 TX interrupt, bit 3 RX interrupt),
+//! INTSTATUS/INTCLEAR 0x0C (bit 0 TX, bit 1 RX), BAUDDIV 0x10 (QEMU needs ≥ 16).
+//!
+//! Also timestamps, on the raw clock timer, the last byte received and the first byte of
+//! the last frame sent, for the pose → twist latency (lockstep: nothing else is on the
+//! wire between a pose and its twist).
 
-use core::convert::Infallible;
-use core::ptr::{read_volatile, write_volatile};
+use core::cell::RefCell;
+use core::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
+use cortex_m::interrupt::{self, Mutex};
+use heapless::spsc::{Consumer, Producer, Queue};
+
+const BASE: usize = 0x4000_4000;
 const DATA: usize = 0x00;
 const STATE: usize = 0x04;
 const CTRL: usize = 0x08;
+const INTCLEAR: usize = 0x0C;
 const BAUDDIV: usize = 0x10;
 const TX_FULL: u32 = 1 << 0;
 const RX_FULL: u32 = 1 << 1;
+const RX_OVERRUN: u32 = 1 << 3;
+const INT_TX: u32 = 1 << 0;
+const INT_RX: u32 = 1 << 1;
+/// TX and RX enabled, TX and RX interrupts enabled.
+const CTRL_ON: u32 = 0b1111;
 
-/// UART0 of the board.
-pub struct Uart {
-    base: usize,
+/// NVIC numbers of UART0's receive and transmit interrupts on mps2-an386.
+pub const IRQ_RX: u16 = 0;
+/// See [`IRQ_RX`].
+pub const IRQ_TX: u16 = 1;
+
+/// Bytes the RX queue holds: two of the largest host frames and more.
+pub const RX_CAPACITY: usize = 512;
+/// Bytes the TX queue holds: a whole reply (telemetry and twist) many times over.
+pub const TX_CAPACITY: usize = 1024;
+
+static mut RX_QUEUE: Queue<u8, RX_CAPACITY> = Queue::new();
+static mut TX_QUEUE: Queue<u8, TX_CAPACITY> = Queue::new();
+/// The RX queue's producer, used by the RX interrupt only.
+static RX_IN: Mutex<RefCell<Option<Producer<'static, u8>>>> = Mutex::new(RefCell::new(None));
+/// The TX queue's consumer, used by the TX interrupt and the main context's kick, each
+/// inside a critical section.
+static TX_OUT: Mutex<RefCell<Option<Consumer<'static, u8>>>> = Mutex::new(RefCell::new(None));
+
+/// Bytes lost on reception: the RX queue was full, or the UART overran.
+pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
+/// Raw clock-timer value when the last byte arrived.
+pub static RX_LAST_BYTE_RAW: AtomicU32 = AtomicU32::new(0);
+/// [`RX_LAST_BYTE_RAW`] when the last frame was queued for sending: for the frame that
+/// answers a pose, the pose's last byte (read then, before the host can send more).
+pub static RX_AT_LAST_QUEUED: AtomicU32 = AtomicU32::new(0);
+/// Raw clock-timer value when the first byte of the last frame went to the transmitter.
+pub static TX_FRAME_START_RAW: AtomicU32 = AtomicU32::new(0);
+/// Whether the byte last written ended a frame (the next one starts a frame).
+static TX_AT_FRAME_START: AtomicBool = AtomicBool::new(true);
+
+fn read_reg(offset: usize) -> u32 {
+    crate::mmio::read(BASE + offset)
 }
 
-impl Uart {
-    /// Takes UART0 and enables it. Only one may exist: `main` makes it once.
-    pub fn uart0() -> Self {
-        let uart = Self { base: 0x4000_4000 };
-        uart.write_reg(BAUDDIV, 16);
-        uart.write_reg(CTRL, 0b11);
-        uart
-    }
+fn write_reg(offset: usize, value: u32) {
+    crate::mmio::write(BASE + offset, value);
+}
 
-    fn read_reg(&self, offset: usize) -> u32 {
-        // SAFETY: a device register of this board, aligned, always mapped.
-        unsafe { read_volatile((self.base + offset) as *const u32) }
-    }
+fn now_raw() -> u32 {
+    crate::clock::raw()
+}
 
-    fn write_reg(&self, offset: usize, value: u32) {
-        // SAFETY: as above.
-        unsafe { write_volatile((self.base + offset) as *mut u32, value) }
+/// The main context's byte stream over the queues.
+pub type Stream = firmware::QueuedSerial<'static, fn()>;
+
+/// Sets UART0 up with its queues and interrupts, once (`main` calls it before it unmasks
+/// the interrupts); returns the main context's end.
+pub fn init() -> Stream {
+    // SAFETY: called once, before the interrupts that use the other ends are enabled;
+    // afterwards only the returned ends and the two statics above touch the queues.
+    #[allow(static_mut_refs)]
+    let ((rx_in, rx_out), (tx_in, tx_out)) = unsafe { (RX_QUEUE.split(), TX_QUEUE.split()) };
+    interrupt::free(|cs| {
+        RX_IN.borrow(cs).replace(Some(rx_in));
+        TX_OUT.borrow(cs).replace(Some(tx_out));
+    });
+    write_reg(BAUDDIV, 16);
+    write_reg(CTRL, CTRL_ON);
+    firmware::QueuedSerial::new(rx_out, tx_in, kick as fn())
+}
+
+/// Writes the next queued byte if the transmitter has room; inside a critical section.
+fn send_next(tx: &mut Consumer<'static, u8>) {
+    if read_reg(STATE) & TX_FULL != 0 {
+        return;
+    }
+    if let Some(b) = tx.dequeue() {
+        if TX_AT_FRAME_START.load(Ordering::Relaxed) {
+            TX_FRAME_START_RAW.store(now_raw(), Ordering::Relaxed);
+        }
+        TX_AT_FRAME_START.store(b == 0, Ordering::Relaxed);
+        write_reg(DATA, u32::from(b));
     }
 }
 
-impl embedded_io::ErrorType for Uart {
-    type Error = Infallible;
+/// Starts the transmitter if it is idle (the TX interrupt keeps it going); called after
+/// each frame is queued.
+fn kick() {
+    RX_AT_LAST_QUEUED.store(RX_LAST_BYTE_RAW.load(Ordering::Relaxed), Ordering::Relaxed);
+    interrupt::free(|cs| {
+        if let Some(tx) = TX_OUT.borrow(cs).borrow_mut().as_mut() {
+            send_next(tx);
+        }
+    });
 }
 
-impl embedded_io::ReadReady for Uart {
-    fn read_ready(&mut self) -> Result<bool, Infallible> {
-        Ok(self.read_reg(STATE) & RX_FULL != 0)
-    }
+/// Whether every queued byte has gone to the transmitter.
+pub fn tx_idle() -> bool {
+    interrupt::free(|cs| TX_OUT.borrow(cs).borrow().as_ref().is_none_or(|tx| !tx.ready()))
 }
 
-impl embedded_io::Read for Uart {
-    fn read(&mut self, buf: &mut [u8]) -> Result<usize, Infallible> {
-        let mut n = 0;
-        for slot in buf.iter_mut() {
-            if self.read_reg(STATE) & RX_FULL == 0 {
-                break;
+/// UART0 RX interrupt: every received byte into the RX queue.
+pub extern "C" fn on_rx() {
+    // Clear first, then drain: a byte that arrives while draining raises it again.
+    write_reg(INTCLEAR, INT_RX);
+    interrupt::free(|cs| {
+        let mut rx_in = RX_IN.borrow(cs).borrow_mut();
+        while read_reg(STATE) & RX_FULL != 0 {
+            let b = (read_reg(DATA) & 0xFF) as u8;
+            RX_LAST_BYTE_RAW.store(now_raw(), Ordering::Relaxed);
+            if rx_in.as_mut().is_none_or(|q| q.enqueue(b).is_err()) {
+                RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
             }
-            *slot = (self.read_reg(DATA) & 0xFF) as u8;
-            n += 1;
         }
-        Ok(n)
-    }
+        if read_reg(STATE) & RX_OVERRUN != 0 {
+            write_reg(STATE, RX_OVERRUN);
+            RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
+        }
+    });
 }
 
-impl embedded_io::Write for Uart {
-    fn write(&mut self, buf: &[u8]) -> Result<usize, Infallible> {
-        for &b in buf {
-            while self.read_reg(STATE) & TX_FULL != 0 {}
-            self.write_reg(DATA, u32::from(b));
+/// UART0 TX interrupt: the transmitter has room for the next byte.
+pub extern "C" fn on_tx() {
+    write_reg(INTCLEAR, INT_TX);
+    interrupt::free(|cs| {
+        if let Some(tx) = TX_OUT.borrow(cs).borrow_mut().as_mut() {
+            send_next(tx);
         }
-        Ok(buf.len())
-    }
-
-    fn flush(&mut self) -> Result<(), Infallible> {
-        while self.read_reg(STATE) & TX_FULL != 0 {}
-        Ok(())
-    }
+    });
 }

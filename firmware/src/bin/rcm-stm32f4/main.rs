@@ -1,27 +1,45 @@
-//! The firmware on a Nucleo-F446RE (STM32F446RE, Cortex-M4F at 168 MHz).
+//! The firmware on a Nucleo-F446RE (STM32F446RE, Cortex-M4F at 168 MHz), interrupt- and
+//! timer-driven like the emulated board (one design on both, so that QEMU exercises it):
 //!
 //! - Link: USART2 on PA2 (TX) / PA3 (RX), which the board wires to its ST-LINK's
-//!   virtual COM port (`/dev/ttyACM0` on Linux), 115200 baud 8N1. With the feature
-//!   `stm32f4-can`, bxCAN1 on PB8 (RX) / PB9 (TX) at 500 kbit/s instead (add a
-//!   transceiver).
-//! - Clock: the DWT cycle counter (168 cycles per µs), extended to 64 bits; the step's
-//!   cost in `Telemetry.step_cycles` is in CPU cycles.
-//! - The independent watchdog resets the MCU if the loop stalls for 500 ms.
-//! - Logs: defmt over RTT (probe-rs prints them). Panics: panic-probe.
+//!   virtual COM port (`/dev/ttyACM0` on Linux), 115200 baud 8N1; its RXNE and TXE
+//!   interrupts move bytes to and from lock-free queues (`serial.rs`). With the feature
+//!   `stm32f4-can`, bxCAN1 on PB8 (RX) / PB9 (TX) at 500 kbit/s instead, its FIFO 0 and
+//!   TX-mailbox interrupts moving frames (`can.rs`; add a transceiver).
+//! - Control period: TIM2 at 1 MHz, auto-reloading every `period_s` (`timer.rs`).
+//! - Safety lines (embedded-hal pins): E-stop input PB0 (Arduino A3) with a pull-up,
+//!   asserted *high*: wire a normally-closed E-stop chain from PB0 to GND, so that a
+//!   pressed button or a broken wire stops the robot (for the bench, a jumper PB0–GND
+//!   means "released"). Motion-enable output PA8 (D7), push-pull, high = drive enabled;
+//!   fit an external pull-down so it stays low while the MCU is in reset. Status LED PA5
+//!   (the green user LED LD2).
+//! - Clock: the DWT cycle counter (168 cycles per µs), extended to 64 bits by polling;
+//!   `Telemetry.step_cycles` is in CPU cycles.
+//! - The independent watchdog (500 ms) is fed only while `Firmware::watchdog_may_feed`.
+//! - Logs: defmt over RTT (probe-rs prints them). Panics: panic-probe, whose `udf` lands
+//!   in the HardFault handler, which drives motion-enable low.
 //!
 //! Flash and run: `cargo run --release -p firmware --features board-stm32f4 --bin
 //! rcm-stm32f4 --target thumbv7em-none-eabihf` (the runner in `.cargo/config.toml` is
 //! probe-rs).
 #![no_std]
 #![no_main]
+#![allow(unsafe_code)] // board code: the PAC in interrupt handlers, the fault handler
 
+#[cfg(feature = "stm32f4-can")]
+mod can;
 #[cfg(not(feature = "stm32f4-can"))]
-use core::convert::Infallible;
+mod serial;
+mod timer;
 
-use cortex_m_rt::entry;
+use core::sync::atomic::Ordering;
+
+use cortex_m_rt::{ExceptionFrame, entry, exception};
 use defmt_rtt as _;
-use firmware::{Clock, Firmware};
+use firmware::{Clock, EStopPolarity, Firmware, Link, SafetyLines};
 use panic_probe as _;
+use protocol::{BoardReport, DeviceMessage};
+use stm32f4xx_hal::gpio::{Input, Output, PA5, PA8, PB0};
 use stm32f4xx_hal::pac;
 use stm32f4xx_hal::prelude::*;
 use stm32f4xx_hal::rcc::Config;
@@ -51,86 +69,99 @@ impl Clock for DwtClock {
         self.cycles64() / u64::from(SYSCLK_HZ / 1_000_000)
     }
 
+    fn now_ns(&mut self) -> u64 {
+        self.cycles64() * 1000 / u64::from(SYSCLK_HZ / 1_000_000)
+    }
+
     fn cycles(&mut self) -> u32 {
         cortex_m::peripheral::DWT::cycle_count()
     }
 }
 
-/// The HAL's serial port (embedded-hal-nb) seen as an `embedded-io` 0.7 byte stream,
-/// polled. Receive errors (overrun, framing) drop the byte; the frame decoder's CRC
-/// rejects the damaged frame.
-#[cfg(not(feature = "stm32f4-can"))]
-struct NbSerial<S> {
-    port: S,
-    peeked: Option<u8>,
-}
-
-#[cfg(not(feature = "stm32f4-can"))]
-impl<S> embedded_io::ErrorType for NbSerial<S> {
-    type Error = Infallible;
-}
-
-#[cfg(not(feature = "stm32f4-can"))]
-impl<S: embedded_hal_nb::serial::Read<u8>> embedded_io::ReadReady for NbSerial<S> {
-    fn read_ready(&mut self) -> Result<bool, Infallible> {
-        if self.peeked.is_none() {
-            self.peeked = self.port.read().ok();
-        }
-        Ok(self.peeked.is_some())
+/// A fault: motion-enable (PA8) low at once, through the registers (the HAL's pin is
+/// owned by the firmware), then wait for the watchdog's reset.
+#[exception]
+unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
+    // SAFETY: one write to GPIOA's bit set/reset register, which is atomic.
+    unsafe { (*pac::GPIOA::ptr()).bsrr().write(|w| w.br8().set_bit()) };
+    loop {
+        cortex_m::asm::nop();
     }
 }
 
 #[cfg(not(feature = "stm32f4-can"))]
-impl<S: embedded_hal_nb::serial::Read<u8>> embedded_io::Read for NbSerial<S> {
-    fn read(&mut self, buf: &mut [u8]) -> Result<usize, Infallible> {
-        let mut n = 0;
-        for slot in buf.iter_mut() {
-            let Some(b) = self.peeked.take().or_else(|| self.port.read().ok()) else { break };
-            *slot = b;
-            n += 1;
-        }
-        Ok(n)
-    }
-}
+type Board = Firmware<firmware::SerialLink<serial::Stream>, DwtClock, Estop, Enable, Led>;
+#[cfg(feature = "stm32f4-can")]
+type Board = Firmware<firmware::CanLink<can::Stream>, DwtClock, Estop, Enable, Led>;
 
-#[cfg(not(feature = "stm32f4-can"))]
-impl<S: embedded_hal_nb::serial::Write<u8>> embedded_io::Write for NbSerial<S> {
-    fn write(&mut self, buf: &[u8]) -> Result<usize, Infallible> {
-        for &b in buf {
-            let _ = nb::block!(self.port.write(b));
-        }
-        Ok(buf.len())
-    }
+type Estop = PB0<Input>;
+type Enable = PA8<Output>;
+type Led = PA5<Output>;
 
-    fn flush(&mut self) -> Result<(), Infallible> {
-        let _ = nb::block!(self.port.flush());
-        Ok(())
-    }
-}
-
-/// The control loop. A link error (a CAN receive overrun) loses frames, which the
-/// protocol detects; it is logged and the loop goes on.
-fn run<L: firmware::Link>(fw: &mut Firmware<L, DwtClock>, watchdog: &mut IndependentWatchdog) -> ! {
+/// The control loop. A link error is logged and the loop goes on (the protocol detects
+/// what was lost).
+fn run(fw: &mut Board, watchdog: &mut IndependentWatchdog, tim2_hz: u32) -> ! {
     if fw.boot().is_err() {
         defmt::warn!("link error at boot");
     }
     defmt::info!("rcm firmware on Nucleo-F446RE, protocol {}", protocol::PROTOCOL_VERSION);
-    let mut next_tick_us = 0u64;
+    let mut programmed_period_us = 0u64;
+    let mut ticks_served = timer::TICKS.load(Ordering::Relaxed);
     loop {
-        watchdog.feed();
         if fw.poll().is_err() {
             defmt::warn!("link error");
         }
-        let now = fw.clock_mut().now_us();
-        if let Some(period) = fw.app().period_us()
-            && now >= next_tick_us
-        {
+        let period_us = fw.app().period_us().unwrap_or(0);
+        if period_us != programmed_period_us {
+            timer::set_control_period(period_us, tim2_hz);
+            programmed_period_us = period_us;
+            ticks_served = timer::TICKS.load(Ordering::Relaxed);
+        }
+        let ticks = timer::TICKS.load(Ordering::Relaxed);
+        if ticks != ticks_served {
+            timer::OVERRUNS.fetch_add(ticks.wrapping_sub(ticks_served) - 1, Ordering::Relaxed);
+            ticks_served = ticks;
             if fw.tick().is_err() {
                 defmt::warn!("link error");
             }
-            next_tick_us = now + period.max(1);
+        }
+        if fw.watchdog_may_feed() {
+            watchdog.feed();
+        }
+        if fw.take_shutdown_request() {
+            // A real board keeps running: the report, and the session may start again.
+            let report = DeviceMessage::Report(BoardReport {
+                rx_overruns: rx_overruns(),
+                tx_frames_dropped: tx_dropped(fw),
+                control_overruns: timer::OVERRUNS.load(Ordering::Relaxed),
+                period: fw.period_stats().stats(),
+                ..BoardReport::default()
+            });
+            if fw.link_mut().send(&report).is_err() {
+                defmt::warn!("link error");
+            }
         }
     }
+}
+
+#[cfg(not(feature = "stm32f4-can"))]
+fn rx_overruns() -> u32 {
+    serial::RX_OVERRUNS.load(Ordering::Relaxed)
+}
+
+#[cfg(feature = "stm32f4-can")]
+fn rx_overruns() -> u32 {
+    can::RX_OVERRUNS.load(Ordering::Relaxed)
+}
+
+#[cfg(not(feature = "stm32f4-can"))]
+fn tx_dropped(fw: &mut Board) -> u32 {
+    fw.link_mut().io_mut().dropped()
+}
+
+#[cfg(feature = "stm32f4-can")]
+fn tx_dropped(fw: &mut Board) -> u32 {
+    fw.link_mut().can_mut().dropped()
 }
 
 #[entry]
@@ -142,36 +173,42 @@ fn main() -> ! {
     let mut rcc = dp.RCC.freeze(Config::hse(8.MHz()).bypass_hse_oscillator().sysclk(SYSCLK_HZ.Hz()));
     cp.DCB.enable_trace();
     cp.DWT.enable_cycle_counter();
+    let gpioa = dp.GPIOA.split(&mut rcc);
+    let gpiob = dp.GPIOB.split(&mut rcc);
+    // Motion enable first, and low: nothing may move before the firmware says so.
+    let mut enable = gpioa.pa8.into_push_pull_output();
+    enable.set_low();
+    let lines = SafetyLines::new(
+        gpiob.pb0.into_pull_up_input(),
+        EStopPolarity::ActiveHigh,
+        enable,
+        gpioa.pa5.into_push_pull_output(),
+    );
+    let tim2_hz = timer::init(dp.TIM2, &mut rcc);
     let mut watchdog = IndependentWatchdog::new(dp.IWDG);
     watchdog.start(500.millis());
     let clock = DwtClock { last: 0, high: 0 };
 
     #[cfg(not(feature = "stm32f4-can"))]
     {
-        let gpioa = dp.GPIOA.split(&mut rcc);
-        let Ok(serial) = dp.USART2.serial((gpioa.pa2, gpioa.pa3), 115_200.bps(), &mut rcc) else {
-            panic!("USART2 configuration");
-        };
-        let link = firmware::SerialLink::new(NbSerial { port: serial, peeked: None });
-        let Some(fw) = cortex_m::singleton!(: Firmware<firmware::SerialLink<NbSerial<stm32f4xx_hal::serial::Serial<pac::USART2>>>, DwtClock> = Firmware::new(link, clock))
-        else {
+        let stream = serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
+        let link = firmware::SerialLink::new(stream);
+        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines)) else {
             panic!("firmware made twice");
         };
-        run(fw, &mut watchdog)
+        serial::unmask();
+        timer::unmask();
+        run(fw, &mut watchdog, tim2_hz)
     }
     #[cfg(feature = "stm32f4-can")]
     {
-        use bxcan::filter::Mask32;
-        let gpiob = dp.GPIOB.split(&mut rcc);
-        let can = dp.CAN1.can((gpiob.pb9, gpiob.pb8), &mut rcc);
-        // APB1 = 42 MHz: prescaler 6 → 7 MHz, 14 quanta (1 + 11 + 2): 500 kbit/s, 85.7 %.
-        let mut can = bxcan::Can::builder(can).set_bit_timing(0x001a_0005).enable();
-        can.modify_filters().enable_bank(0, bxcan::Fifo::Fifo0, Mask32::accept_all());
-        let link = firmware::CanLink::classic(can);
-        let Some(fw) = cortex_m::singleton!(: Firmware<firmware::CanLink<bxcan::Can<stm32f4xx_hal::can::Can<pac::CAN1>>>, DwtClock> = Firmware::new(link, clock))
-        else {
+        let stream = can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
+        let link = firmware::CanLink::classic(stream);
+        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines)) else {
             panic!("firmware made twice");
         };
-        run(fw, &mut watchdog)
+        can::unmask();
+        timer::unmask();
+        run(fw, &mut watchdog, tim2_hz)
     }
 }

@@ -1,0 +1,109 @@
+//! bxCAN1, interrupt-driven: the FIFO 0 interrupt moves received frames into a lock-free
+//! queue, the TX-mailbox-empty interrupt feeds the mailboxes from another. A FIFO
+//! overrun is counted.
+
+use core::cell::RefCell;
+use core::sync::atomic::{AtomicU32, Ordering};
+
+use bxcan::filter::Mask32;
+use bxcan::{Frame, Interrupt};
+use cortex_m::interrupt::{self as cs, Mutex};
+use heapless::spsc::{Consumer, Producer, Queue};
+use stm32f4xx_hal::gpio::{PB8, PB9};
+use stm32f4xx_hal::pac::{self, interrupt};
+use stm32f4xx_hal::rcc::Rcc;
+
+type Can = bxcan::Can<stm32f4xx_hal::can::Can<pac::CAN1>>;
+
+static mut RX_QUEUE: Queue<Frame, 64> = Queue::new();
+static mut TX_QUEUE: Queue<Frame, 64> = Queue::new();
+static RX_IN: Mutex<RefCell<Option<Producer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
+static TX_OUT: Mutex<RefCell<Option<Consumer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
+static CAN: Mutex<RefCell<Option<Can>>> = Mutex::new(RefCell::new(None));
+
+/// Frames lost on reception: the queue was full, or the FIFO overran.
+pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
+
+/// The main context's CAN controller.
+pub type Stream = firmware::QueuedCan<'static, Frame, fn()>;
+
+/// Configures bxCAN1 at 500 kbit/s with its interrupts, once.
+pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) -> Stream {
+    use stm32f4xx_hal::can::CanExt;
+    let can = can1.can((tx, rx), rcc);
+    // APB1 = 42 MHz: prescaler 6 → 7 MHz, 14 quanta (1 + 11 + 2): 500 kbit/s, 85.7 %.
+    let mut can = bxcan::Can::builder(can).set_bit_timing(0x001a_0005).enable();
+    can.modify_filters().enable_bank(0, bxcan::Fifo::Fifo0, Mask32::accept_all());
+    can.enable_interrupt(Interrupt::Fifo0MessagePending);
+    can.enable_interrupt(Interrupt::TransmitMailboxEmpty);
+    // SAFETY: called once, before the interrupts are unmasked.
+    #[allow(static_mut_refs)]
+    let ((rx_in, rx_out), (tx_in, tx_out)) = unsafe { (RX_QUEUE.split(), TX_QUEUE.split()) };
+    cs::free(|c| {
+        RX_IN.borrow(c).replace(Some(rx_in));
+        TX_OUT.borrow(c).replace(Some(tx_out));
+        CAN.borrow(c).replace(Some(can));
+    });
+    firmware::QueuedCan::new(rx_out, tx_in, kick as fn())
+}
+
+/// Unmasks the FIFO 0 and TX interrupts.
+pub fn unmask() {
+    // SAFETY: their handlers are defined below and their state is set up.
+    unsafe {
+        cortex_m::peripheral::NVIC::unmask(pac::Interrupt::CAN1_RX0);
+        cortex_m::peripheral::NVIC::unmask(pac::Interrupt::CAN1_TX);
+    }
+}
+
+/// Fills the free TX mailboxes from the queue; inside a critical section.
+fn send_queued(c: &cs::CriticalSection) {
+    let mut can = CAN.borrow(c).borrow_mut();
+    let mut tx = TX_OUT.borrow(c).borrow_mut();
+    let (Some(can), Some(tx)) = (can.as_mut(), tx.as_mut()) else { return };
+    while let Some(frame) = tx.peek() {
+        // A mailbox is free when `transmit` takes the frame without displacing one.
+        match can.transmit(frame) {
+            Ok(status) if status.dequeued_frame().is_none() => {
+                let _ = tx.dequeue();
+            }
+            _ => break,
+        }
+    }
+}
+
+fn kick() {
+    cs::free(send_queued);
+}
+
+#[interrupt]
+fn CAN1_RX0() {
+    cs::free(|c| {
+        let mut can = CAN.borrow(c).borrow_mut();
+        let mut rx = RX_IN.borrow(c).borrow_mut();
+        let (Some(can), Some(rx)) = (can.as_mut(), rx.as_mut()) else { return };
+        loop {
+            match can.receive() {
+                Ok(frame) => {
+                    if rx.enqueue(frame).is_err() {
+                        RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                Err(nb::Error::Other(_overrun)) => {
+                    RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(nb::Error::WouldBlock) => break,
+            }
+        }
+    });
+}
+
+#[interrupt]
+fn CAN1_TX() {
+    cs::free(|c| {
+        if let Some(can) = CAN.borrow(c).borrow_mut().as_mut() {
+            can.clear_tx_interrupt();
+        }
+        send_queued(c);
+    });
+}
