@@ -373,7 +373,7 @@ fn free_running_uses_the_latest_pose_and_holds_when_it_is_old() {
     s.wire.set_time(300_000);
     let replies = s.wire.tick();
     assert!(
-        matches!(replies.as_slice(), [DeviceMessage::Twist(t)] if is_zero(t)),
+        matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Held { reason: NackReason::StalePose }] if is_zero(t)),
         "older than 150 ms: hold, {replies:?}"
     );
     assert_eq!(s.wire.state().unwrap(), State::Hold);

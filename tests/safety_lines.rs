@@ -380,7 +380,10 @@ fn stale_poses_are_refused_whatever_the_device_clock() {
         assert!(matches!(r.first(), Some(m @ DeviceMessage::Twist(_)) if !twist_is_zero(m)), "{kind:?} {r:?}");
         s.wire.set_time(231_000);
         let r = s.wire.tick();
-        assert!(matches!(r.as_slice(), [m @ DeviceMessage::Twist(_)] if twist_is_zero(m)), "{kind:?} {r:?}");
+        assert!(
+            matches!(r.as_slice(), [m @ DeviceMessage::Twist(_), DeviceMessage::Held { reason: NackReason::StalePose }] if twist_is_zero(m)),
+            "{kind:?} {r:?}"
+        );
         assert_eq!(s.wire.state(), Some(State::Hold));
     }
 }
@@ -418,4 +421,18 @@ fn the_watchdog_gate_needs_polls_and_control_steps() {
     // Stopped: no control is due, the gate opens again.
     b.send(&HostMessage::Stop);
     assert!(b.fw.watchdog_may_feed());
+}
+
+/// The control timer's period is `period_s` rounded to the µs: 0.01 s is 9,999.9998 µs
+/// in f32, and truncating it ran the timer 100 ppm fast.
+#[test]
+fn the_control_period_is_rounded_not_truncated() {
+    for (period_s, us) in [(0.01f32, 10_000u64), (0.02, 20_000), (0.005, 5_000), (0.1, 100_000), (0.001, 1_000)] {
+        let mut b = Bench::new();
+        b.send(&HostMessage::Hello(HELLO));
+        let c = Config { period_s, ..Config::default() };
+        let r = b.send(&HostMessage::Configure(configure_message(&c, &Supervision::default())));
+        assert!(matches!(r[..], [DeviceMessage::Ack { .. }]), "{period_s}: {r:?}");
+        assert_eq!(b.fw.app().period_us(), Some(us), "{period_s}");
+    }
 }

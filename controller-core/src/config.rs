@@ -105,9 +105,65 @@ pub enum ConfigError {
         /// Which field.
         field: Field,
     },
+    /// Outside the physically meaningful range [`Field::range`] (which also keeps
+    /// subnormal and absurdly large values out: a 3e38 m/s speed limit is no limit).
+    OutOfRange {
+        /// Which field.
+        field: Field,
+        /// The smallest value accepted.
+        min: f32,
+        /// The largest value accepted.
+        max: f32,
+    },
 }
 
 impl Field {
+    /// The range a value of this field must lie in, inclusive, SI units. For the
+    /// incision point, the range of each coordinate.
+    ///
+    /// | field | range |
+    /// |---|---|
+    /// | λ, 1/s | [1e-3, 100] (and λ·Ts < 2) |
+    /// | γ | [1e-3, 100] (and λγ·Ts < 2) |
+    /// | β, 1/s | [−1e4, −1e-3] (and > −2/Ts) |
+    /// | v_tissue, m/s | [1e-6, 0.1] |
+    /// | Ts, s | [1e-4, 1] |
+    /// | tool length, m | [1e-3, 2] |
+    /// | incision point, each coordinate, m | [−10, 10] |
+    /// | phase switch tolerance, m | [1e-7, 0.01] (and below the tool length) |
+    /// | max linear speed, m/s | [1e-6, 1] |
+    /// | max angular speed, rad/s | [1e-6, 10] |
+    /// | min lever arm, m | [0, 0.05] (and below the tool length) |
+    /// | estimator gain | (0, 1] |
+    /// | estimator position gate, m | [1e-6, 0.1] |
+    /// | estimator rotation gate, rad | [1e-6, 1] |
+    /// | estimator prediction limit, s | [Ts, 10] |
+    #[must_use]
+    pub fn range(self) -> (f32, f32) {
+        match self {
+            Self::Lambda | Self::Gamma => (1e-3, 100.0),
+            Self::Beta => (-1e4, -1e-3),
+            Self::VTissue => (1e-6, 0.1),
+            Self::Period => (1e-4, 1.0),
+            Self::ToolLength => (1e-3, 2.0),
+            Self::IncisionPoint => (-10.0, 10.0),
+            Self::PhaseSwitchTolerance => (1e-7, 0.01),
+            Self::MaxLinearSpeed => (1e-6, 1.0),
+            Self::MaxAngularSpeed => (1e-6, 10.0),
+            Self::MinLeverArm => (0.0, 0.05),
+            Self::EstimatorGain => (f32::MIN_POSITIVE, 1.0),
+            Self::EstimatorGatePosition => (1e-6, 0.1),
+            Self::EstimatorGateRotation => (1e-6, 1.0),
+            Self::EstimatorMaxPrediction => (1e-4, 10.0),
+        }
+    }
+
+    /// `Err(OutOfRange)` unless `value` lies in [`Field::range`].
+    fn check_range(self, value: f32) -> Result<(), ConfigError> {
+        let (min, max) = self.range();
+        if value >= min && value <= max { Ok(()) } else { Err(ConfigError::OutOfRange { field: self, min, max }) }
+    }
+
     /// The field's name in [`Config`].
     #[must_use]
     pub fn name(self) -> &'static str {
@@ -148,6 +204,7 @@ impl core::fmt::Display for ConfigError {
             }
             Self::GainOutOfRange { field } => write!(f, "{} must lie in (0, 1]", field.name()),
             Self::ShorterThanPeriod { field } => write!(f, "{} must be at least period_s", field.name()),
+            Self::OutOfRange { field, min, max } => write!(f, "{} must lie in [{min}, {max}]", field.name()),
         }
     }
 }
@@ -247,10 +304,19 @@ impl Config {
                 _ => {}
             }
         }
+        // Each field's own range first (β's after its bound by the period, which says
+        // more), then the bounds that tie the gains to the period.
+        for (field, value) in scalars.iter().filter(|(f, _)| *f != Field::Beta) {
+            field.check_range(*value)?;
+        }
+        for c in self.incision_point_world_m.iter() {
+            Field::IncisionPoint.check_range(*c)?;
+        }
         let limit = 2.0 / self.period_s;
         if !(self.beta_per_s < 0.0 && self.beta_per_s > -limit) {
             return Err(ConfigError::BetaOutOfRange { beta_per_s: self.beta_per_s, min_per_s: -limit });
         }
+        Field::Beta.check_range(self.beta_per_s)?;
         if self.lambda_per_s >= limit {
             return Err(ConfigError::GainTooLarge { field: Field::Lambda, max: limit });
         }
@@ -297,6 +363,9 @@ impl EstimatorConfig {
         }
         if self.max_prediction_s < period_s {
             return Err(ConfigError::ShorterThanPeriod { field: Field::EstimatorMaxPrediction });
+        }
+        for (field, value) in fields.iter().skip(1) {
+            field.check_range(*value)?;
         }
         Ok(())
     }
@@ -362,10 +431,30 @@ mod tests {
             Err(E::GainTooLarge { field: F::Gamma, max: 2.0 })
         );
         assert_eq!(
-            with(|c| c.phase_switch_tolerance_m = 0.5),
+            with(|c| {
+                c.tool_length_m = 0.005;
+                c.phase_switch_tolerance_m = 0.006
+            }),
             Err(E::ToleranceTooLarge { field: F::PhaseSwitchTolerance })
         );
-        assert_eq!(with(|c| c.min_lever_arm_m = 0.2), Err(E::ToleranceTooLarge { field: F::MinLeverArm }));
+        assert_eq!(
+            with(|c| {
+                c.tool_length_m = 0.01;
+                c.min_lever_arm_m = 0.02
+            }),
+            Err(E::ToleranceTooLarge { field: F::MinLeverArm })
+        );
+        // Physical ranges: no 3e38 limits, no subnormals.
+        let range = |field: F| {
+            let (min, max) = field.range();
+            Err(E::OutOfRange { field, min, max })
+        };
+        assert_eq!(with(|c| c.max_linear_speed_m_s = 3e38), range(F::MaxLinearSpeed));
+        assert_eq!(with(|c| c.max_angular_speed_rad_s = 1e-40), range(F::MaxAngularSpeed));
+        assert_eq!(with(|c| c.phase_switch_tolerance_m = 0.5), range(F::PhaseSwitchTolerance));
+        assert_eq!(with(|c| c.period_s = 2.0), range(F::Period));
+        assert_eq!(with(|c| c.beta_per_s = -1e-4), range(F::Beta));
+        assert_eq!(with(|c| c.incision_point_world_m.z = -11.0), range(F::IncisionPoint));
     }
 
     #[test]

@@ -88,6 +88,8 @@ pub struct App<const N: usize> {
     /// Whether a path has been committed into `controller`.
     armed: bool,
     last_seq: Option<u32>,
+    /// `t_us` of the last accepted lockstep pose (host clock).
+    last_t_us: Option<u64>,
     last_rx_us: Option<u64>,
     latest: Option<LatestPose>,
     steps: u32,
@@ -101,23 +103,6 @@ pub struct App<const N: usize> {
 impl<const N: usize> Default for App<N> {
     fn default() -> Self {
         Self::new()
-    }
-}
-
-fn what(m: &HostMessage) -> What {
-    match m {
-        HostMessage::Hello(_) => What::Hello,
-        HostMessage::Configure(_) => What::Configure,
-        HostMessage::PathBegin { .. } => What::PathBegin,
-        HostMessage::PathPoints(_) => What::PathPoints,
-        HostMessage::PathCommit { .. } => What::PathCommit,
-        HostMessage::Start => What::Start,
-        HostMessage::Stop => What::Stop,
-        HostMessage::EStop => What::EStop,
-        HostMessage::Reset => What::Reset,
-        HostMessage::Pose(_) => What::Pose,
-        HostMessage::Heartbeat => What::Heartbeat,
-        HostMessage::Shutdown => What::Shutdown,
     }
 }
 
@@ -147,6 +132,7 @@ impl<const N: usize> App<N> {
             controller: Controller::unarmed(),
             armed: false,
             last_seq: None,
+            last_t_us: None,
             last_rx_us: None,
             latest: None,
             steps: 0,
@@ -171,7 +157,9 @@ impl<const N: usize> App<N> {
     /// The configured control period, µs: the board's tick period in free-running mode.
     #[must_use]
     pub fn period_us(&self) -> Option<u64> {
-        self.settings.map(|(c, _)| (f64::from(c.period_s) * 1e6) as u64)
+        // Rounded: 0.01 s is 9,999.9998 µs in f32, and truncating it ran the control
+        // timer 100 ppm fast.
+        self.settings.map(|(c, _)| (f64::from(c.period_s) * 1e6 + 0.5) as u64)
     }
 
     /// The message a device sends once at boot.
@@ -199,8 +187,9 @@ impl<const N: usize> App<N> {
     }
 
     /// Whether the motion-enable line may be high at `now_us` (device clock): Running,
-    /// with a command computed from an accepted pose no more than `pose_timeout_us`
-    /// ago. Low in every other state (Idle, Configured, Armed, Hold, Done, Fault, EStop)
+    /// with the last command computed (from an accepted pose) no more than
+    /// `pose_timeout_us` ago. (That pose may itself have been up to `pose_timeout_us`
+    /// old, so a command is at most twice that from its measurement.) Low in every other state (Idle, Configured, Armed, Hold, Done, Fault, EStop)
     /// and as soon as the commands go stale, before the link watchdog faults.
     #[must_use]
     pub fn motion_allowed(&self, now_us: u64) -> bool {
@@ -241,7 +230,7 @@ impl<const N: usize> App<N> {
     /// Handles one message received at `now_us` (device clock); replies go to `out`.
     pub fn handle<C: Clock>(&mut self, message: &HostMessage, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.last_rx_us = Some(now_us);
-        let w = what(message);
+        let w = message.what();
         let nack = |out: &mut Outbox, reason| {
             let _ = out.push(DeviceMessage::Nack { what: w, reason });
         };
@@ -256,13 +245,29 @@ impl<const N: usize> App<N> {
                 return;
             }
             HostMessage::Hello(h) => {
-                if h.protocol_version != PROTOCOL_VERSION {
-                    nack(out, NackReason::ProtocolVersionMismatch { device: PROTOCOL_VERSION });
+                let refused = if h.protocol_version != PROTOCOL_VERSION {
+                    Some(NackReason::ProtocolVersionMismatch { device: PROTOCOL_VERSION })
                 } else if h.schema_hash != SCHEMA_HASH {
-                    nack(out, NackReason::SchemaMismatch { device: SCHEMA_HASH });
+                    Some(NackReason::SchemaMismatch { device: SCHEMA_HASH })
                 } else {
-                    self.helloed = true;
-                    let _ = out.push(DeviceMessage::HelloAck(HELLO));
+                    None
+                };
+                match refused {
+                    // A failed handshake undoes an earlier good one: whoever speaks now
+                    // is not the host that was let in. Motion stops, and everything but
+                    // `Hello` and `EStop` is refused until a good `Hello`.
+                    Some(reason) => {
+                        self.helloed = false;
+                        if matches!(self.state, State::Running | State::Hold | State::Done) {
+                            self.state = State::Armed;
+                            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                        }
+                        nack(out, reason);
+                    }
+                    None => {
+                        self.helloed = true;
+                        let _ = out.push(DeviceMessage::HelloAck(HELLO));
+                    }
                 }
                 return;
             }
@@ -336,6 +341,7 @@ impl<const N: usize> App<N> {
                     self.controller.restart();
                     self.state = State::Running;
                     self.last_seq = None;
+                    self.last_t_us = None;
                     self.latest = None;
                     self.last_command_us = None;
                     self.steps = 0;
@@ -435,10 +441,25 @@ impl<const N: usize> App<N> {
             reply_zero(out);
             nack(out, reason);
         };
-        if let Some(last) = self.last_seq
-            && p.seq <= last
-        {
-            return refuse(self, out, NackReason::SequenceNotIncreasing { last });
+        // Plausible sequence numbers and times only, checked against the last accepted
+        // pose; a refused pose never becomes the reference, so no single bad value can
+        // wedge the run (a `seq` of u32::MAX or a `t_us` of u64::MAX used to).
+        match self.last_seq {
+            Some(last) if p.seq <= last => return refuse(self, out, NackReason::SequenceNotIncreasing { last }),
+            Some(last) if p.seq - last > protocol::MAX_SEQ_STEP => {
+                return refuse(self, out, NackReason::SequenceJump { last });
+            }
+            None if p.seq > u32::MAX / 2 => return refuse(self, out, NackReason::SequenceJump { last: 0 }),
+            _ => {}
+        }
+        if lockstep {
+            let plausible = match self.last_t_us {
+                Some(last) => p.t_us > last && p.t_us - last <= u64::from(sup.link_timeout_us),
+                None => p.t_us <= protocol::MAX_FIRST_T_US,
+            };
+            if !plausible {
+                return refuse(self, out, NackReason::TimeOutOfRange { last_t_us: self.last_t_us.unwrap_or(0) });
+            }
         }
         let pose = match Pose::from_raw(p.position_m, p.orientation_wxyz) {
             Ok(pose) => pose,
@@ -454,6 +475,7 @@ impl<const N: usize> App<N> {
         }
         self.last_seq = Some(p.seq);
         if lockstep {
+            self.last_t_us = Some(p.t_us);
             self.control(&Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us }, sup, clock, out);
         } else {
             self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us });
@@ -477,7 +499,13 @@ impl<const N: usize> App<N> {
             Err(_) => {
                 self.state = State::Hold;
                 let _ = out.push(twist_msg(seq, t_us, &Twist::ZERO));
-                let _ = out.push(DeviceMessage::Nack { what: What::Pose, reason: NackReason::PoseRefused });
+                // Lockstep: the reply to that pose. Free-running: the tick's own report,
+                // never mistaken for the reply to a request.
+                let _ = out.push(if sup.mode == Mode::Lockstep {
+                    DeviceMessage::Nack { what: What::Pose, reason: NackReason::PoseRefused }
+                } else {
+                    DeviceMessage::Held { reason: NackReason::PoseRefused }
+                });
                 return;
             }
         };
@@ -543,6 +571,7 @@ impl<const N: usize> App<N> {
             _ => {
                 self.state = State::Hold;
                 let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                let _ = out.push(DeviceMessage::Held { reason: NackReason::StalePose });
             }
         }
     }

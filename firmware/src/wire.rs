@@ -5,6 +5,11 @@ use controller_core::{Config, ConfigError, ControllerError, EstimatorConfig, Fie
 use nalgebra::Vector3;
 use protocol::{ConfigField, ConfigProblem, Configure, EstimatorMsg, Mode, NackReason, PathProblem};
 
+/// The range of `rcm_fault_limit_m`, m: 1 µm to 10 mm (past that it is no limit).
+pub const RCM_FAULT_LIMIT_M: (f32, f32) = (1e-6, 0.01);
+/// The range of `pose_timeout_us` and `link_timeout_us`, µs: 1 ms to 10 s.
+pub const TIMEOUT_US: (u32, u32) = (1_000, 10_000_000);
+
 /// The supervisor's own limits, from `Configure`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Supervision {
@@ -63,9 +68,9 @@ pub fn config_error(e: ConfigError) -> NackReason {
         ConfigError::BetaOutOfRange { .. } => (Field::Beta, ConfigProblem::OutOfRange),
         ConfigError::GainTooLarge { field, .. } => (field, ConfigProblem::OutOfRange),
         ConfigError::ToleranceTooLarge { field } => (field, ConfigProblem::TooLarge),
-        ConfigError::GainOutOfRange { field } | ConfigError::ShorterThanPeriod { field } => {
-            (field, ConfigProblem::OutOfRange)
-        }
+        ConfigError::GainOutOfRange { field }
+        | ConfigError::ShorterThanPeriod { field }
+        | ConfigError::OutOfRange { field, .. } => (field, ConfigProblem::OutOfRange),
     };
     NackReason::InvalidConfig { field: field(f), problem }
 }
@@ -128,11 +133,17 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
     if !(c.rcm_fault_limit_m > 0.0) {
         return Err(bad(ConfigField::RcmFaultLimit, ConfigProblem::NotPositive));
     }
-    if c.pose_timeout_us == 0 {
-        return Err(bad(ConfigField::PoseTimeout, ConfigProblem::NotPositive));
+    if !(RCM_FAULT_LIMIT_M.0..=RCM_FAULT_LIMIT_M.1).contains(&c.rcm_fault_limit_m) {
+        return Err(bad(ConfigField::RcmFaultLimit, ConfigProblem::OutOfRange));
     }
-    if c.link_timeout_us == 0 {
-        return Err(bad(ConfigField::LinkTimeout, ConfigProblem::NotPositive));
+    for (field, value) in [(ConfigField::PoseTimeout, c.pose_timeout_us), (ConfigField::LinkTimeout, c.link_timeout_us)]
+    {
+        if value == 0 {
+            return Err(bad(field, ConfigProblem::NotPositive));
+        }
+        if !(TIMEOUT_US.0..=TIMEOUT_US.1).contains(&value) {
+            return Err(bad(field, ConfigProblem::OutOfRange));
+        }
     }
     let supervision = Supervision {
         rcm_fault_limit_m: c.rcm_fault_limit_m,

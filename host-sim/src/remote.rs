@@ -43,7 +43,8 @@ fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
         (HostMessage::Pose(p), DeviceMessage::Twist(t)) => t.seq == p.seq,
         (HostMessage::Pose(_), _) => false,
         (HostMessage::Hello(_), DeviceMessage::HelloAck(_)) => true,
-        (_, DeviceMessage::Ack { .. } | DeviceMessage::Nack { .. }) => true,
+        // Matched by `what`: an unsolicited report never ends the wait for another reply.
+        (r, DeviceMessage::Ack { what } | DeviceMessage::Nack { what, .. }) => *what == r.what(),
         _ => false,
     }
 }

@@ -272,7 +272,8 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             | controller_core::ConfigError::GainTooLarge { field, .. }
             | controller_core::ConfigError::ToleranceTooLarge { field }
             | controller_core::ConfigError::GainOutOfRange { field }
-            | controller_core::ConfigError::ShorterThanPeriod { field } => field,
+            | controller_core::ConfigError::ShorterThanPeriod { field }
+            | controller_core::ConfigError::OutOfRange { field, .. } => field,
             controller_core::ConfigError::BetaOutOfRange { .. } => controller_core::Field::Beta,
         };
         let section = match field {

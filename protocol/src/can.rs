@@ -73,11 +73,16 @@ const fn max(a: usize, b: usize) -> usize {
 
 /// A message that knows its CAN identifier.
 pub trait CanMessage: Serialize + DeserializeOwned {
+    /// Every identifier messages of this direction travel on: a receiver ignores any
+    /// other before it costs a reassembly slot.
+    const IDS: &'static [u16];
     /// The identifier this message travels on.
     fn can_id(&self) -> u16;
 }
 
 impl CanMessage for HostMessage {
+    const IDS: &'static [u16] = &[ID_ESTOP, ID_STOP, ID_POSE, ID_HOST_CONTROL];
+
     fn can_id(&self) -> u16 {
         match self {
             Self::EStop => ID_ESTOP,
@@ -89,6 +94,8 @@ impl CanMessage for HostMessage {
 }
 
 impl CanMessage for DeviceMessage {
+    const IDS: &'static [u16] = &[ID_FAULT, ID_TWIST, ID_DEVICE_CONTROL, ID_TELEMETRY];
+
     fn can_id(&self) -> u16 {
         match self {
             Self::Fault { .. } | Self::EStopInput { .. } => ID_FAULT,
@@ -170,6 +177,8 @@ pub enum CanError {
     Decode,
     /// The message's kind does not travel on the identifier it came on.
     IdMismatch,
+    /// A frame capacity that is no CAN or CAN FD data length of at least 8 bytes.
+    BadCapacity,
 }
 
 /// Error counts of a [`Reassembler`].
@@ -202,6 +211,9 @@ pub fn segment<M: CanMessage, F: Frame>(
     message: &M,
     capacity: usize,
 ) -> Result<heapless::Vec<F, MAX_SEGMENTS>, CanError> {
+    if !FD_LENGTHS.contains(&capacity) || capacity < 8 {
+        return Err(CanError::BadCapacity);
+    }
     let fd = capacity > 8;
     let id = StandardId::new(message.can_id()).ok_or(CanError::Malformed)?;
     let mut buf = [0u8; MESSAGE_BUF];
@@ -318,6 +330,9 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
             return Some(Err(CanError::ForeignFrame));
         };
         let id = sid.as_raw();
+        if !M::IDS.contains(&id) {
+            return Some(Err(CanError::ForeignFrame));
+        }
         let data = frame.data();
         let Some(&header) = data.first() else {
             return Some(Err(CanError::Malformed));
@@ -330,6 +345,9 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 let Some(bytes) = data.get(2..2 + n) else {
                     return Some(Err(CanError::Malformed));
                 };
+                if header != 0x00 || !exactly_filled(data, 2 + n) {
+                    return Some(Err(CanError::Malformed));
+                }
                 if aborted {
                     self.stats.sequence_errors += 1;
                 }
@@ -341,7 +359,10 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                     self.stats.sequence_errors += 1;
                 }
                 let total = usize::from(u16::from_le_bytes([*data.get(1)?, *data.get(2)?]));
-                if !(5..=MESSAGE_BUF).contains(&total) || header != 0x40 {
+                // A first frame is full (else the sender would have sent one frame) and
+                // announces more than it carries.
+                let full = data.len() == 8 || (data.len() > 8 && FD_LENGTHS.contains(&data.len()));
+                if !(5..=MESSAGE_BUF).contains(&total) || header != 0x40 || !full || total <= data.len() - 3 {
                     return Some(Err(CanError::Malformed));
                 }
                 let mut slot = Slot { id, buf: [0; MESSAGE_BUF], total, received: 0, next_seq: 1, started_us: now_us };
@@ -366,6 +387,13 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 }
                 let rest = data.get(1..).unwrap_or(&[]);
                 let take = rest.len().min(slot.total - slot.received);
+                // Every frame but the last is full; the last carries what is left, with
+                // only the zero padding a CAN FD length needs.
+                let last = slot.received + take == slot.total;
+                let exact = if last { exactly_filled(data, 1 + take) } else { take == rest.len() };
+                if !exact {
+                    return Some(Err(CanError::Malformed));
+                }
                 slot.buf.get_mut(slot.received..slot.received + take)?.copy_from_slice(rest.get(..take)?);
                 slot.received += take;
                 slot.next_seq = (slot.next_seq + 1) % 64;
@@ -386,7 +414,13 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
     }
 }
 
+/// Whether a frame's `data` holds `used` bytes and nothing else: its length is `used`
+/// (classic) or the smallest CAN FD length that holds them, padded with zeros.
+fn exactly_filled(data: &[u8], used: usize) -> bool {
+    data.len() == padded_len(used, data.len() > 8) && data.get(used..).is_some_and(|pad| pad.iter().all(|b| *b == 0))
+}
+
 fn decode_checked<M: CanMessage>(bytes: &[u8], id: u16) -> Result<M, CanError> {
-    let message: M = postcard::from_bytes(bytes).map_err(|_| CanError::Decode)?;
+    let message: M = crate::frame::decode_canonical(bytes).ok_or(CanError::Decode)?;
     if message.can_id() == id { Ok(message) } else { Err(CanError::IdMismatch) }
 }

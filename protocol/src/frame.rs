@@ -85,13 +85,13 @@ pub struct FrameDecoder<T, const B: usize> {
     _message: PhantomData<fn() -> T>,
 }
 
-impl<T: DeserializeOwned, const B: usize> Default for FrameDecoder<T, B> {
+impl<T: DeserializeOwned + Serialize, const B: usize> Default for FrameDecoder<T, B> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
+impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
     /// An empty decoder.
     #[must_use]
     pub const fn new() -> Self {
@@ -160,11 +160,20 @@ impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
         if CRC32.checksum(body) != u32::from_le_bytes(crc_bytes) {
             return Err(FrameError::Crc);
         }
-        match postcard::take_from_bytes::<T>(body) {
-            Ok((message, [])) => Ok(message),
-            _ => Err(FrameError::Decode),
-        }
+        decode_canonical(body).ok_or(FrameError::Decode)
     }
+}
+
+/// A message from exactly `bytes` in its canonical encoding: every byte used, and
+/// encoding the message again gives the same bytes (so an overlong varint, which
+/// postcard would read, is refused). One strictness for every link.
+pub fn decode_canonical<T: DeserializeOwned + Serialize>(bytes: &[u8]) -> Option<T> {
+    let (message, []) = postcard::take_from_bytes::<T>(bytes).ok()? else {
+        return None;
+    };
+    let mut again = [0u8; crate::can::MESSAGE_BUF];
+    let encoded = postcard::to_slice(&message, &mut again).ok()?;
+    (*encoded == *bytes).then_some(message)
 }
 
 /// CRC-32 of path points, each coordinate as its little-endian f32 bytes, in order:

@@ -34,6 +34,13 @@ use postcard_schema::key::Key;
 /// Protocol version: bump it for a change of meaning that keeps the same schema.
 pub const PROTOCOL_VERSION: u16 = 3;
 
+/// The largest step of `Pose.seq` over the last accepted one that the device takes.
+pub const MAX_SEQ_STEP: u32 = 1_000;
+/// The largest `Pose.t_us` the first pose of a lockstep run may carry, µs (2^53: 285
+/// years; any real clock's µs since its epoch): a first pose near `u64::MAX` would
+/// otherwise make every later one "not after" it.
+pub const MAX_FIRST_T_US: u64 = 1 << 53;
+
 /// Hash of the message definitions (both directions), computed at compile time.
 pub const SCHEMA_HASH: u64 = {
     let host = u64::from_le_bytes(Key::for_path::<HostMessage>("rcm/host").to_bytes());

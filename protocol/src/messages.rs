@@ -158,6 +158,27 @@ pub enum HostMessage {
     Shutdown,
 }
 
+impl HostMessage {
+    /// Which request this is, as an `Ack` or `Nack` names it.
+    #[must_use]
+    pub fn what(&self) -> What {
+        match self {
+            Self::Hello(_) => What::Hello,
+            Self::Configure(_) => What::Configure,
+            Self::PathBegin { .. } => What::PathBegin,
+            Self::PathPoints(_) => What::PathPoints,
+            Self::PathCommit { .. } => What::PathCommit,
+            Self::Start => What::Start,
+            Self::Stop => What::Stop,
+            Self::EStop => What::EStop,
+            Self::Reset => What::Reset,
+            Self::Pose(_) => What::Pose,
+            Self::Heartbeat => What::Heartbeat,
+            Self::Shutdown => What::Shutdown,
+        }
+    }
+}
+
 /// Which request an `Ack` or `Nack` answers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum What {
@@ -332,6 +353,19 @@ pub enum NackReason {
     Latched,
     /// `Reset` while the hardware E-stop input is still asserted: release it first.
     EStopInputAsserted,
+    /// `seq` jumped more than [`crate::MAX_SEQ_STEP`] past the last accepted one: refused,
+    /// and the last accepted `seq` stays the reference.
+    SequenceJump {
+        /// The last accepted `seq`.
+        last: u32,
+    },
+    /// Lockstep: `t_us` is not after the last accepted pose's, or more than
+    /// `link_timeout_us` after it (or, for the first pose of a run, past
+    /// [`crate::MAX_FIRST_T_US`]): refused, the reference stays.
+    TimeOutOfRange {
+        /// The last accepted pose's `t_us` (0 before the first).
+        last_t_us: u64,
+    },
 }
 
 /// Supervisor state.
@@ -450,6 +484,13 @@ pub enum DeviceMessage {
         /// Whether the input is now asserted.
         asserted: bool,
     },
+    /// Free-running: a control tick held (zero twist just before) for this reason: the
+    /// latest pose went stale, or the controller refused it. Unsolicited, never the reply
+    /// to a request.
+    Held {
+        /// Why.
+        reason: NackReason,
+    },
 }
 
 /// Durations of one kind measured on the device's own clock, ns.
@@ -473,7 +514,8 @@ pub struct BoardReport {
     /// Received bytes (serial) or frames (CAN) lost: the receive queue was full or the
     /// peripheral overran.
     pub rx_overruns: u32,
-    /// Replies dropped whole because the transmit queue had no room for them.
+    /// Replies (serial frames) or CAN frames dropped because the transmit queue had no
+    /// room for them.
     pub tx_frames_dropped: u32,
     /// Control-timer periods that passed with no control step (the step before ran
     /// over, or the loop was late).

@@ -134,7 +134,7 @@ fn frame_of<T: serde::Serialize>(m: &T) -> Vec<u8> {
     buf[..n].to_vec()
 }
 
-fn decode_all<T: serde::de::DeserializeOwned, const B: usize>(
+fn decode_all<T: serde::de::DeserializeOwned + serde::Serialize, const B: usize>(
     d: &mut FrameDecoder<T, B>,
     bytes: &[u8],
 ) -> Vec<Result<T, FrameError>> {
@@ -494,6 +494,12 @@ fn readme_enum_indices() {
     };
     assert_eq!(bytes(&DeviceMessage::Report(report), &mut buf), [7, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]);
     assert_eq!(bytes(&DeviceMessage::EStopInput { asserted: true }, &mut buf), [8, 1]);
+    // Held (9) { NackReason::StalePose (14) }; SequenceJump is 18, TimeOutOfRange 19.
+    assert_eq!(bytes(&DeviceMessage::Held { reason: NackReason::StalePose }, &mut buf), [9, 14]);
+    let m = DeviceMessage::Nack { what: What::Pose, reason: NackReason::SequenceJump { last: 5 } };
+    assert_eq!(bytes(&m, &mut buf), [3, 9, 18, 5]);
+    let m = DeviceMessage::Nack { what: What::Pose, reason: NackReason::TimeOutOfRange { last_t_us: 7 } };
+    assert_eq!(bytes(&m, &mut buf), [3, 9, 19, 7]);
     assert_eq!(
         bytes(&DeviceMessage::Nack { what: What::Reset, reason: NackReason::EStopInputAsserted }, &mut buf),
         [3, 8, 17]
@@ -505,4 +511,109 @@ fn readme_enum_indices() {
 #[test]
 fn readme_frame_limits() {
     assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 63));
+}
+
+fn classic(id: u16, data: &[u8]) -> ClassicFrame {
+    ClassicFrame::new(embedded_can::StandardId::new(id).unwrap(), data).unwrap()
+}
+
+fn fd(id: u16, data: &[u8]) -> FdFrame {
+    FdFrame::new(embedded_can::StandardId::new(id).unwrap(), data).unwrap()
+}
+
+/// One strictness for every link: a message uses every byte in its canonical encoding.
+/// CAN used to deliver single frames with trailing bytes and headers 0x01–0x3F, and
+/// both links decoded overlong varints.
+#[test]
+fn every_link_refuses_trailing_bytes_odd_headers_and_overlong_varints() {
+    let mut r = Reassembler::<HostMessage>::new();
+    // `PathBegin { points: 1 }` is [2, 1]: as it is, it is delivered.
+    assert_eq!(r.push(&classic(0x200, &[0x00, 2, 2, 1]), 0), Some(Ok(HostMessage::PathBegin { points: 1 })));
+    // Trailing bytes after the message, a header 0x01–0x3F, an overlong varint: refused.
+    assert!(matches!(r.push(&classic(0x200, &[0x00, 2, 2, 1, 0]), 0), Some(Err(_))));
+    assert!(matches!(r.push(&classic(0x200, &[0x00, 3, 2, 1, 0]), 0), Some(Err(_))), "a byte past the message");
+    for header in [0x01u8, 0x17, 0x3F] {
+        assert!(matches!(r.push(&classic(0x200, &[header, 2, 2, 1]), 0), Some(Err(CanError::Malformed))));
+    }
+    assert!(matches!(r.push(&classic(0x200, &[0x00, 3, 2, 0x81, 0x00]), 0), Some(Err(CanError::Decode))));
+    // CAN FD: only the zero padding a valid FD length needs.
+    let pose = HostMessage::Pose(PoseMsg {
+        seq: 1,
+        t_us: 2,
+        age_us: 3,
+        position_m: [0.1, 0.2, 0.3],
+        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+    });
+    let frames = segment::<HostMessage, FdFrame>(&pose, 64).unwrap();
+    assert_eq!(frames.len(), 1);
+    let good = frames[0].data().to_vec();
+    assert_eq!(r.push(&fd(0x100, &good), 0), Some(Ok(pose)));
+    let mut padded = good.clone();
+    padded.resize(64, 0);
+    assert!(matches!(r.push(&fd(0x100, &padded), 0), Some(Err(CanError::Malformed))), "padding past the FD length");
+    let mut dirty = good.clone();
+    *dirty.last_mut().unwrap() = 1;
+    if good.len() > 2 + good[1] as usize {
+        assert!(matches!(r.push(&fd(0x100, &dirty), 0), Some(Err(_))), "non-zero padding");
+    }
+    // Serial: the same overlong varint inside a valid frame is refused too.
+    let mut framed = vec![0u8; 32];
+    let body = [2u8, 0x81, 0x00];
+    let crc = protocol::frame::CRC32.checksum(&body).to_le_bytes();
+    let raw: Vec<u8> = body.iter().chain(&crc).copied().collect();
+    let n = cobs::encode(&raw, &mut framed[1..]);
+    framed.truncate(n + 1);
+    framed.push(0);
+    let mut d = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+    let got = decode_all(&mut d, &framed);
+    assert_eq!(got, vec![Err(FrameError::Decode)], "an overlong varint in a serial frame");
+    // A multi-frame message whose last frame carries a byte too many is refused.
+    let frames = segment::<HostMessage, ClassicFrame>(&pose, 8).unwrap();
+    let mut r = Reassembler::<HostMessage>::new();
+    for f in &frames[..frames.len() - 1] {
+        assert_eq!(r.push(f, 0), None);
+    }
+    let last = frames.last().unwrap().data().to_vec();
+    if last.len() < 8 {
+        let mut longer = last.clone();
+        longer.push(0);
+        assert!(matches!(r.push(&classic(0x100, &longer), 0), Some(Err(CanError::Malformed))));
+    }
+}
+
+/// Frames on identifiers the protocol does not use are ignored before they take a
+/// reassembly slot: four foreign "first frames" no longer block a multi-frame `Pose`.
+#[test]
+fn foreign_identifiers_never_take_a_reassembly_slot() {
+    let pose = HostMessage::Pose(PoseMsg {
+        seq: 9,
+        t_us: 1,
+        age_us: 0,
+        position_m: [0.4, 0.1, 0.35],
+        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+    });
+    let mut r = Reassembler::<HostMessage>::new();
+    for id in [0x123u16, 0x124, 0x125, 0x126, 0x101, 0x7FF] {
+        assert_eq!(
+            r.push(&classic(id, &[0x40, 60, 0, 1, 2, 3, 4, 5]), 0),
+            Some(Err(CanError::ForeignFrame)),
+            "{id:#x}"
+        );
+    }
+    let mut got = None;
+    for f in segment::<HostMessage, ClassicFrame>(&pose, 8).unwrap() {
+        got = r.push(&f, 10);
+    }
+    assert_eq!(got, Some(Ok(pose)));
+}
+
+/// `segment` takes only real frame lengths: 8 (classic) or a CAN FD length of 8–64.
+#[test]
+fn segment_refuses_capacities_that_are_no_frame_length() {
+    for bad in [0usize, 3, 7, 9, 10, 33, 63, 65] {
+        assert_eq!(segment::<HostMessage, FdFrame>(&HostMessage::Start, bad), Err(CanError::BadCapacity), "{bad}");
+    }
+    for good in [8usize, 12, 16, 20, 24, 32, 48, 64] {
+        assert!(segment::<HostMessage, FdFrame>(&HostMessage::Start, good).is_ok(), "{good}");
+    }
 }

@@ -251,7 +251,11 @@ fn main() -> ! {
                 pose_to_twist: latency.stats(),
             });
             let _ = firmware::Link::send(fw.link_mut(), &report);
-            while !uart::tx_idle() {
+            // Until the last byte has left the UART, for at most ~100 ms of instructions.
+            for _ in 0..100_000_000u32 {
+                if uart::tx_done() {
+                    break;
+                }
                 watchdog::feed();
             }
             defmt::info!("shutdown: stack used {} bytes", stack_used());

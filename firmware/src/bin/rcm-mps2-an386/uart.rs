@@ -117,6 +117,11 @@ fn kick() {
     });
 }
 
+/// Whether every queued byte has left: the queue is empty and the transmitter too.
+pub fn tx_done() -> bool {
+    tx_idle() && read_reg(STATE) & TX_FULL == 0
+}
+
 /// Whether every queued byte has gone to the transmitter.
 pub fn tx_idle() -> bool {
     interrupt::free(|cs| TX_OUT.borrow(cs).borrow().as_ref().is_none_or(|tx| !tx.ready()))

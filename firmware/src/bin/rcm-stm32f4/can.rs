@@ -20,6 +20,9 @@ static mut TX_QUEUE: Queue<Frame, 64> = Queue::new();
 static RX_IN: Mutex<RefCell<Option<Producer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
 static TX_OUT: Mutex<RefCell<Option<Consumer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
 static CAN: Mutex<RefCell<Option<Can>>> = Mutex::new(RefCell::new(None));
+/// A frame to send before the queue's next: one a mailbox handed back (displaced by a
+/// higher-priority frame), or one that found every mailbox busy.
+static PENDING: Mutex<RefCell<Option<Frame>>> = Mutex::new(RefCell::new(None));
 
 /// Frames lost on reception: the queue was full, or the FIFO overran.
 pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
@@ -56,18 +59,27 @@ pub fn unmask() {
     }
 }
 
-/// Fills the free TX mailboxes from the queue; inside a critical section.
+/// Fills the TX mailboxes from the queue; inside a critical section. A frame the
+/// controller displaces (a lower-priority one, for ours) waits in `PENDING` and goes
+/// next; a frame that finds every mailbox busy waits there too.
 fn send_queued(c: &cs::CriticalSection) {
     let mut can = CAN.borrow(c).borrow_mut();
     let mut tx = TX_OUT.borrow(c).borrow_mut();
+    let mut pending = PENDING.borrow(c).borrow_mut();
     let (Some(can), Some(tx)) = (can.as_mut(), tx.as_mut()) else { return };
-    while let Some(frame) = tx.peek() {
-        // A mailbox is free when `transmit` takes the frame without displacing one.
-        match can.transmit(frame) {
-            Ok(status) if status.dequeued_frame().is_none() => {
-                let _ = tx.dequeue();
+    while let Some(frame) = pending.take().or_else(|| tx.dequeue()) {
+        match can.transmit(&frame) {
+            Ok(status) => {
+                if let Some(displaced) = status.dequeued_frame() {
+                    *pending = Some(displaced.clone());
+                    // It cannot displace anything in turn: wait for a mailbox.
+                    break;
+                }
             }
-            _ => break,
+            Err(_) => {
+                *pending = Some(frame);
+                break;
+            }
         }
     }
 }

@@ -28,8 +28,10 @@ pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
 pub type Stream = firmware::QueuedSerial<'static, fn()>;
 
 fn usart() -> &'static pac::usart1::RegisterBlock {
-    // SAFETY: after `init`, USART2's registers are touched only by its interrupt and by
-    // `kick`, which run inside critical sections.
+    // SAFETY: after `init`, USART2's registers are touched only by its interrupt (inside
+    // a critical section) and by `kick`, whose read-modify-write of CR1 only sets TXEIE
+    // (the interrupt only clears it when the queue is empty, so a lost race re-arms it
+    // at the next kick).
     unsafe { &*pac::USART2::ptr() }
 }
 
