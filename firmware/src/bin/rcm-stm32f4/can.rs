@@ -5,7 +5,7 @@
 use core::cell::RefCell;
 use core::sync::atomic::{AtomicU32, Ordering};
 
-use bxcan::filter::Mask32;
+use bxcan::filter::ListEntry16;
 use bxcan::{Frame, Interrupt};
 use cortex_m::interrupt::{self as cs, Mutex};
 use heapless::spsc::{Consumer, Producer, Queue};
@@ -36,7 +36,14 @@ pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) -> Stream {
     let can = can1.can((tx, rx), rcc);
     // APB1 = 42 MHz: prescaler 6 → 7 MHz, 14 quanta (1 + 11 + 2): 500 kbit/s, 85.7 %.
     let mut can = bxcan::Can::builder(can).set_bit_timing(0x001a_0005).enable();
-    can.modify_filters().enable_bank(0, bxcan::Fifo::Fifo0, Mask32::accept_all());
+    // Only the protocol's host → device identifiers reach FIFO 0: anything else on the
+    // bus is filtered in hardware before it costs an interrupt or a reassembly slot.
+    let ids = <protocol::HostMessage as protocol::can::CanMessage>::IDS;
+    let entry = |i: usize| {
+        let id = ids.get(i).and_then(|raw| bxcan::StandardId::new(*raw)).unwrap_or(bxcan::StandardId::ZERO);
+        ListEntry16::data_frames_with_id(id)
+    };
+    can.modify_filters().enable_bank(0, bxcan::Fifo::Fifo0, [entry(0), entry(1), entry(2), entry(3)]);
     can.enable_interrupt(Interrupt::Fifo0MessagePending);
     can.enable_interrupt(Interrupt::TransmitMailboxEmpty);
     // SAFETY: called once, before the interrupts are unmasked.
