@@ -513,6 +513,17 @@ fn readme_frame_limits() {
     assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 63));
 }
 
+/// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.
+fn pose_message(seq: u32, t_us: u64) -> HostMessage {
+    HostMessage::Pose(PoseMsg {
+        seq,
+        t_us,
+        age_us: 3,
+        position_m: [0.4, 0.1, 0.35],
+        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+    })
+}
+
 fn classic(id: u16, data: &[u8]) -> ClassicFrame {
     ClassicFrame::new(embedded_can::StandardId::new(id).unwrap(), data).unwrap()
 }
@@ -537,13 +548,7 @@ fn every_link_refuses_trailing_bytes_odd_headers_and_overlong_varints() {
     }
     assert!(matches!(r.push(&classic(0x200, &[0x00, 3, 2, 0x81, 0x00]), 0), Some(Err(CanError::Decode))));
     // CAN FD: only the zero padding a valid FD length needs.
-    let pose = HostMessage::Pose(PoseMsg {
-        seq: 1,
-        t_us: 2,
-        age_us: 3,
-        position_m: [0.1, 0.2, 0.3],
-        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-    });
+    let pose = pose_message(1, 2);
     let frames = segment::<HostMessage, FdFrame>(&pose, 64).unwrap();
     assert_eq!(frames.len(), 1);
     let good = frames[0].data().to_vec();
@@ -585,13 +590,7 @@ fn every_link_refuses_trailing_bytes_odd_headers_and_overlong_varints() {
 /// reassembly slot: four foreign "first frames" no longer block a multi-frame `Pose`.
 #[test]
 fn foreign_identifiers_never_take_a_reassembly_slot() {
-    let pose = HostMessage::Pose(PoseMsg {
-        seq: 9,
-        t_us: 1,
-        age_us: 0,
-        position_m: [0.4, 0.1, 0.35],
-        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-    });
+    let pose = pose_message(9, 1);
     let mut r = Reassembler::<HostMessage>::new();
     for id in [0x123u16, 0x124, 0x125, 0x126, 0x101, 0x7FF] {
         assert_eq!(
