@@ -416,7 +416,7 @@ fn frames_for(m: &HostMessage, capacity: usize) -> Vec<ClassicFrameOrFd> {
     }
 }
 
-/// The example frames the README shows, byte for byte: a host written in another
+/// The example frames docs/PROTOCOL.md shows, byte for byte: a host written in another
 /// language can check itself against these.
 #[test]
 fn readme_example_frames() {
@@ -450,7 +450,7 @@ fn readme_example_frames() {
     assert_eq!(&buf[n - 5..n], &[0x4c, 0xe2, 0x27, 0xfc, 0x00], "CRC-32 0xfc27e24c, then the delimiter");
 }
 
-/// The enum indices the README lists, checked on the wire.
+/// The enum indices docs/PROTOCOL.md lists, checked on the wire.
 #[test]
 fn readme_enum_indices() {
     let mut buf = [0u8; 64];
@@ -507,7 +507,7 @@ fn readme_enum_indices() {
     assert_eq!(postcard::to_slice(&HostMessage::Shutdown, &mut buf).unwrap(), [11]);
 }
 
-/// The longest frames, as the README gives them.
+/// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
     assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 63));
