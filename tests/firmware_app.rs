@@ -4,17 +4,14 @@
 use controller_core::Config;
 use host_sim::scenario::paper_initial_pose;
 use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_message};
-use nalgebra::{UnitQuaternion, Vector3};
+use integration_tests::{aligned_pose, straight_path};
+use nalgebra::Vector3;
 use protocol::{
     DeviceMessage, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PROTOCOL_VERSION, PathPoints, PathProblem,
     PoseMsg, SCHEMA_HASH, State, What,
 };
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
-
-fn straight_path(n: usize) -> Vec<Vector3<f32>> {
-    (0..n).map(|i| Vector3::new(0.0, i as f32 * 5e-4, 0.0)).collect()
-}
 
 fn open(kind: LinkKind, sup: Supervision) -> Session {
     let mut s = Session::connect(kind).unwrap();
@@ -27,18 +24,6 @@ fn approach_pose(seq: u32, t_us: u64) -> PoseMsg {
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
     PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz }
-}
-
-/// A pose with E placed for a tool axis through R along world −z and the tip `depth`
-/// past R, then the orientation tilted by `tilt` rad about x about E: the axis then
-/// misses R by ‖ER‖·sin(tilt).
-fn aligned_pose(seq: u32, t_us: u64, depth: f32, tilt: f32) -> PoseMsg {
-    let c = Config::default();
-    let straight = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -core::f32::consts::FRAC_PI_2);
-    let e = c.incision_point_world_m + (straight * Vector3::y()) * (depth - c.tool_length_m);
-    let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * straight;
-    let q = q.quaternion();
-    PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
 }
 
 fn is_zero(t: &protocol::TwistMsg) -> bool {
@@ -397,5 +382,17 @@ fn damaged_input_is_dropped_and_the_session_goes_on() {
         let r = s.pose(approach_pose(2, 200_000)).unwrap();
         assert!(!is_zero(&r.twist));
         assert!(r.others.is_empty(), "{kind:?}: {:?}", r.others);
+    }
+}
+
+/// The safety rule of the restart: no new approach once the tip is past R (after Stop,
+/// EStop and Reset, a new configuration or path, or in Done), on every link.
+#[test]
+fn no_new_approach_once_the_tip_is_inside() {
+    let sup = Supervision::default();
+    let configure = configure_message(&Config::default(), &sup);
+    for kind in LINKS {
+        integration_tests::check_no_new_approach_from_inside(&mut open(kind, sup), &configure);
+        integration_tests::check_no_new_approach_from_done(&mut open(kind, sup));
     }
 }

@@ -206,3 +206,30 @@ fn the_watchdog_resets_a_stalled_control_step_and_the_host_sees_it() {
     let hil = run_qemu(&fast, &elf, options).unwrap();
     assert!(hil.run.fault.is_none() && !hil.run.reached_end, "3 s of the approach: {:?}", hil.run.fault);
 }
+
+/// The restart rule on the Cortex-M4F binary: with the tip past R, `Start` resumes the
+/// insertion or is refused (`TipPastIncision`), never a new approach; in `Done` it is
+/// refused. (Each half on a freshly booted board: nothing but a reboot forgets that the
+/// tip went in.)
+#[test]
+fn no_new_approach_from_inside_on_the_board() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386");
+    let config = controller_core::Config::default();
+    let configure = configure_message(&config, &Supervision::default());
+    for done in [false, true] {
+        let (child, stream) = start_qemu(&elf, false).unwrap();
+        let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT))).unwrap();
+        session.open(&configure, &integration_tests::straight_path(40)).unwrap();
+        if done {
+            integration_tests::check_no_new_approach_from_done(&mut session);
+        } else {
+            integration_tests::check_no_new_approach_from_inside(&mut session, &configure);
+        }
+        assert!(session.wire.shutdown().is_some());
+        assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
+    }
+}

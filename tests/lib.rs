@@ -16,3 +16,113 @@ pub fn paper_run(method: Method, ts: f32, v: f32) -> RunReport {
         Err(e) => panic!("scenario refused: {e}"),
     }
 }
+
+/// A pose with E placed for a tool axis through R along world −z and the tip `depth`
+/// (m) past R, then the orientation tilted by `tilt` rad about x about E: the axis then
+/// misses R by ‖ER‖·sin(tilt).
+#[must_use]
+pub fn aligned_pose(seq: u32, t_us: u64, depth: f32, tilt: f32) -> protocol::PoseMsg {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let c = controller_core::Config::default();
+    let straight = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -core::f32::consts::FRAC_PI_2);
+    let e = c.incision_point_world_m + (straight * Vector3::y()) * (depth - c.tool_length_m);
+    let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * straight;
+    let q = q.quaternion();
+    protocol::PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+}
+
+/// A straight path along the insertion frame's y axis (the tool axis when insertion
+/// begins), 0.5 mm between points.
+#[must_use]
+pub fn straight_path(n: usize) -> Vec<nalgebra::Vector3<f32>> {
+    (0..n).map(|i| nalgebra::Vector3::new(0.0, i as f32 * 5e-4, 0.0)).collect()
+}
+
+/// No new approach from inside the tissue, on any wire (in process or a real device):
+/// with the tip past R, `Start` after `Stop`, after an EStop and `Reset`, and in `Done`
+/// never restarts the approach. After `Stop` or `Reset` mid-insertion it resumes the
+/// insertion (the telemetry says so); after the path or configuration is replaced, or in
+/// `Done`, it is refused with `TipPastIncision` and the next pose gets a zero twist.
+///
+/// `session` is open (handshake, default configuration, [`straight_path`]`(40)`,
+/// started) with telemetry on every step, and has seen no pose.
+///
+/// # Panics
+/// When the device breaks the rule: this is a test.
+pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Session, configure: &protocol::Configure) {
+    use protocol::{DeviceMessage, HostMessage, NackReason, Phase, State, What};
+    let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
+    let mut seq = 0u32;
+    let mut pose = |s: &mut host_sim::session::Session, depth: f32| {
+        seq += 1;
+        s.pose(aligned_pose(seq, u64::from(seq) * 100_000, depth, 0.0)).expect("one twist per pose")
+    };
+    let refused = Err(host_sim::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision });
+    // Outside: Stop and Start restart the approach, as before.
+    let r = pose(session, -2e-3);
+    assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Approach), "{r:?}");
+    session.request(&HostMessage::Stop, What::Stop).expect("stop");
+    session.request(&HostMessage::Start, What::Start).expect("a new approach from outside");
+    // The tip at R: insertion begins. Stop, then Start resumes it.
+    let r = pose(session, 0.0);
+    assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Insertion), "{r:?}");
+    let r = pose(session, 1e-3);
+    assert!(!zero(&r.twist) && r.telemetry.map(|t| t.phase) == Some(Phase::Insertion), "{r:?}");
+    session.request(&HostMessage::Stop, What::Stop).expect("stop");
+    assert!(zero(&pose(session, 1e-3).twist), "stopped");
+    session.request(&HostMessage::Start, What::Start).expect("resume");
+    let r = pose(session, 1e-3);
+    assert!(!zero(&r.twist) && r.telemetry.map(|t| t.phase) == Some(Phase::Insertion), "resumed: {r:?}");
+    // EStop, Reset, Start: the insertion again, never the approach.
+    let estop = session.wire.exchange(&HostMessage::EStop);
+    assert!(estop.contains(&DeviceMessage::Ack { what: What::EStop }), "{estop:?}");
+    session.request(&HostMessage::Reset, What::Reset).expect("reset");
+    session.request(&HostMessage::Start, What::Start).expect("resume after reset");
+    let r = pose(session, 1.5e-3);
+    assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Insertion), "{r:?}");
+    // A replaced configuration restarts the controller at the approach: refused.
+    session.request(&HostMessage::Stop, What::Stop).expect("stop");
+    session.request(&HostMessage::Configure(*configure), What::Configure).expect("configure");
+    assert_eq!(session.request(&HostMessage::Start, What::Start).map(|_| ()), refused);
+    assert!(session.wire.state().is_none_or(|s| s == State::Armed), "state (unknown on a remote device)");
+    let r = pose(session, 1.5e-3);
+    assert!(zero(&r.twist) && r.telemetry.is_none(), "{r:?}");
+    assert!(
+        r.others.contains(&DeviceMessage::Nack {
+            what: What::Pose,
+            reason: NackReason::WrongState { state: State::Armed }
+        })
+    );
+    // So does a new path; and `Done` is refused too. (A fresh upload is accepted: only
+    // the approach is refused.)
+    session.upload(&straight_path(40)).expect("upload");
+    assert_eq!(session.request(&HostMessage::Start, What::Start).map(|_| ()), refused);
+}
+
+/// With the tip past the end of the path, the run is `Done`, and `Start` is refused
+/// with `TipPastIncision`; poses get zero twists. `session` as for
+/// [`check_no_new_approach_from_inside`].
+///
+/// # Panics
+/// When the device breaks the rule.
+pub fn check_no_new_approach_from_done(session: &mut host_sim::session::Session) {
+    use protocol::{HostMessage, NackReason, State, What};
+    let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
+    // Along the path in steps shorter than the projection's window, to past its end.
+    let mut seq = 0;
+    let r = loop {
+        seq += 1;
+        let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, (seq - 1) as f32 * 4e-4, 0.0)).expect("twist");
+        if zero(&r.twist) || seq == 100 {
+            break r;
+        }
+    };
+    assert!(zero(&r.twist) && seq > 40, "{seq} {r:?}");
+    assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
+    assert_eq!(
+        session.request(&HostMessage::Start, What::Start).map(|_| ()),
+        Err(host_sim::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
+    );
+    assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
+    assert!(zero(&session.pose(aligned_pose(seq + 1, u64::from(seq + 1) * 100_000, 25e-3, 0.0)).expect("zero").twist));
+}

@@ -268,6 +268,13 @@ impl<const N: usize> Controller<N> {
         self.estimator.reset();
     }
 
+    /// The robot has held still (stopped, latched) and the run goes on from where it
+    /// was: same phase, path and insertion frame; the pose estimate, which assumed the
+    /// last twist kept executing, is dropped.
+    pub fn hold_still(&mut self) {
+        self.estimator.reset();
+    }
+
     /// The configuration.
     #[must_use]
     pub fn config(&self) -> &Config {

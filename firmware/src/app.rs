@@ -24,6 +24,9 @@
 //! - The hardware E-stop input ([`App::estop_input`]) latches EStop like the message;
 //!   `Reset` is refused (`EStopInputAsserted`) until the input is released.
 //! - The motion-enable line is high only while [`App::motion_allowed`].
+//! - No new approach from inside: once the tip has been past R, `Start` only resumes a
+//!   stopped insertion, and is refused (`TipPastIncision`) in Done or after the path or
+//!   configuration was replaced. Only a reboot forgets that the tip went in.
 //! - Staleness uses the pose's `age_us` and the device's own clock only: the host's
 //!   `t_us` is never compared with the device's clock, so a board that booted long before
 //!   the host connected, or whose clock drifts, judges poses the same way.
@@ -98,6 +101,13 @@ pub struct App<const N: usize> {
     estop_input: bool,
     /// When the controller last produced a command in Running (device clock, µs).
     last_command_us: Option<u64>,
+    /// Whether the tip has been past the incision point (a step ran in insertion or
+    /// reached the end). Cleared only by a reboot, after the tool has been withdrawn by
+    /// hand: nothing the device measures yet proves the tip is out.
+    tip_inside: bool,
+    /// The next pose may jump any distance past `last_seq` (once, after a resume: the
+    /// host may have counted refused poses while stopped).
+    seq_jump_allowed: bool,
 }
 
 impl<const N: usize> Default for App<N> {
@@ -139,6 +149,8 @@ impl<const N: usize> App<N> {
             shutdown: false,
             estop_input: false,
             last_command_us: None,
+            tip_inside: false,
+            seq_jump_allowed: false,
         }
     }
 
@@ -336,21 +348,43 @@ impl<const N: usize> App<N> {
                     Err(r) => nack(out, r),
                 }
             }
-            HostMessage::Start => {
-                if let (true, State::Armed | State::Done) = (self.armed, self.state) {
-                    self.controller.restart();
-                    self.state = State::Running;
-                    self.last_seq = None;
-                    self.last_t_us = None;
-                    self.latest = None;
-                    self.last_command_us = None;
-                    self.steps = 0;
-                    ack(out);
-                } else {
-                    nack(out, NackReason::WrongState { state: self.state });
-                }
-            }
+            HostMessage::Start => match self.on_start() {
+                Ok(()) => ack(out),
+                Err(r) => nack(out, r),
+            },
         }
+    }
+
+    /// `Start`: a new run from the approach, or, with the tip past the incision point,
+    /// the stopped insertion resumed. A new approach from inside is refused
+    /// ([`NackReason::TipPastIncision`]): its first twists would pull the tool towards R
+    /// without the insertion's RCM guarantee.
+    fn on_start(&mut self) -> Result<(), NackReason> {
+        if !(self.armed && matches!(self.state, State::Armed | State::Done)) {
+            return Err(NackReason::WrongState { state: self.state });
+        }
+        if self.tip_inside {
+            if self.controller.phase() != controller_core::Phase::Insertion {
+                // The end of the path reached, or the path or configuration replaced
+                // since (either restarts the controller at the approach).
+                return Err(NackReason::TipPastIncision);
+            }
+            // Resume: same path, same insertion frame, the robot has held still since
+            // the stop. The sequence keeps increasing (no replay of an old pose), but
+            // may jump once; the time reference starts again.
+            self.controller.hold_still();
+            self.seq_jump_allowed = true;
+        } else {
+            self.controller.restart();
+            self.last_seq = None;
+            self.seq_jump_allowed = false;
+        }
+        self.state = State::Running;
+        self.last_t_us = None;
+        self.latest = None;
+        self.last_command_us = None;
+        self.steps = 0;
+        Ok(())
     }
 
     fn on_configure(&mut self, c: &protocol::Configure) -> Result<(), NackReason> {
@@ -446,7 +480,7 @@ impl<const N: usize> App<N> {
         // wedge the run (a `seq` of u32::MAX or a `t_us` of u64::MAX used to).
         match self.last_seq {
             Some(last) if p.seq <= last => return refuse(self, out, NackReason::SequenceNotIncreasing { last }),
-            Some(last) if p.seq - last > protocol::MAX_SEQ_STEP => {
+            Some(last) if p.seq - last > protocol::MAX_SEQ_STEP && !self.seq_jump_allowed => {
                 return refuse(self, out, NackReason::SequenceJump { last });
             }
             None if p.seq > u32::MAX / 2 => return refuse(self, out, NackReason::SequenceJump { last: 0 }),
@@ -474,6 +508,7 @@ impl<const N: usize> App<N> {
             return refuse(self, out, NackReason::StalePose);
         }
         self.last_seq = Some(p.seq);
+        self.seq_jump_allowed = false;
         if lockstep {
             self.last_t_us = Some(p.t_us);
             self.control(&Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us }, sup, clock, out);
@@ -518,6 +553,7 @@ impl<const N: usize> App<N> {
             let _ = out.push(DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
             return;
         }
+        self.tip_inside |= out_step.phase != controller_core::Phase::Approach;
         self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
         if self.state == State::Running {
             self.last_command_us = Some(clock.now_us());

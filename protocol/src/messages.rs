@@ -366,6 +366,11 @@ pub enum NackReason {
         /// The last accepted pose's `t_us` (0 before the first).
         last_t_us: u64,
     },
+    /// `Start` would begin a new approach while the tip is past the incision point (the
+    /// run reached insertion or the end of the path): the approach's first twists pull
+    /// the tool towards R without the insertion's RCM guarantee. From inside, `Start`
+    /// only resumes an insertion that was stopped (same path, same insertion frame).
+    TipPastIncision,
 }
 
 /// Supervisor state.
