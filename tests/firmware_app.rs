@@ -390,9 +390,94 @@ fn damaged_input_is_dropped_and_the_session_goes_on() {
 #[test]
 fn no_new_approach_once_the_tip_is_inside() {
     let sup = Supervision::default();
-    let configure = configure_message(&Config::default(), &sup);
+    // Another configuration than the one the session opened with (the same one again is
+    // a retry, acknowledged without a change).
+    let another = configure_message(&Config { lambda_per_s: 2.0, ..Config::default() }, &sup);
     for kind in LINKS {
-        integration_tests::check_no_new_approach_from_inside(&mut open(kind, sup), &configure);
+        integration_tests::check_no_new_approach_from_inside(&mut open(kind, sup), &another);
         integration_tests::check_no_new_approach_from_done(&mut open(kind, sup));
+    }
+}
+
+/// Idempotent exchanges, for a host whose reply was lost: the same pose again gets the
+/// very replies it got (not a new step, not a Hold); the same chunk, `PathCommit`,
+/// `Configure` or `Start` again is acknowledged again and changes nothing. Anything else
+/// in between, and the same pose is an old one again (refused, as before).
+#[test]
+fn a_repeated_request_is_answered_as_the_first() {
+    for kind in LINKS {
+        let mut s = Session::connect(kind).unwrap();
+        let configure = HostMessage::Configure(configure_message(&Config::default(), &Supervision::default()));
+        s.request(&HostMessage::Hello(HELLO), What::Hello).unwrap();
+        s.request(&configure, What::Configure).unwrap();
+        s.request(&configure, What::Configure).unwrap();
+        let pts = straight_path(8);
+        s.request(&HostMessage::PathBegin { points: 8 }, What::PathBegin).unwrap();
+        for _ in 0..2 {
+            s.request(&chunk(0, &pts[..4]), What::PathPoints).unwrap();
+        }
+        // A chunk that repeats the offset with other points is not a retry.
+        let mut other = pts[..4].to_vec();
+        other[3].x += 1e-4;
+        assert_eq!(
+            s.request(&chunk(0, &other), What::PathPoints).map(|_| ()),
+            Err(SessionError::Nack { what: What::PathPoints, reason: NackReason::ChunkOutOfOrder { expected: 4 } })
+        );
+        s.upload(&pts).unwrap();
+        let commit = HostMessage::PathCommit { crc: protocol::path_crc(pts.iter().map(|p| [p.x, p.y, p.z])) };
+        s.request(&commit, What::PathCommit).unwrap();
+        s.request(&configure, What::Configure).unwrap();
+        assert_eq!(s.wire.state().unwrap(), State::Armed);
+        assert_eq!(s.wire.committed_path().unwrap(), pts);
+        s.request(&HostMessage::Start, What::Start).unwrap();
+        s.request(&HostMessage::Start, What::Start).unwrap();
+        assert_eq!(s.wire.state().unwrap(), State::Running);
+
+        let first = s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000)));
+        assert!(matches!(first.as_slice(), [DeviceMessage::Telemetry(_), DeviceMessage::Twist(t)] if !is_zero(t)));
+        for _ in 0..3 {
+            assert_eq!(s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000))), first, "{kind:?}");
+            assert_eq!(s.wire.state().unwrap(), State::Running);
+        }
+        // The next pose is the next step, as if there had been no repeat.
+        let second = s.pose(approach_pose(2, 200_000)).unwrap();
+        assert!(!is_zero(&second.twist) && second.others.is_empty() && second.telemetry.is_some());
+        // A repeat with other numbers, or after another message, is an old pose.
+        let mut moved = approach_pose(2, 200_000);
+        moved.position_m[0] += 1e-6;
+        let r = s.pose(moved).unwrap();
+        assert!(is_zero(&r.twist));
+        assert_eq!(
+            r.others,
+            [DeviceMessage::Nack { what: What::Pose, reason: NackReason::SequenceNotIncreasing { last: 2 } }]
+        );
+        s.pose(approach_pose(3, 300_000)).unwrap();
+        s.request(&HostMessage::Heartbeat, What::Heartbeat).unwrap();
+        let r = s.pose(approach_pose(3, 300_000)).unwrap();
+        assert!(is_zero(&r.twist) && s.wire.state() == Some(State::Hold), "{r:?}");
+        // A latch in between: the cached twist is not replayed.
+        let mut t = s.pose(approach_pose(4, 400_000)).unwrap();
+        assert!(!is_zero(&t.twist));
+        s.wire.exchange(&HostMessage::EStop);
+        t = s.pose(approach_pose(4, 400_000)).unwrap();
+        assert!(is_zero(&t.twist), "{t:?}");
+        assert_eq!(t.others, [DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+    }
+}
+
+/// Free-running: the same pose twice is not a refused one (no `Nack`, no Hold).
+#[test]
+fn free_running_ignores_a_repeated_pose() {
+    let sup = Supervision { mode: Mode::FreeRunning, ..Supervision::default() };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        s.wire.set_time(100_000);
+        for _ in 0..3 {
+            assert!(s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000))).is_empty());
+        }
+        s.wire.set_time(200_000);
+        let replies = s.wire.tick();
+        assert!(matches!(replies.first(), Some(DeviceMessage::Twist(t)) if t.seq == 1 && !is_zero(t)), "{replies:?}");
+        assert_eq!(s.wire.state().unwrap(), State::Running);
     }
 }

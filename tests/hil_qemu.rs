@@ -227,7 +227,9 @@ fn no_new_approach_from_inside_on_the_board() {
         if done {
             integration_tests::check_no_new_approach_from_done(&mut session);
         } else {
-            integration_tests::check_no_new_approach_from_inside(&mut session, &configure);
+            let another = controller_core::Config { lambda_per_s: 2.0, ..config };
+            let another = configure_message(&another, &Supervision::default());
+            integration_tests::check_no_new_approach_from_inside(&mut session, &another);
         }
         assert!(session.wire.shutdown().is_some());
         assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));

@@ -104,7 +104,7 @@ fn a_silent_device_is_reported_not_waited_for() {
     let _board = device(dev, Some(20));
     let t0 = Instant::now();
     match run_on_stream(&Scenario::paper(), host) {
-        Err(HilError::Sim(SimError::Session(SessionError::NoAnswer { .. }))) => {}
+        Err(HilError::Sim(SimError::Session(SessionError::RetriesExhausted { attempts: 4, .. }))) => {}
         Err(HilError::Sim(e)) if e.to_string().contains("no answer") => {}
         other => panic!("expected no answer, got {other:?}"),
     }

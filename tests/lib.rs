@@ -45,11 +45,12 @@ pub fn straight_path(n: usize) -> Vec<nalgebra::Vector3<f32>> {
 /// `Done`, it is refused with `TipPastIncision` and the next pose gets a zero twist.
 ///
 /// `session` is open (handshake, default configuration, [`straight_path`]`(40)`,
-/// started) with telemetry on every step, and has seen no pose.
+/// started) with telemetry on every step, and has seen no pose; `another` is a valid
+/// configuration other than the one it opened with.
 ///
 /// # Panics
 /// When the device breaks the rule: this is a test.
-pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Session, configure: &protocol::Configure) {
+pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Session, another: &protocol::Configure) {
     use protocol::{DeviceMessage, HostMessage, NackReason, Phase, State, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     let mut seq = 0u32;
@@ -82,7 +83,7 @@ pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Sessio
     assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Insertion), "{r:?}");
     // A replaced configuration restarts the controller at the approach: refused.
     session.request(&HostMessage::Stop, What::Stop).expect("stop");
-    session.request(&HostMessage::Configure(*configure), What::Configure).expect("configure");
+    session.request(&HostMessage::Configure(*another), What::Configure).expect("configure");
     assert_eq!(session.request(&HostMessage::Start, What::Start).map(|_| ()), refused);
     assert!(session.wire.state().is_none_or(|s| s == State::Armed), "state (unknown on a remote device)");
     let r = pose(session, 1.5e-3);

@@ -108,6 +108,21 @@ pub struct App<const N: usize> {
     /// The next pose may jump any distance past `last_seq` (once, after a resume: the
     /// host may have counted refused poses while stopped).
     seq_jump_allowed: bool,
+    /// The last pose handled and every reply it got, with the state they left: a host
+    /// whose reply was lost re-sends the same pose and gets the very same replies.
+    last_reply: Option<CachedReply>,
+    /// The last `Configure` accepted (repeated, acknowledged again without a change).
+    last_configure: Option<protocol::Configure>,
+    /// The CRC of the committed path (a repeated `PathCommit` is acknowledged again).
+    committed_crc: Option<u32>,
+}
+
+/// A pose and what it was answered, for a retry of the same pose.
+#[derive(Debug, Clone)]
+struct CachedReply {
+    pose: PoseMsg,
+    replies: Outbox,
+    state: State,
 }
 
 impl<const N: usize> Default for App<N> {
@@ -151,6 +166,9 @@ impl<const N: usize> App<N> {
             last_command_us: None,
             tip_inside: false,
             seq_jump_allowed: false,
+            last_reply: None,
+            last_configure: None,
+            committed_crc: None,
         }
     }
 
@@ -242,6 +260,19 @@ impl<const N: usize> App<N> {
     /// Handles one message received at `now_us` (device clock); replies go to `out`.
     pub fn handle<C: Clock>(&mut self, message: &HostMessage, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.last_rx_us = Some(now_us);
+        // Idempotent retries: the same pose again, with nothing handled in between and
+        // the state it left unchanged (no latch, no timeout since), gets the very same
+        // replies, not a new step and not a Hold. Any other message forgets the cache.
+        let cached = self.last_reply.take();
+        if let (HostMessage::Pose(p), Some(c)) = (message, &cached)
+            && c.pose == *p
+            && c.state == self.state
+            && self.helloed
+        {
+            out.clone_from(&c.replies);
+            self.last_reply = cached;
+            return;
+        }
         let w = message.what();
         let nack = |out: &mut Outbox, reason| {
             let _ = out.push(DeviceMessage::Nack { what: w, reason });
@@ -320,11 +351,19 @@ impl<const N: usize> App<N> {
             HostMessage::Pose(p) => {
                 self.on_pose(p, now_us, clock, out);
                 twist_last(out);
+                self.last_reply = Some(CachedReply { pose: *p, replies: out.clone(), state: self.state });
             }
             _ if self.latched() => nack(out, NackReason::Latched),
+            // A repeated `Start` in the state it led to (its `Ack` was lost).
+            HostMessage::Start if matches!(self.state, State::Running | State::Hold) => ack(out),
             _ if matches!(self.state, State::Running | State::Hold) => {
                 nack(out, NackReason::WrongState { state: self.state })
             }
+            // A repeated `Configure`, `PathPoints` or `PathCommit` (its `Ack` was lost):
+            // acknowledged again, nothing changes.
+            HostMessage::Configure(c) if self.last_configure == Some(*c) => ack(out),
+            HostMessage::PathPoints(chunk) if self.is_last_chunk(chunk) => ack(out),
+            HostMessage::PathCommit { crc } if self.upload.is_none() && self.committed_crc == Some(*crc) => ack(out),
             HostMessage::Configure(c) => match self.on_configure(c) {
                 Ok(()) => ack(out),
                 Err(r) => nack(out, r),
@@ -387,6 +426,19 @@ impl<const N: usize> App<N> {
         Ok(())
     }
 
+    /// Whether `chunk` is the chunk just received, again (same offset, same points).
+    fn is_last_chunk(&self, chunk: &PathPoints) -> bool {
+        let Some(up) = &self.upload else { return false };
+        let (offset, count) = (usize::from(chunk.offset), usize::from(chunk.count));
+        count > 0
+            && count <= PATH_CHUNK
+            && offset + count == up.points.len()
+            && up
+                .points
+                .get(offset..)
+                .is_some_and(|got| got.iter().zip(&chunk.points).all(|(a, b)| [a.x, a.y, a.z] == *b))
+    }
+
     fn on_configure(&mut self, c: &protocol::Configure) -> Result<(), NackReason> {
         let (config, supervision) = wire::configure(c)?;
         if self.armed {
@@ -396,6 +448,7 @@ impl<const N: usize> App<N> {
             self.controller.set_config(config).map_err(|e| wire::controller_error(e, points))?;
         }
         self.settings = Some((config, supervision));
+        self.last_configure = Some(*c);
         self.state = self.at_rest_state();
         Ok(())
     }
@@ -445,6 +498,7 @@ impl<const N: usize> App<N> {
         // In place, checked first: on an error the committed path is untouched.
         self.controller.load(config, &up.points).map_err(|e| wire::controller_error(e, up.points.len()))?;
         self.armed = true;
+        self.committed_crc = Some(crc);
         self.state = self.at_rest_state();
         Ok(())
     }

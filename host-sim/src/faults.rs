@@ -1,74 +1,152 @@
 //! Link faults, as middleware between the host and the device (smoltcp's fault
-//! injector, in spirit): each host → device `Pose` frame may be lost, or arrive with
-//! one bit flipped. The device must drop a damaged frame (its CRC-32 catches every
-//! single-bit error) and the host re-sends a pose that got no twist, up to `retries`
-//! times. Seeded, so a run is reproducible.
+//! injector, in spirit), in both directions and on every message kind.
 //!
-//! In lockstep simulation a re-sent pose arrives within the same period, so a run with
-//! faults and enough retries commands the very same twists as one without: the faults
-//! test the framing and the host's recovery, not the controller.
+//! Each message host → device (`Hello`, `Configure`, path chunks, `Start`, `Pose`, …)
+//! and each reply device → host (`Ack`, `Twist`, `Telemetry`, …) may, independently:
+//! - be lost;
+//! - arrive damaged: on a serial link one bit of its frame is flipped and the frame is
+//!   delivered so, to the firmware's or the host's decoder, whose CRC-32 catches every
+//!   single-bit error; on CAN the controller's own CRC drops the frame, so it is lost;
+//! - arrive twice.
+//!
+//! The host re-sends a request that got no final reply, up to `retries` times, and the
+//! device answers a repeat as it answered the first (idempotent exchanges). Seeded, so a
+//! run is reproducible. In lockstep simulation a re-sent message arrives within the same
+//! period, so a run with faults and enough retries commands the very same twists as one
+//! without: the faults test the framing and both sides' recovery, not the controller.
 
 use std::cell::Cell;
 use std::rc::Rc;
 
 use nalgebra::Vector3;
-use protocol::{DeviceMessage, HOST_FRAME_MAX, HostMessage, State};
+use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::session::Exchange;
 
-/// What the link does to host → device pose frames.
+/// What the link does to the messages of one direction, per message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DirectionFaults {
+    /// Chance a message is lost.
+    pub loss_probability: f64,
+    /// Chance a message arrives with one bit of its frame flipped (on CAN: dropped by
+    /// the controller's CRC, so lost).
+    pub corrupt_probability: f64,
+    /// Chance a message arrives twice.
+    pub duplicate_probability: f64,
+}
+
+impl DirectionFaults {
+    /// A perfect direction.
+    pub const NONE: Self = Self { loss_probability: 0.0, corrupt_probability: 0.0, duplicate_probability: 0.0 };
+
+    /// Whether this direction is perfect.
+    #[must_use]
+    pub fn is_none(&self) -> bool {
+        *self == Self::NONE
+    }
+
+    fn fields(&self) -> [(&'static str, f64); 3] {
+        [
+            ("loss_probability", self.loss_probability),
+            ("corrupt_probability", self.corrupt_probability),
+            ("duplicate_probability", self.duplicate_probability),
+        ]
+    }
+}
+
+/// What the link does in each direction, and how often the host retries.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkFaults {
-    /// Chance a pose frame arrives with one bit flipped.
-    pub corrupt_probability: f64,
-    /// Chance a pose frame is lost.
-    pub loss_probability: f64,
-    /// How many times the host re-sends a pose that got no twist.
+    /// Host → device messages.
+    pub host_to_device: DirectionFaults,
+    /// Device → host messages.
+    pub device_to_host: DirectionFaults,
+    /// How many times the host re-sends a request that got no final reply.
     pub retries: u32,
 }
 
 impl LinkFaults {
+    /// The most retries a scenario may ask for.
+    pub const MAX_RETRIES: u32 = 100;
+
     /// A perfect link (3 retries, never needed).
-    pub const NONE: Self = Self { corrupt_probability: 0.0, loss_probability: 0.0, retries: 3 };
+    pub const NONE: Self =
+        Self { host_to_device: DirectionFaults::NONE, device_to_host: DirectionFaults::NONE, retries: 3 };
+
+    /// The same faults in both directions.
+    #[must_use]
+    pub fn symmetric(each_direction: DirectionFaults, retries: u32) -> Self {
+        Self { host_to_device: each_direction, device_to_host: each_direction, retries }
+    }
 
     /// Whether the link is perfect.
     #[must_use]
     pub fn is_none(&self) -> bool {
-        self.corrupt_probability == 0.0 && self.loss_probability == 0.0
+        self.host_to_device.is_none() && self.device_to_host.is_none()
     }
 
-    /// Checks every field; the error names it.
+    /// Checks every field; the error names it (`host_to_device.loss_probability`).
     ///
     /// # Errors
     /// `(field, what is wrong)`.
-    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
-        for (name, p) in
-            [("corrupt_probability", self.corrupt_probability), ("loss_probability", self.loss_probability)]
-        {
-            if !(p.is_finite() && (0.0..1.0).contains(&p)) {
-                return Err((name, "must be a probability in [0, 1)"));
+    pub fn validate(&self) -> Result<(), (String, &'static str)> {
+        for (dir, faults) in [("host_to_device", &self.host_to_device), ("device_to_host", &self.device_to_host)] {
+            for (name, p) in faults.fields() {
+                if !(p.is_finite() && (0.0..1.0).contains(&p)) {
+                    return Err((format!("{dir}.{name}"), "must be a probability in [0, 1)"));
+                }
             }
         }
-        if self.retries > 100 {
-            return Err(("retries", "must be at most 100"));
+        if self.retries > Self::MAX_RETRIES {
+            return Err(("retries".into(), "must be at most 100"));
         }
         Ok(())
     }
 }
 
+/// What the faults did in one direction, messages.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct DirectionCounts {
+    /// Lost (including damaged CAN frames, which the controller drops).
+    pub lost: u64,
+    /// Delivered with a bit flipped (serial).
+    pub damaged: u64,
+    /// Delivered twice.
+    pub duplicated: u64,
+    /// Damaged frames that the receiver's decoder accepted anyway (a CRC escape; a
+    /// single flipped bit never escapes CRC-32, so this must stay 0).
+    pub escaped: u64,
+}
+
 /// Counts of what the faults did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct FaultCounts {
-    /// Pose frames that arrived damaged.
-    pub damaged: u64,
-    /// Pose frames lost.
-    pub lost: u64,
+    /// Host → device.
+    pub host_to_device: DirectionCounts,
+    /// Device → host.
+    pub device_to_host: DirectionCounts,
 }
 
-/// An [`Exchange`] whose pose frames suffer [`LinkFaults`]. On a serial link a damaged
-/// frame is delivered, damaged; on CAN the controller's own CRC drops it, so it is lost.
+impl FaultCounts {
+    /// Every message the faults touched, both directions.
+    #[must_use]
+    pub fn total(&self) -> u64 {
+        let d = |c: &DirectionCounts| c.lost + c.damaged + c.duplicated;
+        d(&self.host_to_device) + d(&self.device_to_host)
+    }
+}
+
+/// What happens to one message.
+enum Fate {
+    Delivered,
+    Lost,
+    Damaged,
+    Duplicated,
+}
+
+/// An [`Exchange`] whose messages suffer [`LinkFaults`] in both directions.
 pub struct Faulty {
     inner: Box<dyn Exchange>,
     faults: LinkFaults,
@@ -99,6 +177,97 @@ impl Faulty {
         f(&mut c);
         self.counts.set(c);
     }
+
+    fn fate(&mut self, f: DirectionFaults) -> Fate {
+        let mut draw = |p: f64| p > 0.0 && self.rng.random_bool(p);
+        if draw(f.loss_probability) {
+            Fate::Lost
+        } else if draw(f.corrupt_probability) {
+            Fate::Damaged
+        } else if draw(f.duplicate_probability) {
+            Fate::Duplicated
+        } else {
+            Fate::Delivered
+        }
+    }
+
+    /// `frame` with one bit between its delimiters flipped.
+    fn flip_a_bit(&mut self, frame: &mut [u8]) {
+        if frame.len() > 2 {
+            let i = self.rng.random_range(1..frame.len() - 1);
+            frame[i] ^= 1 << self.rng.random_range(0..8);
+        }
+    }
+
+    /// Host → device: the replies to `message` as it arrives (or not), before the
+    /// device → host faults.
+    fn deliver(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        match self.fate(self.faults.host_to_device) {
+            Fate::Delivered => self.inner.exchange(message),
+            Fate::Lost => {
+                self.count(|c| c.host_to_device.lost += 1);
+                Vec::new()
+            }
+            Fate::Damaged if !self.serial => {
+                self.count(|c| c.host_to_device.lost += 1);
+                Vec::new()
+            }
+            Fate::Damaged => {
+                self.count(|c| c.host_to_device.damaged += 1);
+                let mut buf = [0u8; HOST_FRAME_MAX];
+                let Ok(n) = protocol::encode(message, &mut buf) else { return Vec::new() };
+                self.flip_a_bit(&mut buf[..n]);
+                // Whether it escaped the CRC is the device's to tell: a message that
+                // decodes would get a reply. Count what the device's decoder accepts.
+                let mut decoder = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+                if buf[..n].iter().any(|b| matches!(decoder.feed(*b), Some(Ok(_)))) {
+                    self.count(|c| c.host_to_device.escaped += 1);
+                }
+                self.inner.exchange_raw(&buf[..n])
+            }
+            Fate::Duplicated => {
+                self.count(|c| c.host_to_device.duplicated += 1);
+                let mut replies = self.inner.exchange(message);
+                replies.extend(self.inner.exchange(message));
+                replies
+            }
+        }
+    }
+
+    /// Device → host: `replies` as the host receives them.
+    fn receive(&mut self, replies: Vec<DeviceMessage>) -> Vec<DeviceMessage> {
+        if self.faults.device_to_host.is_none() {
+            return replies;
+        }
+        let mut got = Vec::with_capacity(replies.len());
+        for reply in replies {
+            match self.fate(self.faults.device_to_host) {
+                Fate::Delivered => got.push(reply),
+                Fate::Lost => self.count(|c| c.device_to_host.lost += 1),
+                Fate::Damaged if !self.serial => self.count(|c| c.device_to_host.lost += 1),
+                Fate::Damaged => {
+                    self.count(|c| c.device_to_host.damaged += 1);
+                    let mut buf = [0u8; DEVICE_FRAME_MAX];
+                    let Ok(n) = protocol::encode(&reply, &mut buf) else { continue };
+                    self.flip_a_bit(&mut buf[..n]);
+                    // The host's own decoder judges the damaged frame.
+                    let mut decoder = FrameDecoder::<DeviceMessage, DEVICE_FRAME_MAX>::new();
+                    for b in &buf[..n] {
+                        if let Some(Ok(m)) = decoder.feed(*b) {
+                            self.count(|c| c.device_to_host.escaped += 1);
+                            got.push(m);
+                        }
+                    }
+                }
+                Fate::Duplicated => {
+                    self.count(|c| c.device_to_host.duplicated += 1);
+                    got.push(reply);
+                    got.push(reply);
+                }
+            }
+        }
+        got
+    }
 }
 
 impl Exchange for Faulty {
@@ -107,36 +276,18 @@ impl Exchange for Faulty {
     }
 
     fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
-        if !matches!(message, HostMessage::Pose(_)) {
-            return self.inner.exchange(message);
-        }
-        let f = self.faults;
-        if f.loss_probability > 0.0 && self.rng.random_bool(f.loss_probability) {
-            self.count(|c| c.lost += 1);
-            return Vec::new();
-        }
-        if f.corrupt_probability > 0.0 && self.rng.random_bool(f.corrupt_probability) {
-            self.count(|c| c.damaged += 1);
-            if !self.serial {
-                return Vec::new();
-            }
-            let mut buf = [0u8; HOST_FRAME_MAX];
-            if let Ok(n) = protocol::encode(message, &mut buf) {
-                // A bit between the delimiters.
-                let i = self.rng.random_range(1..n - 1);
-                buf[i] ^= 1 << self.rng.random_range(0..8);
-                return self.inner.exchange_raw(&buf[..n]);
-            }
-        }
-        self.inner.exchange(message)
+        let replies = self.deliver(message);
+        self.receive(replies)
     }
 
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
-        self.inner.exchange_raw(bytes)
+        let replies = self.inner.exchange_raw(bytes);
+        self.receive(replies)
     }
 
     fn tick(&mut self) -> Vec<DeviceMessage> {
-        self.inner.tick()
+        let replies = self.inner.tick();
+        self.receive(replies)
     }
 
     fn boot(&mut self) -> Vec<DeviceMessage> {
@@ -156,7 +307,8 @@ impl Exchange for Faulty {
     }
 
     fn poll(&mut self, wait: std::time::Duration) -> Vec<DeviceMessage> {
-        self.inner.poll(wait)
+        let replies = self.inner.poll(wait);
+        self.receive(replies)
     }
 
     fn send_only(&mut self, message: &HostMessage) -> bool {

@@ -19,9 +19,11 @@
 //! | [`realtime`] | the free-running closed loop in real time, against a device's own timer |
 //! | [`session`] | the host's session with the firmware: handshake, upload, pose/twist |
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
-//! | [`faults`] | link faults as middleware: lost and damaged pose frames, host retries |
+//! | [`faults`] | link faults as middleware: lost, damaged and duplicated messages in both directions |
+//! | [`campaign`] | the fault campaign: loss and corruption per direction over many seeds, each run judged against the fault-free one |
 //! | [`report`] | the readable table, JSON, the README's grid |
 
+pub mod campaign;
 pub mod faults;
 pub mod hil;
 pub mod link;

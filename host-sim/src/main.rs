@@ -43,6 +43,69 @@ enum Command {
     /// Run a scenario over a grid of two parameters in parallel; write the grid as CSV
     /// and a heatmap.
     Sweep(SweepArgs),
+    /// The fault campaign: loss and corruption from 0 to 30 % per direction, many
+    /// seeds, serial and CAN; per cell, the runs that ended with the fault-free digest,
+    /// that stopped safely (and why), and that moved on bad data (exit status 1 if any).
+    Faults(FaultsArgs),
+}
+
+#[derive(Debug, Args)]
+struct FaultsArgs {
+    /// A scenario file, or a built-in scenario's name (its link faults are replaced).
+    #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
+    scenario: String,
+    /// Loss and corruption probabilities, each level used for both, per direction.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.2,0.3")]
+    levels: Vec<f64>,
+    /// Duplication probability in each direction, every cell.
+    #[arg(long, default_value_t = 0.02)]
+    duplicate_probability: f64,
+    /// Times the host re-sends a request that got no final reply.
+    #[arg(long, default_value_t = 20)]
+    retries: u32,
+    /// Seeds 1..=N per cell.
+    #[arg(long, default_value_t = 100)]
+    seeds: u64,
+    /// Print the cells as JSON instead of the Markdown table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn run_faults(args: &FaultsArgs) -> Result<(), String> {
+    let scenario = load_scenario(&args.scenario)?;
+    if args.seeds == 0 || args.seeds > 10_000 {
+        return Err(format!("--seeds {} must be between 1 and 10,000", args.seeds));
+    }
+    let campaign = host_sim::campaign::Campaign {
+        scenario,
+        links: vec![LinkKind::Serial, LinkKind::Can],
+        levels: args.levels.clone(),
+        duplicate_probability: args.duplicate_probability,
+        retries: args.retries,
+        seeds: args.seeds,
+    };
+    // Every level checked as the scenario file would.
+    for &p in args.levels.iter().chain([&args.duplicate_probability]) {
+        let d = host_sim::faults::DirectionFaults {
+            loss_probability: p,
+            corrupt_probability: p,
+            duplicate_probability: 0.0,
+        };
+        host_sim::faults::LinkFaults::symmetric(d, args.retries)
+            .validate()
+            .map_err(|(field, what)| format!("{p} as {field}: {what}"))?;
+    }
+    let cells = host_sim::campaign::run(&campaign)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&cells).map_err(|e| e.to_string())?);
+    } else {
+        print!("{}", host_sim::campaign::markdown(&cells));
+    }
+    let bad: u64 = cells.iter().map(|c| c.motion_on_bad_data + c.crc_escapes).sum();
+    if bad > 0 {
+        return Err(format!("{bad} runs moved on bad data or accepted a damaged frame"));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]
@@ -354,6 +417,7 @@ fn main() -> ExitCode {
             None => Err(format!("no built-in scenario `{name}`: one of {}", BUILT_IN.join(", "))),
         },
         Some(Command::Sweep(args)) => run_sweep(args),
+        Some(Command::Faults(args)) => run_faults(args),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
                 println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);

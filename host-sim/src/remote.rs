@@ -15,8 +15,10 @@ use protocol::{BoardReport, DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_
 
 use crate::session::Exchange;
 
-/// How long to wait for a reply before declaring the device lost.
-pub const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long to wait for a reply before sending the request again (the session retries
+/// [`crate::session::DEFAULT_RETRIES`] times, then declares the device lost). A round
+/// trip takes milliseconds, even under QEMU with `-icount`.
+pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A device on a byte stream.
 pub struct RemoteWire<T> {

@@ -71,11 +71,12 @@ pub fn table(r: &RunReport) -> String {
         "  tracker: {} samples lost to dropouts, {} outliers; seed {}; path `{}`",
         r.tracker_samples_lost, r.tracker_outliers, r.seed, r.path_kind
     );
-    if r.link_faults.damaged + r.link_faults.lost > 0 {
+    if r.link_faults.total() > 0 {
+        let (h, d) = (&r.link_faults.host_to_device, &r.link_faults.device_to_host);
         let _ = writeln!(
             out,
-            "  link: {} pose frames damaged, {} lost, each re-sent",
-            r.link_faults.damaged, r.link_faults.lost
+            "  link: host -> device {} lost, {} damaged, {} duplicated; device -> host {} lost, {} damaged, {} duplicated (messages; each recovered by a re-send)",
+            h.lost, h.damaged, h.duplicated, d.lost, d.damaged, d.duplicated
         );
     }
     let _ = writeln!(out, "\n  twist digest: {}", r.twist_digest);

@@ -13,7 +13,8 @@
 //! | `[controller.estimator]` | the pose estimator | yes: none |
 //! | `[tracker]` | rate, latency, noise, dropouts, outliers | yes: ideal |
 //! | `[robot]` | command latency, lag, speed and acceleration limits | yes: ideal |
-//! | `[link]` | `kind` = `direct`, `serial`, `can` or `canfd` | yes: direct |
+//! | `[link]` | `kind` = `direct`, `serial`, `can` or `canfd`; `retries` | yes: direct |
+//! | `[link.host_to_device]`, `[link.device_to_host]` | `loss_probability`, `corrupt_probability`, `duplicate_probability` per message | yes: none |
 //!
 //! Unknown fields are errors (a typo must not silently fall back to a default). Every
 //! error names the field: a TOML or type error by its line and key, a bad value by its
@@ -26,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use controller_core::{Config, EstimatorConfig, Method, PaperPath};
 
-use crate::faults::LinkFaults;
+use crate::faults::{DirectionFaults, LinkFaults};
 use crate::paths::{PathSpec, read_csv_points};
 use crate::robot::{RobotModel, RobotPose};
 use crate::scenario::Scenario;
@@ -178,12 +179,33 @@ enum LinkFile {
 #[serde(deny_unknown_fields)]
 struct Link {
     kind: LinkFile,
+    #[serde(default = "three")]
+    retries: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    host_to_device: Option<Direction>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    device_to_host: Option<Direction>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Direction {
+    #[serde(default)]
+    loss_probability: f64,
     #[serde(default)]
     corrupt_probability: f64,
     #[serde(default)]
-    loss_probability: f64,
-    #[serde(default = "three")]
-    retries: u32,
+    duplicate_probability: f64,
+}
+
+impl Direction {
+    fn faults(d: Option<Self>) -> DirectionFaults {
+        d.map_or(DirectionFaults::NONE, |d| DirectionFaults {
+            loss_probability: d.loss_probability,
+            corrupt_probability: d.corrupt_probability,
+            duplicate_probability: d.duplicate_probability,
+        })
+    }
 }
 
 fn three() -> u32 {
@@ -320,8 +342,8 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         Some(LinkFile::Canfd) => LinkKind::CanFd,
     };
     let link_faults = f.link.as_ref().map_or(LinkFaults::NONE, |l| LinkFaults {
-        corrupt_probability: l.corrupt_probability,
-        loss_probability: l.loss_probability,
+        host_to_device: Direction::faults(l.host_to_device),
+        device_to_host: Direction::faults(l.device_to_host),
         retries: l.retries,
     });
     link_faults.validate().map_err(|(field, what)| err(&format!("link.{field}"), what))?;
@@ -519,12 +541,17 @@ pub fn to_toml(s: &Scenario) -> String {
         s.link.name()
     ));
     let lf = &s.link_faults;
-    line(format!(
-        "corrupt_probability = {:?}   # chance a pose frame arrives with a bit flipped (not for direct)",
-        lf.corrupt_probability
-    ));
-    line(format!("loss_probability = {:?}      # chance a pose frame is lost (not for direct)", lf.loss_probability));
-    line(format!("retries = {}                 # times the host re-sends a pose that got no twist", lf.retries));
+    line(format!("retries = {}   # times the host re-sends a request that got no final reply", lf.retries));
+    for (name, d) in [("host_to_device", &lf.host_to_device), ("device_to_host", &lf.device_to_host)] {
+        line(String::new());
+        line(format!("[link.{name}]   # faults on every message of this direction (not for direct)"));
+        line(format!("loss_probability = {:?}        # chance a message is lost", d.loss_probability));
+        line(format!(
+            "corrupt_probability = {:?}     # chance a message arrives with a bit flipped (CAN: dropped by the controller's CRC)",
+            d.corrupt_probability
+        ));
+        line(format!("duplicate_probability = {:?}   # chance a message arrives twice", d.duplicate_probability));
+    }
     out
 }
 
@@ -572,7 +599,11 @@ mod tests {
         let m = msg(paper_with("loss_probability = 0.0", "loss_probability = 0.1"));
         assert!(m.starts_with("link.kind: link faults need a link"), "{m}");
         let m = msg(paper_with("loss_probability = 0.0", "loss_probability = 1.5"));
-        assert!(m.starts_with("link.loss_probability:"), "{m}");
+        assert!(m.starts_with("link.host_to_device.loss_probability:"), "{m}");
+        let m = msg(paper_with("duplicate_probability = 0.0", "duplicate_probability = -0.1"));
+        assert!(m.starts_with("link.host_to_device.duplicate_probability:"), "{m}");
+        let m = msg(paper_with("[link.device_to_host]", "[link.device_to_host]\ndelay_s = 1.0"));
+        assert!(m.contains("unknown field `delay_s`"), "{m}");
         let m = msg(paper_with("helix_turns = 3.0", "helix_turns = 3.0\nsample_step_m = 0.0"));
         assert!(m.contains("sample_step_m"), "{m}");
     }

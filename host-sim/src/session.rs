@@ -75,10 +75,19 @@ pub enum SessionError {
         /// The request it was answering.
         what: What,
     },
-    /// No answer in time: the firmware is lost, hung or not running.
+    /// No final reply in time: the firmware is lost, hung or not running, or the link
+    /// lost the request or its reply.
     NoAnswer {
         /// Which request.
         what: What,
+    },
+    /// No final reply to a request sent `attempts` times (the first and every retry):
+    /// the link loses too much, or the device is gone.
+    RetriesExhausted {
+        /// Which request.
+        what: What,
+        /// How many times it was sent.
+        attempts: u32,
     },
     /// The device did not answer as the protocol says.
     Unexpected {
@@ -105,6 +114,10 @@ impl std::fmt::Display for SessionError {
             Self::NoAnswer { what } => {
                 write!(f, "no answer to {what:?} from the firmware in time: is it running, or hung?")
             }
+            Self::RetriesExhausted { what, attempts } => write!(
+                f,
+                "no answer to {what:?} after sending it {attempts} times: the link loses too much, or the device is gone"
+            ),
             Self::Unexpected { what, got } => write!(f, "unexpected answer to {what:?}: {got}"),
         }
     }
@@ -281,10 +294,20 @@ pub fn connect_with_clock(kind: LinkKind, model: DeviceClock) -> Box<dyn Exchang
 }
 
 /// A session: requests that expect an `Ack`, and the pose/twist exchange.
+///
+/// Every request waits for its final reply (a remote wire for up to its reply timeout)
+/// and is sent again, up to [`Session::retries`] times, when none came: the device
+/// answers a repeat as it answered the first, so a lost request and a lost reply are
+/// both recovered. Then it fails with [`SessionError::RetriesExhausted`].
 pub struct Session {
     /// The wired host and firmware.
     pub wire: Box<dyn Exchange>,
+    /// How many times a request without a final reply is sent again.
+    pub retries: u32,
 }
+
+/// Retries a [`Session`] makes by default.
+pub const DEFAULT_RETRIES: u32 = 3;
 
 impl std::fmt::Debug for Session {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -293,9 +316,6 @@ impl std::fmt::Debug for Session {
 }
 
 fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError> {
-    if replies.is_empty() {
-        return Err(SessionError::NoAnswer { what });
-    }
     rebooted(what, replies)?;
     for r in replies {
         match r {
@@ -307,7 +327,9 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
             _ => {}
         }
     }
-    Err(SessionError::Unexpected { what, got: format!("{replies:?}") })
+    // Whatever else came (a stray telemetry, an unsolicited twist), the final reply did
+    // not: the request or its reply was lost.
+    Err(SessionError::NoAnswer { what })
 }
 
 /// A `Ready` among the replies: the device rebooted.
@@ -362,7 +384,7 @@ impl Session {
     pub fn connect_with_clock(kind: LinkKind, clock: DeviceClock) -> Result<Self, SessionError> {
         let mut wire = connect_with_clock(kind, clock);
         check_ready(&wire.boot())?;
-        Ok(Self { wire })
+        Ok(Self { wire, retries: DEFAULT_RETRIES })
     }
 
     /// A session over an already wired device (a remote board, or QEMU): checks its
@@ -375,7 +397,7 @@ impl Session {
         if !boot.is_empty() {
             check_ready(&boot)?;
         }
-        Ok(Self { wire })
+        Ok(Self { wire, retries: DEFAULT_RETRIES })
     }
 
     /// Sends `message` and expects its `Ack`.
@@ -383,8 +405,34 @@ impl Session {
     /// # Errors
     /// The `Nack`, or an unexpected answer.
     pub fn request(&mut self, message: &HostMessage, what: What) -> Result<Vec<DeviceMessage>, SessionError> {
-        let replies = self.wire.exchange(message);
-        expect_ack(what, &replies).map(|()| replies)
+        self.with_retries(what, |s| {
+            let replies = s.wire.exchange(message);
+            expect_ack(what, &replies).map(|()| replies)
+        })
+    }
+
+    /// `attempt` until it gives something but [`SessionError::NoAnswer`], at most
+    /// `1 + retries` times.
+    fn with_retries<T>(
+        &mut self,
+        what: What,
+        mut attempt: impl FnMut(&mut Self) -> Result<T, SessionError>,
+    ) -> Result<T, SessionError> {
+        let mut sent = 0;
+        loop {
+            sent += 1;
+            match attempt(self) {
+                Err(SessionError::NoAnswer { .. }) if sent > self.retries => {
+                    return Err(if self.retries == 0 {
+                        SessionError::NoAnswer { what }
+                    } else {
+                        SessionError::RetriesExhausted { what, attempts: sent }
+                    });
+                }
+                Err(SessionError::NoAnswer { .. }) => {}
+                other => return other,
+            }
+        }
     }
 
     /// Uploads a path (insertion frame, m) in chunks and commits it.
@@ -423,35 +471,65 @@ impl Session {
     }
 
     /// Sends one pose at `t_us` (also the device's clock) and returns the one twist that
-    /// answers it.
+    /// answers it, re-sending the pose while no twist came back.
     ///
     /// # Errors
-    /// When the answer is not exactly one `Twist` with this `seq`.
+    /// When the answer is not exactly one `Twist` with this `seq` (copies of the same
+    /// twist, from a duplicated frame, count as one), or none came in `1 + retries`
+    /// attempts.
     pub fn pose(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
+        self.pose_until(pose, |_| true)
+    }
+
+    /// As [`Session::pose`], and also re-sends while the `Telemetry` did not come (the
+    /// device answers a repeated pose with its very replies, telemetry included).
+    ///
+    /// # Errors
+    /// As [`Session::pose`].
+    pub fn pose_with_telemetry(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
+        self.pose_until(pose, |r| r.telemetry.is_some())
+    }
+
+    fn pose_until(&mut self, pose: PoseMsg, complete: impl Fn(&PoseReply) -> bool) -> Result<PoseReply, SessionError> {
+        self.with_retries(What::Pose, |s| {
+            let r = s.pose_once(pose)?;
+            if complete(&r) { Ok(r) } else { Err(SessionError::NoAnswer { what: What::Pose }) }
+        })
+    }
+
+    fn pose_once(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
         self.wire.set_time(pose.t_us);
         let replies = self.wire.exchange(&HostMessage::Pose(pose));
         rebooted(What::Pose, &replies)?;
         let mut twists = replies.iter().filter_map(|r| match r {
-            DeviceMessage::Twist(t) => Some(*t),
+            DeviceMessage::Twist(t) if t.seq == pose.seq => Some(*t),
             _ => None,
         });
-        let (Some(twist), None) = (twists.next(), twists.next()) else {
-            if replies.is_empty() {
-                return Err(SessionError::NoAnswer { what: What::Pose });
-            }
-            return Err(SessionError::Unexpected { what: What::Pose, got: format!("{replies:?}") });
+        let Some(twist) = twists.next() else {
+            return Err(SessionError::NoAnswer { what: What::Pose });
         };
-        if twist.seq != pose.seq {
-            return Err(SessionError::Unexpected { what: What::Pose, got: format!("{replies:?}") });
+        if twists.any(|t| t != twist) {
+            return Err(SessionError::Unexpected {
+                what: What::Pose,
+                got: format!("two different twists: {replies:?}"),
+            });
         }
         let telemetry = replies.iter().find_map(|r| match r {
-            DeviceMessage::Telemetry(t) => Some(*t),
+            DeviceMessage::Telemetry(t) if t.seq == pose.seq => Some(*t),
             _ => None,
         });
-        let others = replies
+        // A twist or telemetry for an earlier `seq` is a late answer to an earlier pose
+        // that was sent again (its first answer was slow, not lost): already used.
+        let mut others: Vec<DeviceMessage> = replies
             .into_iter()
-            .filter(|r| !matches!(r, DeviceMessage::Twist(_) | DeviceMessage::Telemetry(_)))
+            .filter(|r| match r {
+                DeviceMessage::Twist(t) => t.seq > pose.seq,
+                DeviceMessage::Telemetry(t) => t.seq > pose.seq,
+                _ => true,
+            })
             .collect();
+        // A duplicated frame delivers the same reply twice: one is news.
+        others.dedup();
         Ok(PoseReply { twist, telemetry, others })
     }
 }

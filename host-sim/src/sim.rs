@@ -73,10 +73,15 @@ pub struct RunReport {
     pub tracker_samples_lost: u64,
     /// Tracker samples that were outliers.
     pub tracker_outliers: u64,
-    /// Pose frames the link damaged or lost (each answered by a re-send).
+    /// Messages the link lost, damaged or duplicated, per direction (each recovered by a
+    /// re-send).
     pub link_faults: FaultCounts,
     /// FNV-1a 64 of the little-endian bits of every commanded twist `[v; ω]`, in order.
     pub twist_digest: String,
+    /// The bits of every commanded twist `[v; ω]`, in order (for comparing runs step by
+    /// step; not in the JSON report).
+    #[serde(skip)]
+    pub twist_bits: Vec<[u32; 6]>,
     /// Why the run stopped early, if it did.
     pub fault: Option<String>,
 }
@@ -90,6 +95,13 @@ pub enum SimError {
     Controller(ControllerError),
     /// The firmware refused the session.
     Session(SessionError),
+    /// The session could not be opened over a link with injected faults.
+    Open {
+        /// Why.
+        error: SessionError,
+        /// What the link's faults had done by then.
+        link_faults: FaultCounts,
+    },
 }
 
 impl std::fmt::Display for SimError {
@@ -98,6 +110,7 @@ impl std::fmt::Display for SimError {
             Self::Path(e) => write!(f, "invalid path: {e}"),
             Self::Controller(e) => write!(f, "{e}"),
             Self::Session(e) => write!(f, "{e}"),
+            Self::Open { error, .. } => write!(f, "opening the session: {error}"),
         }
     }
 }
@@ -121,7 +134,7 @@ enum Stepper {
 }
 
 impl Stepper {
-    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32, retries: u32) -> Result<StepOutcome, String> {
+    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32) -> Result<StepOutcome, String> {
         match self {
             Self::Direct(ctl) => {
                 let measured = Pose::from_raw(sample.position_m, sample.orientation_wxyz)
@@ -137,15 +150,9 @@ impl Stepper {
             Self::Link(session) => {
                 let (position_m, orientation_wxyz) = (sample.position_m, sample.orientation_wxyz);
                 let msg = PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz };
-                // A pose lost or damaged on the link gets no twist: send it again.
-                let mut attempt = 0;
-                let reply = loop {
-                    match session.pose(msg) {
-                        Err(SessionError::NoAnswer { .. }) if attempt < retries => attempt += 1,
-                        other => break other,
-                    }
-                }
-                .map_err(|e| e.to_string())?;
+                // A pose or a reply lost or damaged on the link: the session sends the
+                // pose again, and the device answers with the replies it already sent.
+                let reply = session.pose_with_telemetry(msg).map_err(|e| format!("step {seq}: {e}"))?;
                 if let Some(other) = reply.others.first() {
                     return Err(format!("step {seq}: device answered {other:?}"));
                 }
@@ -298,25 +305,34 @@ pub fn run_on_device(
 
 fn run_loop(
     scenario: &Scenario,
-    mut stepper: Stepper,
+    stepper: Stepper,
     link_name: &'static str,
     points: &[Vector3<f32>],
     record: bool,
 ) -> Result<(RunOutput, DeviceFigures, Option<Session>), SimError> {
     let config = scenario.config;
-    if let Stepper::Link(session) = &mut stepper {
-        let configure = configure_message(&config, &Supervision::default());
-        session.open(&configure, points).map_err(SimError::Session)?;
-    }
-    // The link's faults, between host and device once the session is open.
+    // The link's faults, between host and device from the first `Hello` on (the boot's
+    // `Ready` has been read), on every message in both directions.
     let (mut stepper, fault_counts) = match stepper {
         Stepper::Link(session) if !scenario.link_faults.is_none() => {
             let serial = !matches!(link_name, "can" | "canfd");
             let (faulty, counts) = Faulty::new(session.wire, scenario.link_faults, serial, scenario.seed);
-            (Stepper::Link(Box::new(Session { wire: Box::new(faulty) })), Some(counts))
+            (Stepper::Link(Box::new(Session { wire: Box::new(faulty), retries: session.retries })), Some(counts))
         }
         other => (other, None),
     };
+    if let Stepper::Link(session) = &mut stepper {
+        session.retries = scenario.link_faults.retries;
+        let configure = configure_message(&config, &Supervision::default());
+        if let Err(e) = session.open(&configure, points) {
+            // Over a faulty link, what the link did before the session failed is part of
+            // the answer.
+            return Err(match &fault_counts {
+                Some(c) => SimError::Open { error: e, link_faults: c.get() },
+                None => SimError::Session(e),
+            });
+        }
+    }
     let started = std::time::Instant::now();
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
@@ -336,7 +352,7 @@ fn run_loop(
         };
         let age_s = (t_s - sample.t_s).max(0.0);
         let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
-        let out = match stepper.step(&sample, seq, t_us, age_us, scenario.link_faults.retries) {
+        let out = match stepper.step(&sample, seq, t_us, age_us) {
             Ok(o) => o,
             Err(e) => {
                 rec.fault = Some(e);
@@ -382,6 +398,7 @@ pub(crate) struct Recorder {
     continuous: Continuous,
     record: bool,
     digest: FnvHasher,
+    twist_bits: Vec<[u32; 6]>,
     approach_steps: u64,
     insertion_steps: u64,
     saturated_steps: u64,
@@ -421,6 +438,7 @@ impl Recorder {
             },
             record,
             digest: FnvHasher::default(),
+            twist_bits: Vec::new(),
             approach_steps: 0,
             insertion_steps: 0,
             saturated_steps: 0,
@@ -446,6 +464,8 @@ impl Recorder {
         for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
             self.digest.write(&c.to_le_bytes());
         }
+        let (v, w) = (out.twist.v_ee, out.twist.w_ee);
+        self.twist_bits.push([v.x, v.y, v.z, w.x, w.y, w.z].map(f32::to_bits));
         self.saturated_steps += u64::from(out.saturated);
         match out.phase {
             Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
@@ -555,6 +575,7 @@ impl Recorder {
             tracker_outliers: tracker.outliers,
             link_faults,
             twist_digest: format!("{:016x}", self.digest.finish()),
+            twist_bits: self.twist_bits,
             fault: self.fault,
         };
         let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();

@@ -87,25 +87,46 @@ fn a_real_robot_costs_accuracy_but_not_the_path() {
     assert!(r.path_error_mm.rms < 0.1 && r.rcm_error_mm.rms < 0.1, "{r:?}");
 }
 
-/// Damaged and lost pose frames are dropped by the device (CRC) or never arrive; the
-/// host re-sends, and the controller commands the very same twists.
+/// 10 % loss, 10 % corruption and 5 % duplication in each direction, on every message
+/// (the handshake, the upload, `Start` and every pose and reply): the damaged frames are
+/// dropped by the receiver's CRC (or never arrive), the host re-sends, the device answers
+/// a repeat as it answered the first, and the controller commands the very same twists,
+/// for both methods, on serial and CAN. With too few retries the run stops with a clear
+/// error, and every twist commanded until then was the fault-free one.
 #[test]
-fn link_faults_are_recovered_without_a_changed_bit() {
-    use host_sim::faults::LinkFaults;
-    for link in [LinkKind::Serial, LinkKind::Can] {
-        let clean = run_with(&Scenario::paper(), link).unwrap();
-        let s = Scenario {
-            link_faults: LinkFaults { corrupt_probability: 0.05, loss_probability: 0.02, retries: 5 },
-            ..Scenario::paper()
-        };
-        let r = run_with(&s, link).unwrap();
-        assert!(r.reached_end && r.fault.is_none(), "{link:?}: {r:?}");
-        assert!(r.link_faults.damaged > 50 && r.link_faults.lost > 20, "{link:?}: {:?}", r.link_faults);
-        assert_eq!(r.twist_digest, clean.twist_digest, "{link:?}");
-        // With no retries the first lost frame ends the run, with a clear error.
-        let none = Scenario { link_faults: LinkFaults { retries: 0, ..s.link_faults }, ..s.clone() };
-        let r = run_with(&none, link).unwrap();
-        assert!(r.fault.as_deref().is_some_and(|f| f.contains("no answer")), "{link:?}: {:?}", r.fault);
+fn faults_in_both_directions_are_recovered_without_a_changed_bit() {
+    use host_sim::faults::{DirectionFaults, LinkFaults};
+    use host_sim::session::SessionError;
+    use host_sim::sim::SimError;
+    let each = DirectionFaults { loss_probability: 0.1, corrupt_probability: 0.1, duplicate_probability: 0.05 };
+    for method in [controller_core::Method::Precise, controller_core::Method::Paper] {
+        let paper = Scenario::paper().with(Some(method), None, None);
+        for link in [LinkKind::Serial, LinkKind::Can] {
+            let clean = run_with(&paper, link).unwrap();
+            let s = Scenario { link_faults: LinkFaults::symmetric(each, 20), ..paper.clone() };
+            let r = run_with(&s, link).unwrap();
+            assert!(r.reached_end && r.fault.is_none(), "{method:?} {link:?}: {:?}", r.fault);
+            let (h, d) = (r.link_faults.host_to_device, r.link_faults.device_to_host);
+            assert!(h.lost > 200 && d.lost > 200 && h.duplicated > 50 && d.duplicated > 50, "{:?}", r.link_faults);
+            if link == LinkKind::Serial {
+                assert!(h.damaged > 200 && d.damaged > 200, "{:?}", r.link_faults);
+            }
+            assert_eq!((h.escaped, d.escaped), (0, 0), "a damaged frame was accepted");
+            assert_eq!(r.twist_digest, clean.twist_digest, "{method:?} {link:?}");
+            // Two retries are not enough at these rates: the session cannot open, or the
+            // run stops at a pose, with the reason; before it, not one twist differs.
+            let few = Scenario { link_faults: LinkFaults::symmetric(each, 2), ..paper.clone() };
+            match run_with(&few, link) {
+                Err(SimError::Open { error: SessionError::RetriesExhausted { attempts: 3, .. }, .. }) => {}
+                Ok(r) => {
+                    let fault = r.fault.as_deref().unwrap_or_default();
+                    assert!(fault.contains("after sending it 3 times"), "{fault}");
+                    assert!(!r.reached_end);
+                    assert_eq!(r.twist_bits[..], clean.twist_bits[..r.twist_bits.len()]);
+                }
+                Err(e) => panic!("{e}"),
+            }
+        }
     }
 }
 
