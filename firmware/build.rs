@@ -5,18 +5,20 @@ use std::env;
 use std::fs;
 use std::path::PathBuf;
 
-const MPS2_AN386: &str = "/* QEMU mps2-an386: code SRAM at 0, data SRAM at 0x2000_0000 (4 MiB each; 256 KiB used). */
+const MPS2_AN386: &str = "/* QEMU mps2-an386: code SRAM at 0, data SRAM at 0x2000_0000 (4 MiB each; 256 KiB used).
+   The last 4 KiB of code SRAM (0x003FF000) is the link key page: not the program's. */
 MEMORY
 {
-  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4092K
   RAM   : ORIGIN = 0x20000000, LENGTH = 256K
 }
 ";
 
-const STM32F446RE: &str = "/* Nucleo-F446RE: STM32F446RE, 512 KiB flash, 128 KiB SRAM. */
+const STM32F446RE: &str = "/* Nucleo-F446RE: STM32F446RE, 512 KiB flash, 128 KiB SRAM.
+   Flash sector 7 (0x08060000, 128 KiB) is the link key page: not the program's. */
 MEMORY
 {
-  FLASH : ORIGIN = 0x08000000, LENGTH = 512K
+  FLASH : ORIGIN = 0x08000000, LENGTH = 384K
   RAM   : ORIGIN = 0x20000000, LENGTH = 128K
 }
 ";

@@ -8,9 +8,11 @@ use std::time::{Duration, Instant};
 
 use firmware::{Clock, Firmware, SerialLink};
 use host_sim::hil::{HilError, run_on_stream};
+use host_sim::keys::random_key;
 use host_sim::scenario::Scenario;
 use host_sim::session::{LinkKind, SessionError};
 use host_sim::sim::{SimError, run_with};
+use protocol::{LinkKey, NackReason, What};
 use serialport::{SerialPort, TTYPort};
 
 /// The device's end of the pseudo-terminal, as `embedded-io`.
@@ -54,10 +56,10 @@ impl Clock for StdClock {
 
 /// Runs the firmware on the device end until `Shutdown`, or until `go_silent_after`
 /// messages have been handled (then it stops answering).
-fn device(end: TTYPort, go_silent_after: Option<usize>) -> std::thread::JoinHandle<()> {
+fn device(end: TTYPort, go_silent_after: Option<usize>, key: Option<LinkKey>) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         let lines = firmware::lines::fixed::released();
-        let mut fw = Firmware::<_, _, _, _, _>::new(SerialLink::new(Pty(end)), StdClock(Instant::now()), lines);
+        let mut fw = Firmware::<_, _, _, _, _>::new(SerialLink::new(Pty(end)), StdClock(Instant::now()), lines, key);
         let Ok(()) = fw.boot();
         let started = Instant::now();
         let mut handled = 0usize;
@@ -86,10 +88,11 @@ fn pair() -> (TTYPort, TTYPort) {
 #[test]
 fn hil_over_a_serial_port_gives_the_host_bits() {
     let (host, dev) = pair();
-    let board = device(dev, None);
+    let key = random_key();
+    let board = device(dev, None, Some(key.clone()));
     // A short run keeps the test quick: 10 mm/s.
     let scenario = Scenario::paper().with(None, None, Some(0.01));
-    let hil = run_on_stream(&scenario, host).unwrap();
+    let hil = run_on_stream(&scenario, host, key).unwrap();
     board.join().unwrap();
     let serial = run_with(&scenario, LinkKind::Serial).unwrap();
     assert!(hil.run.reached_end && hil.run.fault.is_none());
@@ -101,12 +104,36 @@ fn hil_over_a_serial_port_gives_the_host_bits() {
 #[test]
 fn a_silent_device_is_reported_not_waited_for() {
     let (host, dev) = pair();
-    let _board = device(dev, Some(20));
+    let key = random_key();
+    let _board = device(dev, Some(20), Some(key.clone()));
     let t0 = Instant::now();
-    match run_on_stream(&Scenario::paper(), host) {
+    match run_on_stream(&Scenario::paper(), host, key) {
         Err(HilError::Sim(SimError::Session(SessionError::RetriesExhausted { attempts: 4, .. }))) => {}
         Err(HilError::Sim(e)) if e.to_string().contains("no answer") => {}
+        // Silent in the middle of the run: the run stops there, with the reason.
+        Ok(r) if r.run.fault.as_deref().is_some_and(|f| f.contains("no answer to Pose after sending it 4 times")) => {}
         other => panic!("expected no answer, got {other:?}"),
     }
     assert!(t0.elapsed() < Duration::from_secs(15), "{:?}", t0.elapsed());
+}
+
+/// A board holding another key, or none: the host is refused at `Hello`, by name, and
+/// nothing is configured.
+#[test]
+fn a_board_with_another_key_or_none_refuses_the_host() {
+    // Another key: the board refuses, and its refusal is sealed with a key the host
+    // does not hold; the host says so.
+    let (host, dev) = pair();
+    let _board = device(dev, None, Some(random_key()));
+    match run_on_stream(&Scenario::paper(), host, random_key()) {
+        Err(HilError::Sim(SimError::Session(SessionError::KeyMismatch { what: What::Hello }))) => {}
+        other => panic!("expected a key mismatch at Hello, got {other:?}"),
+    }
+    // No key: the board says so, unsealed.
+    let (host, dev) = pair();
+    let _board = device(dev, None, None);
+    match run_on_stream(&Scenario::paper(), host, random_key()) {
+        Err(HilError::Sim(SimError::Session(SessionError::Nack { what: What::Hello, reason: NackReason::NoKey }))) => {}
+        other => panic!("expected Hello refused with NoKey, got {other:?}"),
+    }
 }

@@ -15,6 +15,7 @@ use std::rc::Rc;
 use controller_core::Config;
 use embedded_hal::digital::{ErrorType, InputPin, OutputPin};
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines, SerialLink};
+use host_sim::keys::{HostAuth, random_key};
 use host_sim::link::{HostEnd, PipeEnd, SerialHost, pipe_pair};
 use host_sim::scenario::paper_initial_pose;
 use host_sim::session::{DeviceClock, LinkKind, Session, Supervision, configure_message};
@@ -62,6 +63,7 @@ impl Clock for TestClock {
 struct Bench {
     fw: Firmware<SerialLink<PipeEnd>, TestClock, Wire, Wire, Wire>,
     host: SerialHost,
+    auth: HostAuth,
     clock: TestClock,
     estop: Wire,
     enable: Wire,
@@ -74,8 +76,9 @@ impl Bench {
         let (clock, estop, enable, led) =
             (TestClock::default(), Wire::default(), Wire(Rc::new(Cell::new(true))), Wire::default());
         let lines = SafetyLines::new(estop.clone(), EStopPolarity::ActiveHigh, enable.clone(), led);
-        let fw = Firmware::new(SerialLink::new(device), clock.clone(), lines);
-        let mut b = Self { fw, host: SerialHost::new(host), clock, estop, enable, seq: 0 };
+        let key = random_key();
+        let fw = Firmware::new(SerialLink::new(device), clock.clone(), lines, Some(key.clone()));
+        let mut b = Self { fw, host: SerialHost::new(host), auth: HostAuth::new(key), clock, estop, enable, seq: 0 };
         b.fw.boot().unwrap();
         assert_eq!(b.replies(), vec![DeviceMessage::Ready(HELLO)]);
         b
@@ -83,11 +86,13 @@ impl Bench {
 
     fn replies(&mut self) -> Vec<DeviceMessage> {
         let now = self.clock.0.get();
-        std::iter::from_fn(|| self.host.receive(now)).collect()
+        let frames: Vec<_> = std::iter::from_fn(|| self.host.receive(now)).collect();
+        frames.iter().filter_map(|f| self.auth.open(f)).collect()
     }
 
     fn send(&mut self, m: &HostMessage) -> Vec<DeviceMessage> {
-        self.host.send(m);
+        let frame = self.auth.seal(m);
+        self.host.send(&frame);
         self.fw.poll().unwrap();
         self.replies()
     }

@@ -41,7 +41,7 @@ pub use link::{CanLink, Link, SerialLink};
 pub use queued::{QueuedCan, QueuedSerial};
 
 use embedded_hal::digital::{InputPin, OutputPin};
-use protocol::{DeviceMessage, HostMessage, Mode, State};
+use protocol::{AuthError, Authenticator, DeviceMessage, HostMessage, LinkKey, Mode, NackReason, State};
 use timing::PeriodStats;
 
 /// Path capacity of the firmware build, points.
@@ -65,11 +65,17 @@ pub struct Firmware<L, C, E, M, S, const N: usize = PATH_CAPACITY> {
     last_step_us: Option<u64>,
     /// Lockstep poses answered with their twist, since boot.
     pose_replies: u32,
+    /// The link's authentication: the key, the device's counter, the host's last.
+    auth: Authenticator,
+    /// Frames refused by authentication since boot.
+    auth_refused: u32,
 }
 
 impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize> Firmware<L, C, E, M, S, N> {
     /// A booted firmware with motion disabled; call [`Firmware::boot`] to announce it.
-    pub fn new(link: L, clock: C, lines: SafetyLines<E, M, S>) -> Self {
+    /// `key` is the link key from the board's key page; `None` (a blank page): the
+    /// firmware takes only `EStop` and answers everything else `Nack(NoKey)`.
+    pub fn new(link: L, clock: C, lines: SafetyLines<E, M, S>, key: Option<LinkKey>) -> Self {
         let mut fw = Self {
             app: App::new(),
             link,
@@ -79,6 +85,10 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
             polled: false,
             last_step_us: None,
             pose_replies: 0,
+            // The device's counter starts at 1 at every boot; the host resets what it
+            // expects when it sees `Ready`.
+            auth: Authenticator::new(key, 1),
+            auth_refused: 0,
         };
         fw.lines.set_motion_enable(false);
         fw
@@ -90,7 +100,21 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     /// The link's error.
     pub fn boot(&mut self) -> Result<(), L::Error> {
         self.lines.set_motion_enable(false);
-        self.link.send(&App::<N>::ready())
+        self.send(&App::<N>::ready())
+    }
+
+    /// Sends one message, sealed with the link key (plain without one).
+    ///
+    /// # Errors
+    /// The link's error.
+    pub fn send(&mut self, message: &DeviceMessage) -> Result<(), L::Error> {
+        let frame = self.auth.seal_device(*message);
+        self.link.send(&frame)
+    }
+
+    /// Frames refused by authentication since boot.
+    pub fn auth_refused(&self) -> u32 {
+        self.auth_refused
     }
 
     /// Reads the E-stop input first (an asserted input latches EStop before any message
@@ -109,17 +133,34 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     fn handle_messages(&mut self) -> Result<(), L::Error> {
         loop {
             let now = self.clock.now_us();
-            let Some(message) = self.link.receive(now)? else {
+            let Some(frame) = self.link.receive(now)? else {
                 return Ok(());
             };
             let was_controlling = self.controlling();
             let mut out = Outbox::new();
-            self.app.handle(&message, now, &mut self.clock, &mut out);
+            let message = match self.auth.open_host(&frame) {
+                Ok(message) => {
+                    self.app.handle(&message, now, &mut self.clock, &mut out);
+                    message
+                }
+                Err(e) => {
+                    // Not a message from the host: one `Nack`, nothing else, and it
+                    // does not even count as a sign of life for the link watchdog.
+                    self.auth_refused = self.auth_refused.saturating_add(1);
+                    let reason = match e {
+                        AuthError::Unauthenticated => NackReason::Unauthenticated,
+                        AuthError::Replayed { last } => NackReason::Replayed { last_counter: last },
+                        AuthError::NoKey => NackReason::NoKey,
+                    };
+                    let _ = out.push(DeviceMessage::Nack { what: frame.message().what(), reason });
+                    *frame.message()
+                }
+            };
             self.on_state_change(was_controlling, now);
             let lockstep_pose = matches!(message, HostMessage::Pose(_))
                 && self.app.supervision().is_none_or(|s| s.mode == Mode::Lockstep);
             for m in &out {
-                self.link.send(m)?;
+                self.send(m)?;
             }
             if lockstep_pose && out.iter().any(|m| matches!(m, DeviceMessage::Twist(_))) {
                 self.pose_replies = self.pose_replies.wrapping_add(1);
@@ -135,7 +176,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
         self.app.estop_input(asserted, now, &mut out);
         self.on_state_change(was_controlling, now);
         for m in &out {
-            self.link.send(m)?;
+            self.send(m)?;
         }
         Ok(())
     }
@@ -184,7 +225,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
         self.app.tick(now, &mut self.clock, &mut out);
         self.on_state_change(was_controlling, now);
         for m in &out {
-            self.link.send(m)?;
+            self.send(m)?;
         }
         Ok(())
     }

@@ -6,9 +6,11 @@
 //!   FD (64-byte frames), with the protocol's segmentation.
 
 use protocol::can::{Reassembler, segment};
-use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage};
+use protocol::{DEVICE_FRAME_MAX, DeviceFrame, FrameDecoder, HOST_FRAME_MAX, HostFrame};
 
-/// A message link, polled: never blocks waiting for input.
+/// A message link, polled: never blocks waiting for input. It carries the wire's
+/// envelopes ([`HostFrame`] in, [`DeviceFrame`] out); authenticating them is the
+/// [`crate::Firmware`]'s job, not the link's.
 pub trait Link {
     /// The transport's error.
     type Error;
@@ -17,19 +19,19 @@ pub trait Link {
     ///
     /// # Errors
     /// The transport's error.
-    fn receive(&mut self, now_us: u64) -> Result<Option<HostMessage>, Self::Error>;
+    fn receive(&mut self, now_us: u64) -> Result<Option<HostFrame>, Self::Error>;
     /// Sends one message.
     ///
     /// # Errors
     /// The transport's error.
-    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error>;
+    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error>;
 }
 
 /// A link over a byte stream.
 #[derive(Debug)]
 pub struct SerialLink<T> {
     io: T,
-    decoder: FrameDecoder<HostMessage, HOST_FRAME_MAX>,
+    decoder: FrameDecoder<HostFrame, HOST_FRAME_MAX>,
     rx: [u8; 32],
     rx_start: usize,
     rx_end: usize,
@@ -55,7 +57,7 @@ impl<T> SerialLink<T> {
 impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link for SerialLink<T> {
     type Error = T::Error;
 
-    fn receive(&mut self, _now_us: u64) -> Result<Option<HostMessage>, Self::Error> {
+    fn receive(&mut self, _now_us: u64) -> Result<Option<HostFrame>, Self::Error> {
         loop {
             while self.rx_start < self.rx_end {
                 let byte = self.rx.get(self.rx_start).copied().unwrap_or(0);
@@ -75,7 +77,7 @@ impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link fo
         }
     }
 
-    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error> {
+    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error> {
         let mut buf = [0u8; DEVICE_FRAME_MAX];
         // Cannot fail: the buffer is sized from MaxSize.
         if let Ok(n) = protocol::encode(message, &mut buf) {
@@ -90,7 +92,7 @@ impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link fo
 pub struct CanLink<T> {
     can: T,
     capacity: usize,
-    reassembler: Reassembler<HostMessage>,
+    reassembler: Reassembler<HostFrame>,
 }
 
 impl<T> CanLink<T> {
@@ -118,7 +120,7 @@ impl<T> CanLink<T> {
 impl<T: embedded_can::nb::Can> Link for CanLink<T> {
     type Error = T::Error;
 
-    fn receive(&mut self, now_us: u64) -> Result<Option<HostMessage>, Self::Error> {
+    fn receive(&mut self, now_us: u64) -> Result<Option<HostFrame>, Self::Error> {
         self.reassembler.expire(now_us);
         loop {
             let frame = match self.can.receive() {
@@ -132,8 +134,8 @@ impl<T: embedded_can::nb::Can> Link for CanLink<T> {
         }
     }
 
-    fn send(&mut self, message: &DeviceMessage) -> Result<(), Self::Error> {
-        let Ok(frames) = segment::<DeviceMessage, T::Frame>(message, self.capacity) else {
+    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error> {
+        let Ok(frames) = segment::<DeviceFrame, T::Frame>(message, self.capacity) else {
             return Ok(());
         };
         for frame in &frames {

@@ -7,7 +7,8 @@
 //! - arrive damaged: on a serial link one bit of its frame is flipped and the frame is
 //!   delivered so, to the firmware's or the host's decoder, whose CRC-32 catches every
 //!   single-bit error; on CAN the controller's own CRC drops the frame, so it is lost;
-//! - arrive twice.
+//! - arrive twice: the same frame, whose copy the receiver refuses by its counter
+//!   (the device answers it `Nack(Replayed)`, the host drops it).
 //!
 //! The host re-sends a request that got no final reply, up to `retries` times, and the
 //! device answers a repeat as it answered the first (idempotent exchanges). Seeded, so a
@@ -19,7 +20,9 @@ use std::cell::Cell;
 use std::rc::Rc;
 
 use nalgebra::Vector3;
-use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State};
+use protocol::{
+    DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostFrame, HostMessage, State,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -214,22 +217,24 @@ impl Faulty {
             }
             Fate::Damaged => {
                 self.count(|c| c.host_to_device.damaged += 1);
+                // The frame as the wire carries it (its envelope's tag is the session's,
+                // below this middleware; a frame of the same length will do: the CRC
+                // judges it before anything else).
                 let mut buf = [0u8; HOST_FRAME_MAX];
-                let Ok(n) = protocol::encode(message, &mut buf) else { return Vec::new() };
+                let Ok(n) = protocol::encode(&HostFrame::Plain(*message), &mut buf) else { return Vec::new() };
                 self.flip_a_bit(&mut buf[..n]);
                 // Whether it escaped the CRC is the device's to tell: a message that
                 // decodes would get a reply. Count what the device's decoder accepts.
-                let mut decoder = FrameDecoder::<HostMessage, HOST_FRAME_MAX>::new();
+                let mut decoder = FrameDecoder::<HostFrame, HOST_FRAME_MAX>::new();
                 if buf[..n].iter().any(|b| matches!(decoder.feed(*b), Some(Ok(_)))) {
                     self.count(|c| c.host_to_device.escaped += 1);
                 }
                 self.inner.exchange_raw(&buf[..n])
             }
             Fate::Duplicated => {
+                // The same frame twice: the device refuses the copy as a replay.
                 self.count(|c| c.host_to_device.duplicated += 1);
-                let mut replies = self.inner.exchange(message);
-                replies.extend(self.inner.exchange(message));
-                replies
+                self.inner.exchange_duplicated(message)
             }
         }
     }
@@ -248,20 +253,20 @@ impl Faulty {
                 Fate::Damaged => {
                     self.count(|c| c.device_to_host.damaged += 1);
                     let mut buf = [0u8; DEVICE_FRAME_MAX];
-                    let Ok(n) = protocol::encode(&reply, &mut buf) else { continue };
+                    let Ok(n) = protocol::encode(&DeviceFrame::Plain(reply), &mut buf) else { continue };
                     self.flip_a_bit(&mut buf[..n]);
                     // The host's own decoder judges the damaged frame.
-                    let mut decoder = FrameDecoder::<DeviceMessage, DEVICE_FRAME_MAX>::new();
+                    let mut decoder = FrameDecoder::<DeviceFrame, DEVICE_FRAME_MAX>::new();
                     for b in &buf[..n] {
-                        if let Some(Ok(m)) = decoder.feed(*b) {
+                        if let Some(Ok(frame)) = decoder.feed(*b) {
                             self.count(|c| c.device_to_host.escaped += 1);
-                            got.push(m);
+                            got.push(*frame.message());
                         }
                     }
                 }
                 Fate::Duplicated => {
+                    // The same frame twice: the host's counter check drops the copy.
                     self.count(|c| c.device_to_host.duplicated += 1);
-                    got.push(reply);
                     got.push(reply);
                 }
             }
@@ -285,6 +290,16 @@ impl Exchange for Faulty {
         self.receive(replies)
     }
 
+    fn exchange_frame(&mut self, frame: &HostFrame) -> Vec<DeviceMessage> {
+        let replies = self.inner.exchange_frame(frame);
+        self.receive(replies)
+    }
+
+    fn exchange_duplicated(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        let replies = self.inner.exchange_duplicated(message);
+        self.receive(replies)
+    }
+
     fn tick(&mut self) -> Vec<DeviceMessage> {
         let replies = self.inner.tick();
         self.receive(replies)
@@ -292,6 +307,10 @@ impl Exchange for Faulty {
 
     fn boot(&mut self) -> Vec<DeviceMessage> {
         self.inner.boot()
+    }
+
+    fn auth_refused(&self) -> u64 {
+        self.inner.auth_refused()
     }
 
     fn state(&self) -> Option<State> {

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use protocol::{BoardReport, Mode};
+use protocol::{BoardReport, LinkKey, Mode};
 use serde::Serialize;
 
 use crate::remote::{REPLY_TIMEOUT, RemoteWire};
@@ -26,7 +26,7 @@ use crate::session::{Exchange, Session, SessionError};
 use crate::sim::{DeviceFigures, RunReport, SimError, run_on_device};
 
 /// How a host-in-the-loop run is driven.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct HilOptions {
     /// Lockstep (one twist per pose, bit for bit) or free-running (the device's timer,
     /// real time).
@@ -34,12 +34,15 @@ pub struct HilOptions {
     /// How long the host waits after the device is up before it says `Hello` (a board
     /// that was powered long before the host connected).
     pub connect_after: Duration,
+    /// The link key. Under QEMU it is written to the board's key page at start (`None`:
+    /// a fresh random key); a board on a serial port has its own, which must be given.
+    pub key: Option<LinkKey>,
 }
 
 impl Default for HilOptions {
-    /// Lockstep, connecting at once.
+    /// Lockstep, connecting at once, a random key (QEMU).
     fn default() -> Self {
-        Self { mode: Mode::Lockstep, connect_after: Duration::ZERO }
+        Self { mode: Mode::Lockstep, connect_after: Duration::ZERO, key: None }
     }
 }
 
@@ -112,6 +115,8 @@ pub enum HilError {
     /// The device sent `Ready` again in the middle of the run: it was reset (by its
     /// watchdog, or a power cycle).
     DeviceRebooted(String),
+    /// A board on a serial port, and no key given for it.
+    NoKey,
     /// Anything else on the host side.
     Io(String),
 }
@@ -123,6 +128,11 @@ impl std::fmt::Display for HilError {
                 write!(f, "cannot start qemu-system-arm ({e}): install it, e.g. `apt-get install qemu-system-arm`")
             }
             Self::Build(e) => write!(f, "building the firmware failed: {e}"),
+            Self::NoKey => write!(
+                f,
+                "the board's link key is needed: --key-file FILE or {} (64 hexadecimal characters)",
+                crate::keys::KEY_ENV
+            ),
             Self::FirmwareFailed { code, during } => match code {
                 Some(c) => write!(f, "the firmware exited with status {c} (panic or HardFault) {during}"),
                 None => write!(f, "the firmware was killed (no exit status) {during}"),
@@ -185,9 +195,10 @@ fn wait_exit(child: &mut Child, within: Duration) -> Option<i32> {
 /// [`HilError`]: QEMU missing, the firmware failing (with its exit status) or hanging,
 /// the session refused.
 pub fn run_qemu(scenario: &Scenario, elf: &Path, options: HilOptions) -> Result<HilReport, HilError> {
-    let (mut child, stream) = start_qemu(elf, options.mode == Mode::Lockstep)?;
+    let key = options.key.clone().unwrap_or_else(crate::keys::random_key);
+    let (mut child, stream) = start_qemu(elf, options.mode == Mode::Lockstep, Some(&key))?;
     std::thread::sleep(options.connect_after);
-    let outcome = drive(scenario, Box::new(RemoteWire::new(stream, REPLY_TIMEOUT)), "qemu", options.mode);
+    let outcome = drive(scenario, Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key)), "qemu", options.mode);
     if matches!(outcome, Err(HilError::DeviceRebooted(_))) {
         let _ = child.kill();
         let _ = child.wait();
@@ -216,19 +227,35 @@ pub fn run_qemu(scenario: &Scenario, elf: &Path, options: HilOptions) -> Result<
 /// the board's clock is the host's real time, as the free-running loop needs: under
 /// `-icount` an idle guest's virtual time falls behind real time (about 10 % here).
 ///
+/// `key`: written to the board's key page at start, as a flasher would (QEMU's generic
+/// loader); `None` leaves the page blank (an unprovisioned board).
+///
 /// # Errors
 /// QEMU missing, or the firmware failing before it connects.
-pub fn start_qemu(elf: &Path, count_instructions: bool) -> Result<(Child, std::net::TcpStream), HilError> {
+pub fn start_qemu(
+    elf: &Path,
+    count_instructions: bool,
+    key: Option<&LinkKey>,
+) -> Result<(Child, std::net::TcpStream), HilError> {
     let listener = TcpListener::bind("127.0.0.1:0").map_err(|e| HilError::Io(e.to_string()))?;
     let port = listener.local_addr().map_err(|e| HilError::Io(e.to_string()))?.port();
     let defmt_log = std::fs::File::create(elf.with_extension("defmt")).map_err(|e| HilError::Io(e.to_string()))?;
+    let key_page = match key {
+        Some(key) => {
+            let path = write_key_page(elf, key)?;
+            vec!["-device".to_owned(), format!("loader,file={},addr={KEY_PAGE_MPS2:#x},force-raw=on", path.display())]
+        }
+        None => Vec::new(),
+    };
     let mut child = Command::new("qemu-system-arm")
         .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none"])
         .args(["-semihosting-config", "enable=on,target=native"])
         .args(if count_instructions { &["-icount", "shift=0"][..] } else { &[] })
         .arg("-chardev")
         .arg(format!("socket,id=u0,host=127.0.0.1,port={port},server=off,nodelay=on"))
-        .args(["-serial", "chardev:u0", "-kernel"])
+        .args(["-serial", "chardev:u0"])
+        .args(&key_page)
+        .arg("-kernel")
         .arg(elf)
         // Extra QEMU arguments for profiling, e.g. `-d exec,nochain -D qemu.log`.
         .args(std::env::var("RCM_QEMU_ARGS").unwrap_or_default().split_whitespace())
@@ -274,6 +301,24 @@ pub fn start_qemu(elf: &Path, count_instructions: bool) -> Result<(Child, std::n
     Ok((child, stream))
 }
 
+/// The mps2-an386 board's key page (`firmware/src/bin/rcm-mps2-an386/key_page.rs`).
+pub const KEY_PAGE_MPS2: u32 = 0x003F_F000;
+
+/// Writes `key` as the raw 32-byte key page image beside `elf` (readable by its owner
+/// only), for QEMU's loader; its path. One file per process, so parallel runs never
+/// share one.
+fn write_key_page(elf: &Path, key: &LinkKey) -> Result<PathBuf, HilError> {
+    let path = elf.with_extension(format!("key-{}.bin", std::process::id()));
+    let io = |e: std::io::Error| HilError::Io(format!("{}: {e}", path.display()));
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    let mut file = options.open(&path).map_err(io)?;
+    std::io::Write::write_all(&mut file, key.bytes()).map_err(io)?;
+    Ok(path)
+}
+
 /// Waits for QEMU to exit within `within`, else kills it; its exit status.
 pub fn finish_qemu(mut child: Child, within: Duration) -> Option<i32> {
     wait_exit(&mut child, within)
@@ -288,20 +333,22 @@ pub fn run_serial(scenario: &Scenario, port: &str, baud: u32, options: HilOption
         .timeout(Duration::from_millis(1))
         .open()
         .map_err(|e| HilError::Port(format!("{port}: {e}")))?;
+    let key = options.key.ok_or(HilError::NoKey)?;
     std::thread::sleep(options.connect_after);
-    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port", options.mode)
+    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT, key)), "serial-port", options.mode)
 }
 
-/// Runs `scenario` against a device on an open byte stream whose reads time out (a
-/// serial port, a pseudo-terminal).
+/// Runs `scenario` against a device holding `key` on an open byte stream whose reads
+/// time out (a serial port, a pseudo-terminal).
 ///
 /// # Errors
 /// [`HilError`]: the session, a lost device.
 pub fn run_on_stream<T: std::io::Read + std::io::Write + 'static>(
     scenario: &Scenario,
     io: T,
+    key: LinkKey,
 ) -> Result<HilReport, HilError> {
-    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT)), "serial-port", Mode::Lockstep)
+    drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT, key)), "serial-port", Mode::Lockstep)
 }
 
 fn drive(scenario: &Scenario, wire: Box<dyn Exchange>, link: &'static str, mode: Mode) -> Result<HilReport, HilError> {

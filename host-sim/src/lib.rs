@@ -18,6 +18,7 @@
 //! | [`sim`] | the closed loop, in process or through the firmware over a link |
 //! | [`realtime`] | the free-running closed loop in real time, against a device's own timer |
 //! | [`session`] | the host's session with the firmware: handshake, upload, pose/twist |
+//! | [`keys`] | the link key (`--key-file`, `RCM_LINK_KEY`, or random) and the host's sealing and opening |
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
 //! | [`faults`] | link faults as middleware: lost, damaged and duplicated messages in both directions |
 //! | [`campaign`] | the fault campaign: loss and corruption per direction over many seeds, each run judged against the fault-free one |
@@ -26,6 +27,7 @@
 pub mod campaign;
 pub mod faults;
 pub mod hil;
+pub mod keys;
 pub mod link;
 pub mod metrics;
 pub mod output;

@@ -10,7 +10,7 @@ use std::rc::Rc;
 
 use embedded_can::Frame;
 use protocol::can::{Reassembler, segment};
-use protocol::{DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage};
+use protocol::{DEVICE_FRAME_MAX, DeviceFrame, FrameDecoder, HOST_FRAME_MAX, HostFrame};
 
 type Shared<T> = Rc<RefCell<VecDeque<T>>>;
 
@@ -99,12 +99,13 @@ impl<F: Frame + Clone> embedded_can::nb::Can for BusEnd<F> {
     }
 }
 
-/// The host's end of a link.
+/// The host's end of a link: it carries envelopes (sealing and opening them is the
+/// session's job).
 pub trait HostEnd {
-    /// Sends a message to the device.
-    fn send(&mut self, message: &HostMessage);
-    /// The next message from the device, if one is complete.
-    fn receive(&mut self, now_us: u64) -> Option<DeviceMessage>;
+    /// Sends a frame to the device.
+    fn send(&mut self, frame: &HostFrame);
+    /// The next frame from the device, if one is complete.
+    fn receive(&mut self, now_us: u64) -> Option<DeviceFrame>;
     /// Puts raw data on the wire, for fault injection: the bytes as they are on a
     /// serial link; on CAN, frames of up to the frame size on the host-control
     /// identifier carrying them.
@@ -115,7 +116,7 @@ pub trait HostEnd {
 #[derive(Debug)]
 pub struct SerialHost {
     end: PipeEnd,
-    decoder: FrameDecoder<DeviceMessage, DEVICE_FRAME_MAX>,
+    decoder: FrameDecoder<DeviceFrame, DEVICE_FRAME_MAX>,
 }
 
 impl SerialHost {
@@ -127,9 +128,9 @@ impl SerialHost {
 }
 
 impl HostEnd for SerialHost {
-    fn send(&mut self, message: &HostMessage) {
+    fn send(&mut self, frame: &HostFrame) {
         let mut buf = [0u8; HOST_FRAME_MAX];
-        if let Ok(n) = protocol::encode(message, &mut buf) {
+        if let Ok(n) = protocol::encode(frame, &mut buf) {
             self.end.tx.borrow_mut().extend(&buf[..n]);
         }
     }
@@ -138,7 +139,7 @@ impl HostEnd for SerialHost {
         self.end.tx.borrow_mut().extend(bytes);
     }
 
-    fn receive(&mut self, _now_us: u64) -> Option<DeviceMessage> {
+    fn receive(&mut self, _now_us: u64) -> Option<DeviceFrame> {
         loop {
             let byte = self.end.rx.borrow_mut().pop_front()?;
             if let Some(Ok(m)) = self.decoder.feed(byte) {
@@ -153,7 +154,7 @@ impl HostEnd for SerialHost {
 pub struct CanHost<F> {
     end: BusEnd<F>,
     capacity: usize,
-    reassembler: Reassembler<DeviceMessage>,
+    reassembler: Reassembler<DeviceFrame>,
 }
 
 impl<F> CanHost<F> {
@@ -165,8 +166,8 @@ impl<F> CanHost<F> {
 }
 
 impl<F: Frame + Clone> HostEnd for CanHost<F> {
-    fn send(&mut self, message: &HostMessage) {
-        if let Ok(frames) = segment::<HostMessage, F>(message, self.capacity) {
+    fn send(&mut self, frame: &HostFrame) {
+        if let Ok(frames) = segment::<HostFrame, F>(frame, self.capacity) {
             self.end.tx.borrow_mut().extend(frames);
         }
     }
@@ -180,7 +181,7 @@ impl<F: Frame + Clone> HostEnd for CanHost<F> {
         }
     }
 
-    fn receive(&mut self, now_us: u64) -> Option<DeviceMessage> {
+    fn receive(&mut self, now_us: u64) -> Option<DeviceFrame> {
         loop {
             let frame = self.end.rx.borrow_mut().pop_front()?;
             if let Some(Ok(m)) = self.reassembler.push(&frame, now_us) {

@@ -43,10 +43,44 @@ enum Command {
     /// Run a scenario over a grid of two parameters in parallel; write the grid as CSV
     /// and a heatmap.
     Sweep(SweepArgs),
+    /// Link keys: make one, or write one as the raw key page a board is provisioned with.
+    #[command(subcommand)]
+    Key(KeyCommand),
     /// The fault campaign: loss and corruption from 0 to 30 % per direction, many
     /// seeds, serial and CAN; per cell, the runs that ended with the fault-free digest,
     /// that stopped safely (and why), and that moved on bad data (exit status 1 if any).
     Faults(FaultsArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum KeyCommand {
+    /// Print a fresh random key (64 hexadecimal characters): save it as a key file.
+    New,
+    /// Write a key file's key as the 32 raw bytes of a key page, to flash at the board's
+    /// key address (STM32F446RE: 0x08060000).
+    Bin {
+        /// The key file.
+        #[arg(long, value_name = "FILE")]
+        key_file: std::path::PathBuf,
+        /// Where to write the key page.
+        #[arg(long, value_name = "FILE")]
+        out: std::path::PathBuf,
+    },
+}
+
+fn run_key(command: &KeyCommand) -> Result<(), String> {
+    match command {
+        KeyCommand::New => {
+            println!("{}", host_sim::keys::to_hex(&host_sim::keys::random_key()));
+            Ok(())
+        }
+        KeyCommand::Bin { key_file, out } => {
+            let key = host_sim::keys::read_key_file(key_file)?;
+            std::fs::write(out, key.bytes()).map_err(|e| format!("{}: {e}", out.display()))?;
+            eprintln!("wrote {} (32 bytes)", out.display());
+            Ok(())
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -244,6 +278,11 @@ struct ScenarioArgs {
     /// (negative: slower).
     #[arg(long, value_name = "PPM", default_value_t = 0.0, allow_negative_numbers = true)]
     device_clock_drift_ppm: f64,
+    /// The link key: a file holding 64 hexadecimal characters (`host-sim key new`).
+    /// Else `RCM_LINK_KEY`; else, where host-sim provisions the device itself (in
+    /// process, QEMU), a fresh random key.
+    #[arg(long, value_name = "FILE")]
+    key_file: Option<std::path::PathBuf>,
 }
 
 impl ScenarioArgs {
@@ -266,6 +305,7 @@ impl ScenarioArgs {
             offset_us: (self.device_clock_offset_s * 1e6).round() as u64,
             drift_ppm: self.device_clock_drift_ppm,
         };
+        s.link_key = host_sim::keys::given_key(self.key_file.as_deref())?;
         Ok(s)
     }
 }
@@ -281,6 +321,7 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
             ModeArg::FreeRunning => protocol::Mode::FreeRunning,
         },
         connect_after: std::time::Duration::from_secs_f64(args.connect_after_s),
+        key: scenario.link_key.clone(),
     };
     let report = if let Some(port) = &args.serial {
         hil::run_serial(&scenario, port, args.baud, options)
@@ -418,6 +459,7 @@ fn main() -> ExitCode {
         },
         Some(Command::Sweep(args)) => run_sweep(args),
         Some(Command::Faults(args)) => run_faults(args),
+        Some(Command::Key(command)) => run_key(command),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
                 println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);

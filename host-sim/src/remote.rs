@@ -11,8 +11,12 @@ use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use protocol::{BoardReport, DEVICE_FRAME_MAX, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, State, What};
+use protocol::{
+    BoardReport, DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, LinkKey,
+    State, What,
+};
 
+use crate::keys::HostAuth;
 use crate::session::Exchange;
 
 /// How long to wait for a reply before sending the request again (the session retries
@@ -23,7 +27,9 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 /// A device on a byte stream.
 pub struct RemoteWire<T> {
     io: T,
-    decoder: FrameDecoder<DeviceMessage, DEVICE_FRAME_MAX>,
+    decoder: FrameDecoder<DeviceFrame, DEVICE_FRAME_MAX>,
+    /// Seals every request, opens every reply (a forged one is dropped and counted).
+    pub auth: HostAuth,
     /// Bytes read past the last message returned: one read can carry the end of one
     /// answer and the start of the next message (a `Report` right after an `Ack`).
     pending: std::collections::VecDeque<u8>,
@@ -53,9 +59,16 @@ fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
 
 impl<T: Read + Write> RemoteWire<T> {
     /// Wraps a stream whose reads time out (a socket or a serial port with a timeout
-    /// set); `timeout` bounds the wait for each answer.
-    pub fn new(io: T, timeout: Duration) -> Self {
-        Self { io, decoder: FrameDecoder::new(), pending: std::collections::VecDeque::new(), timeout, round_trips: 0 }
+    /// set); `timeout` bounds the wait for each answer; `key` is the device's link key.
+    pub fn new(io: T, timeout: Duration, key: LinkKey) -> Self {
+        Self {
+            io,
+            decoder: FrameDecoder::new(),
+            auth: HostAuth::new(key),
+            pending: std::collections::VecDeque::new(),
+            timeout,
+            round_trips: 0,
+        }
     }
 
     /// Reads messages until `done` says so or the timeout passes. Bytes after the
@@ -66,7 +79,9 @@ impl<T: Read + Write> RemoteWire<T> {
         let mut buf = [0u8; 256];
         loop {
             while let Some(b) = self.pending.pop_front() {
-                if let Some(Ok(m)) = self.decoder.feed(b) {
+                if let Some(Ok(frame)) = self.decoder.feed(b)
+                    && let Some(m) = self.auth.open(&frame)
+                {
                     let stop = done(&m);
                     got.push(m);
                     if stop {
@@ -86,10 +101,11 @@ impl<T: Read + Write> RemoteWire<T> {
         }
     }
 
-    /// Sends one message without waiting.
+    /// Sends one message, sealed, without waiting.
     pub fn send(&mut self, message: &HostMessage) -> bool {
+        let frame = self.auth.seal(message);
         let mut buf = [0u8; HOST_FRAME_MAX];
-        match protocol::encode(message, &mut buf) {
+        match protocol::encode(&frame, &mut buf) {
             Ok(n) => self.io.write_all(&buf[..n]).and_then(|()| self.io.flush()).is_ok(),
             Err(_) => false,
         }
@@ -123,6 +139,24 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
         let _ = self.io.write_all(bytes);
         Vec::new()
+    }
+
+    fn auth_refused(&self) -> u64 {
+        self.auth.refused
+    }
+
+    /// Writes the envelope as given and reads until its final reply or the `Nack` that
+    /// refuses it.
+    fn exchange_frame(&mut self, frame: &protocol::HostFrame) -> Vec<DeviceMessage> {
+        let mut buf = [0u8; HOST_FRAME_MAX];
+        let Ok(n) = protocol::encode(frame, &mut buf) else { return Vec::new() };
+        if self.io.write_all(buf.get(..n).unwrap_or(&[])).and_then(|()| self.io.flush()).is_err() {
+            return Vec::new();
+        }
+        let message = *frame.message();
+        self.read_until(|m| {
+            is_final(&message, m) || matches!(m, DeviceMessage::Nack { what, .. } if *what == message.what())
+        })
     }
 
     /// A remote device ticks on its own timer.
@@ -202,16 +236,19 @@ mod tests {
     /// The `Report` that arrives in the same read as the `Ack` to `Shutdown` is kept.
     #[test]
     fn bytes_after_the_final_reply_are_kept() {
+        let key = crate::keys::random_key();
+        let mut device = protocol::Authenticator::new(Some(key.clone()), 1);
         let mut bytes = Vec::new();
         let mut frame = [0u8; DEVICE_FRAME_MAX];
         for m in [
             DeviceMessage::Ack { what: What::Shutdown },
             DeviceMessage::Report(BoardReport { stack_used_bytes: 1500, stack_size_bytes: 9000, ..Default::default() }),
         ] {
-            let n = protocol::encode(&m, &mut frame).unwrap();
+            let n = protocol::encode(&device.seal_device(m), &mut frame).unwrap();
             bytes.extend_from_slice(&frame[..n]);
         }
-        let mut wire = RemoteWire::new(OneChunk(std::io::Cursor::new(bytes), Vec::new()), Duration::from_millis(50));
+        let mut wire =
+            RemoteWire::new(OneChunk(std::io::Cursor::new(bytes), Vec::new()), Duration::from_millis(50), key);
         let report = shutdown(&mut wire).unwrap();
         assert_eq!((report.stack_used_bytes, report.stack_size_bytes), (1500, 9000));
     }

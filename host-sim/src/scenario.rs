@@ -61,6 +61,10 @@ pub struct Scenario {
     pub seed: u64,
     /// The in-process device's clock against the host's (links other than `Direct`).
     pub device_clock: DeviceClock,
+    /// The link key of the in-process firmware and its host (links other than
+    /// `Direct`); `None`: a fresh random key for each run. Never read from a scenario
+    /// file (`--key-file`, `RCM_LINK_KEY`).
+    pub link_key: Option<protocol::LinkKey>,
 }
 
 impl Scenario {
@@ -81,6 +85,7 @@ impl Scenario {
             link_faults: LinkFaults::NONE,
             seed: 1,
             device_clock: DeviceClock::default(),
+            link_key: None,
         }
     }
 

@@ -362,6 +362,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         link_faults,
         seed: f.seed,
         device_clock: crate::session::DeviceClock::default(),
+        link_key: None,
     })
 }
 

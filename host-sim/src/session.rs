@@ -13,10 +13,11 @@ use firmware::{CanLink, Clock, Firmware, Link, SerialLink};
 use nalgebra::Vector3;
 use protocol::can::{ClassicFrame, FdFrame};
 use protocol::{
-    Configure, DeviceMessage, HELLO, HostMessage, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State, TelemetryMsg,
-    TwistMsg, What, path_crc,
+    Configure, DeviceMessage, HELLO, HostMessage, LinkKey, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State,
+    TelemetryMsg, TwistMsg, What, path_crc,
 };
 
+use crate::keys::{HostAuth, random_key};
 use crate::link::{BusEnd, CanHost, HostEnd, PipeEnd, SerialHost, bus_pair, pipe_pair};
 
 /// How the host reaches the controller.
@@ -81,6 +82,12 @@ pub enum SessionError {
         /// Which request.
         what: What,
     },
+    /// No final reply came, but the device sent frames this host could not authenticate:
+    /// it holds another link key.
+    KeyMismatch {
+        /// Which request.
+        what: What,
+    },
     /// No final reply to a request sent `attempts` times (the first and every retry):
     /// the link loses too much, or the device is gone.
     RetriesExhausted {
@@ -114,6 +121,10 @@ impl std::fmt::Display for SessionError {
             Self::NoAnswer { what } => {
                 write!(f, "no answer to {what:?} from the firmware in time: is it running, or hung?")
             }
+            Self::KeyMismatch { what } => write!(
+                f,
+                "the device answered {what:?} with frames this host cannot authenticate: it holds another link key (check --key-file or RCM_LINK_KEY)"
+            ),
             Self::RetriesExhausted { what, attempts } => write!(
                 f,
                 "no answer to {what:?} after sending it {attempts} times: the link loses too much, or the device is gone"
@@ -170,6 +181,26 @@ pub trait Exchange {
     /// Puts raw data on the wire (fault injection), lets the firmware poll, returns
     /// every reply.
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage>;
+    /// Device frames dropped because they did not authenticate, since the start.
+    fn auth_refused(&self) -> u64 {
+        0
+    }
+    /// Sends a message whose frame the link delivers twice (fault injection): one
+    /// sealed frame, two copies; returns every reply.
+    fn exchange_duplicated(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        let mut replies = self.exchange(message);
+        replies.extend(self.exchange(message));
+        replies
+    }
+    /// Sends an envelope exactly as given, not sealed by this host (a forged, replayed
+    /// or unsigned frame, for tests of the authentication); returns every reply.
+    fn exchange_frame(&mut self, frame: &protocol::HostFrame) -> Vec<DeviceMessage> {
+        let mut buf = [0u8; protocol::HOST_FRAME_MAX];
+        match protocol::encode(frame, &mut buf) {
+            Ok(n) => self.exchange_raw(buf.get(..n).unwrap_or(&[])),
+            Err(_) => Vec::new(),
+        }
+    }
     /// Runs the firmware's periodic tick, returns what it sent.
     fn tick(&mut self) -> Vec<DeviceMessage>;
     /// Boots the firmware, returns what it sent.
@@ -209,12 +240,15 @@ struct Wired<H, L> {
     host: H,
     fw: SimFirmware<L>,
     clock: SimClock,
+    auth: HostAuth,
 }
 
 impl<H: HostEnd, L: Link<Error = Infallible>> Wired<H, L> {
+    /// What the device sent, opened: frames that do not authenticate are dropped.
     fn drain(&mut self) -> Vec<DeviceMessage> {
         let now = self.clock.host_us.get();
-        std::iter::from_fn(|| self.host.receive(now)).collect()
+        let frames: Vec<_> = std::iter::from_fn(|| self.host.receive(now)).collect();
+        frames.iter().filter_map(|f| self.auth.open(f)).collect()
     }
 }
 
@@ -224,13 +258,32 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
     }
 
     fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
-        self.host.send(message);
+        let frame = self.auth.seal(message);
+        self.host.send(&frame);
         let Ok(()) = self.fw.poll();
         self.drain()
     }
 
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
         self.host.send_raw(bytes);
+        let Ok(()) = self.fw.poll();
+        self.drain()
+    }
+
+    fn exchange_frame(&mut self, frame: &protocol::HostFrame) -> Vec<DeviceMessage> {
+        self.host.send(frame);
+        let Ok(()) = self.fw.poll();
+        self.drain()
+    }
+
+    fn auth_refused(&self) -> u64 {
+        self.auth.refused
+    }
+
+    fn exchange_duplicated(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+        let frame = self.auth.seal(message);
+        self.host.send(&frame);
+        self.host.send(&frame);
         let Ok(()) = self.fw.poll();
         self.drain()
     }
@@ -254,7 +307,8 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
     }
 }
 
-/// Wires a fresh firmware to a host end over `kind` (not `Direct`).
+/// Wires a fresh firmware to a host end over `kind` (not `Direct`), both provisioned
+/// with a fresh random key.
 #[must_use]
 pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
     connect_with_clock(kind, DeviceClock::default())
@@ -263,31 +317,49 @@ pub fn connect(kind: LinkKind) -> Box<dyn Exchange> {
 /// As [`connect`], with the device's clock offset and drifting against the host's.
 #[must_use]
 pub fn connect_with_clock(kind: LinkKind, model: DeviceClock) -> Box<dyn Exchange> {
+    let key = random_key();
+    connect_keyed(kind, model, Some(key.clone()), key)
+}
+
+/// As [`connect_with_clock`], the device provisioned with `device_key` (`None`: a blank
+/// key page) and the host holding `host_key`.
+#[must_use]
+pub fn connect_keyed(
+    kind: LinkKind,
+    model: DeviceClock,
+    device_key: Option<LinkKey>,
+    host_key: LinkKey,
+) -> Box<dyn Exchange> {
     let clock = SimClock { host_us: Rc::default(), model };
     let lines = firmware::lines::fixed::released;
+    let auth = HostAuth::new(host_key);
+    let key = device_key;
     match kind {
         LinkKind::Direct | LinkKind::Serial => {
             let (host, device): (PipeEnd, PipeEnd) = pipe_pair();
             Box::new(Wired {
                 host: SerialHost::new(host),
-                fw: Firmware::new(SerialLink::new(device), clock.clone(), lines()),
+                fw: Firmware::new(SerialLink::new(device), clock.clone(), lines(), key),
                 clock,
+                auth,
             })
         }
         LinkKind::Can => {
             let (host, device): (BusEnd<ClassicFrame>, BusEnd<ClassicFrame>) = bus_pair();
             Box::new(Wired {
                 host: CanHost::new(host, 8),
-                fw: Firmware::new(CanLink::classic(device), clock.clone(), lines()),
+                fw: Firmware::new(CanLink::classic(device), clock.clone(), lines(), key),
                 clock,
+                auth,
             })
         }
         LinkKind::CanFd => {
             let (host, device): (BusEnd<FdFrame>, BusEnd<FdFrame>) = bus_pair();
             Box::new(Wired {
                 host: CanHost::new(host, 64),
-                fw: Firmware::new(CanLink::fd(device), clock.clone(), lines()),
+                fw: Firmware::new(CanLink::fd(device), clock.clone(), lines(), key),
                 clock,
+                auth,
             })
         }
     }
@@ -321,6 +393,9 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
         match r {
             DeviceMessage::Ack { what: w } if *w == what => return Ok(()),
             DeviceMessage::HelloAck(_) if what == What::Hello => return Ok(()),
+            // The refusal of a duplicate of this request's frame (the link delivered it
+            // twice): not the answer to it.
+            DeviceMessage::Nack { reason: NackReason::Replayed { .. }, .. } => {}
             DeviceMessage::Nack { what: w, reason } if *w == what => {
                 return Err(SessionError::Nack { what, reason: *reason });
             }
@@ -382,7 +457,25 @@ impl Session {
     /// # Errors
     /// If the firmware does not announce itself.
     pub fn connect_with_clock(kind: LinkKind, clock: DeviceClock) -> Result<Self, SessionError> {
-        let mut wire = connect_with_clock(kind, clock);
+        Self::attach_booting(connect_with_clock(kind, clock))
+    }
+
+    /// As [`Session::connect_with_clock`], both ends holding `key` (`None`: a fresh
+    /// random one).
+    ///
+    /// # Errors
+    /// If the firmware does not announce itself.
+    pub fn connect_with_key(kind: LinkKind, clock: DeviceClock, key: Option<LinkKey>) -> Result<Self, SessionError> {
+        let key = key.unwrap_or_else(random_key);
+        Self::attach_booting(connect_keyed(kind, clock, Some(key.clone()), key))
+    }
+
+    /// A session over an in-process firmware that has not booted yet: boots it and
+    /// checks its `Ready`.
+    ///
+    /// # Errors
+    /// A device from another build, or no `Ready`.
+    pub fn attach_booting(mut wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
         check_ready(&wire.boot())?;
         Ok(Self { wire, retries: DEFAULT_RETRIES })
     }
@@ -419,11 +512,14 @@ impl Session {
         mut attempt: impl FnMut(&mut Self) -> Result<T, SessionError>,
     ) -> Result<T, SessionError> {
         let mut sent = 0;
+        let refused_before = self.wire.auth_refused();
         loop {
             sent += 1;
             match attempt(self) {
                 Err(SessionError::NoAnswer { .. }) if sent > self.retries => {
-                    return Err(if self.retries == 0 {
+                    return Err(if self.wire.auth_refused() > refused_before {
+                        SessionError::KeyMismatch { what }
+                    } else if self.retries == 0 {
                         SessionError::NoAnswer { what }
                     } else {
                         SessionError::RetriesExhausted { what, attempts: sent }
@@ -525,6 +621,8 @@ impl Session {
             .filter(|r| match r {
                 DeviceMessage::Twist(t) => t.seq > pose.seq,
                 DeviceMessage::Telemetry(t) => t.seq > pose.seq,
+                // A duplicate of the pose's frame, refused as such.
+                DeviceMessage::Nack { reason: NackReason::Replayed { .. }, .. } => false,
                 _ => true,
             })
             .collect();

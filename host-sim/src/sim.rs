@@ -274,7 +274,8 @@ pub fn simulate(scenario: &Scenario, link: LinkKind, record: bool) -> Result<Run
     let stepper = match link {
         LinkKind::Direct => Stepper::Direct(Box::new(Controller::new(config, path).map_err(SimError::Controller)?)),
         other => Stepper::Link(Box::new(
-            Session::connect_with_clock(other, scenario.device_clock).map_err(SimError::Session)?,
+            Session::connect_with_key(other, scenario.device_clock, scenario.link_key.clone())
+                .map_err(SimError::Session)?,
         )),
     };
     run_loop(scenario, stepper, link.name(), &points, record).map(|(out, _, _)| out)

@@ -148,3 +148,33 @@ fn a_sweep_writes_its_grid_and_marks_failures() {
     assert_svg(&dir.join("heatmap_beta_v_tissue.svg"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A key made by `key new`, given with `--key-file`: serial and CAN give the direct
+/// bits; a bad key file is refused by name; `key bin` writes the 32-byte key page.
+#[test]
+fn a_key_file_on_every_link() {
+    let dir = temp_dir("keys");
+    let made = host_sim(&["key", "new"]);
+    assert!(made.status.success());
+    let hex = String::from_utf8(made.stdout).unwrap();
+    assert_eq!(hex.trim().len(), 64);
+    let key = dir.join("link.key");
+    std::fs::write(&key, &hex).unwrap();
+    let direct = json(&host_sim(&["run", "--link", "direct", "--json"]));
+    for link in ["serial", "can"] {
+        let r = json(&host_sim(&["run", "--link", link, "--key-file", key.to_str().unwrap(), "--json"]));
+        assert_eq!(r["twist_digest"], direct["twist_digest"], "{link}");
+    }
+    let page = dir.join("key.bin");
+    let out = host_sim(&["key", "bin", "--key-file", key.to_str().unwrap(), "--out", page.to_str().unwrap()]);
+    assert!(out.status.success());
+    let bytes = std::fs::read(&page).unwrap();
+    let back: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(back, hex.trim());
+    std::fs::write(&key, "not a key").unwrap();
+    let bad = host_sim(&["run", "--link", "serial", "--key-file", key.to_str().unwrap()]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("link.key") && err.contains("64 hexadecimal"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

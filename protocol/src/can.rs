@@ -39,6 +39,7 @@ use postcard::experimental::max_size::MaxSize;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+use crate::auth::{DeviceFrame, HostFrame};
 use crate::frame::CRC32;
 use crate::messages::{DeviceMessage, HostMessage};
 
@@ -63,7 +64,7 @@ pub const ID_TELEMETRY: u16 = 0x300;
 pub const REASSEMBLY_TIMEOUT_US: u64 = 20_000;
 
 /// Largest message of either direction plus its CRC, bytes.
-pub const MESSAGE_BUF: usize = max(HostMessage::POSTCARD_MAX_SIZE, DeviceMessage::POSTCARD_MAX_SIZE) + 4;
+pub const MESSAGE_BUF: usize = max(HostFrame::POSTCARD_MAX_SIZE, DeviceFrame::POSTCARD_MAX_SIZE) + 4;
 /// Largest number of frames one message takes on classic CAN.
 pub const MAX_SEGMENTS: usize = MESSAGE_BUF.div_ceil(7) + 1;
 
@@ -90,6 +91,22 @@ impl CanMessage for HostMessage {
             Self::Pose(_) => ID_POSE,
             _ => ID_HOST_CONTROL,
         }
+    }
+}
+
+impl CanMessage for HostFrame {
+    const IDS: &'static [u16] = HostMessage::IDS;
+
+    fn can_id(&self) -> u16 {
+        self.message().can_id()
+    }
+}
+
+impl CanMessage for DeviceFrame {
+    const IDS: &'static [u16] = DeviceMessage::IDS;
+
+    fn can_id(&self) -> u16 {
+        self.message().can_id()
     }
 }
 

@@ -9,6 +9,7 @@
 //! | [`messages`] | [`HostMessage`] and [`DeviceMessage`], SI units, fixed sizes |
 //! | [`frame`] | postcard + CRC-32 + COBS frames, the streaming [`FrameDecoder`] |
 //! | [`can`] | classic CAN and CAN FD: identifiers, segmentation, reassembly |
+//! | [`auth`] | the envelopes on the wire: keyed BLAKE2s tags, counters, plain `EStop` |
 //!
 //! The handshake: the host sends `Hello { protocol_version, schema_hash }`; a device
 //! whose [`PROTOCOL_VERSION`] or [`SCHEMA_HASH`] differs answers `Nack` with
@@ -21,10 +22,12 @@
 #![deny(missing_docs)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
+pub mod auth;
 pub mod can;
 pub mod frame;
 pub mod messages;
 
+pub use auth::{AuthError, Authenticator, DeviceFrame, HostFrame, KeyError, LinkKey};
 pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, path_crc};
 pub use messages::*;
 
@@ -32,7 +35,7 @@ use postcard::experimental::max_size::MaxSize;
 use postcard_schema::key::Key;
 
 /// Protocol version: bump it for a change of meaning that keeps the same schema.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// The largest step of `Pose.seq` over the last accepted one that the device takes.
 pub const MAX_SEQ_STEP: u32 = 1_000;
@@ -41,17 +44,18 @@ pub const MAX_SEQ_STEP: u32 = 1_000;
 /// otherwise make every later one "not after" it.
 pub const MAX_FIRST_T_US: u64 = 1 << 53;
 
-/// Hash of the message definitions (both directions), computed at compile time.
+/// Hash of the wire's definitions (both directions, envelopes and messages), computed
+/// at compile time.
 pub const SCHEMA_HASH: u64 = {
-    let host = u64::from_le_bytes(Key::for_path::<HostMessage>("rcm/host").to_bytes());
-    let device = u64::from_le_bytes(Key::for_path::<DeviceMessage>("rcm/device").to_bytes());
+    let host = u64::from_le_bytes(Key::for_path::<HostFrame>("rcm/host").to_bytes());
+    let device = u64::from_le_bytes(Key::for_path::<DeviceFrame>("rcm/device").to_bytes());
     host ^ device.rotate_left(1)
 };
 
 /// This build's `Hello`.
 pub const HELLO: Hello = Hello { protocol_version: PROTOCOL_VERSION, schema_hash: SCHEMA_HASH };
 
-/// Largest serial frame carrying a [`HostMessage`], delimiter included.
-pub const HOST_FRAME_MAX: usize = frame::max_frame_len(HostMessage::POSTCARD_MAX_SIZE);
-/// Largest serial frame carrying a [`DeviceMessage`], delimiter included.
-pub const DEVICE_FRAME_MAX: usize = frame::max_frame_len(DeviceMessage::POSTCARD_MAX_SIZE);
+/// Largest serial frame carrying a [`HostFrame`], delimiters included.
+pub const HOST_FRAME_MAX: usize = frame::max_frame_len(HostFrame::POSTCARD_MAX_SIZE);
+/// Largest serial frame carrying a [`DeviceFrame`], delimiters included.
+pub const DEVICE_FRAME_MAX: usize = frame::max_frame_len(DeviceFrame::POSTCARD_MAX_SIZE);

@@ -371,6 +371,17 @@ pub enum NackReason {
     /// the tool towards R without the insertion's RCM guarantee. From inside, `Start`
     /// only resumes an insertion that was stopped (same path, same insertion frame).
     TipPastIncision,
+    /// The frame has no tag (a plain message other than `EStop`) or a tag that does not
+    /// match: not from a holder of the link key. Nothing was done; counted.
+    Unauthenticated,
+    /// The frame's counter is not above the last one accepted: a replay, a reordered
+    /// frame or a duplicate. Nothing was done; counted.
+    Replayed {
+        /// The last counter accepted.
+        last_counter: u64,
+    },
+    /// The device has no link key (its key page is blank): it takes only `EStop`.
+    NoKey,
 }
 
 /// Supervisor state.
@@ -525,6 +536,9 @@ pub struct BoardReport {
     /// Control-timer periods that passed with no control step (the step before ran
     /// over, or the loop was late).
     pub control_overruns: u32,
+    /// Frames refused by authentication (no tag, a bad tag, a replayed counter, or no
+    /// key on the device).
+    pub auth_refused: u32,
     /// Intervals between the starts of consecutive free-running control steps:
     /// `mean_ns` their mean, `max_ns` the largest deviation from `period_s`.
     pub period: TimingStats,

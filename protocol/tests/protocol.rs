@@ -121,6 +121,7 @@ fn device_messages() -> Vec<DeviceMessage> {
             rx_overruns: u32::MAX,
             tx_frames_dropped: 1,
             control_overruns: 2,
+            auth_refused: u32::MAX,
             period: TimingStats { count: u32::MAX, mean_ns: u32::MAX, max_ns: u32::MAX },
             pose_to_twist: TimingStats { count: 7, mean_ns: 12_000, max_ns: 15_000 },
         }),
@@ -489,10 +490,11 @@ fn readme_enum_indices() {
         rx_overruns: 3,
         tx_frames_dropped: 4,
         control_overruns: 5,
+        auth_refused: 12,
         period: TimingStats { count: 6, mean_ns: 7, max_ns: 8 },
         pose_to_twist: TimingStats { count: 9, mean_ns: 10, max_ns: 11 },
     };
-    assert_eq!(bytes(&DeviceMessage::Report(report), &mut buf), [7, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]);
+    assert_eq!(bytes(&DeviceMessage::Report(report), &mut buf), [7, 1, 2, 3, 4, 5, 12, 6, 7, 8, 9, 10, 11]);
     assert_eq!(bytes(&DeviceMessage::EStopInput { asserted: true }, &mut buf), [8, 1]);
     // Held (9) { NackReason::StalePose (14) }; SequenceJump is 18, TimeOutOfRange 19.
     assert_eq!(bytes(&DeviceMessage::Held { reason: NackReason::StalePose }, &mut buf), [9, 14]);
@@ -510,7 +512,7 @@ fn readme_enum_indices() {
 /// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (96, 63));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (115, 87));
 }
 
 /// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.

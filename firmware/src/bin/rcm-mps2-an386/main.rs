@@ -28,6 +28,7 @@
 
 mod clock;
 mod fpgaio;
+mod key_page;
 mod mmio;
 mod uart;
 mod watchdog;
@@ -171,8 +172,12 @@ fn main() -> ! {
         Led(fpgaio::MOTION_ENABLE_BIT),
         Led(fpgaio::STATUS_BIT),
     );
+    let key = key_page::read();
+    if key.is_none() {
+        defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
+    }
     // In a static, not in main's frame: the stack measures what the control loop uses.
-    let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(SerialLink::new(stream), clock, lines)) else {
+    let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(SerialLink::new(stream), clock, lines, key)) else {
         exit(debug::EXIT_FAILURE)
     };
     paint_stack();
@@ -190,8 +195,9 @@ fn main() -> ! {
     let mut ticks_served = clock::TIMER_TICKS.load(Ordering::Relaxed);
     let mut control_overruns = 0u32;
     let mut latency = Durations::new();
-    // A pose was answered and its twist is still being sent.
-    let mut twist_pending = false;
+    // A pose was answered: the last byte of the pose (raw clock) and the number of its
+    // twist's frame, whose start the TX interrupt stamps.
+    let mut twist_pending: Option<(u32, u32)> = None;
     // The last time a byte arrived or was queued, device µs: the loop polls, rather than
     // sleeps, for a while after (waking from `wfi` per byte costs QEMU dearly).
     let mut last_activity_us = 0u64;
@@ -200,13 +206,15 @@ fn main() -> ! {
         let rx_before = uart::RX_LAST_BYTE_RAW.load(Ordering::Relaxed);
         let Ok(()) = fw.poll();
         if fw.pose_replies() != replies {
-            twist_pending = true;
+            // The twist is the last frame queued; its start is stamped when it starts.
+            let frame = uart::TX_FRAMES_QUEUED.load(Ordering::Relaxed);
+            twist_pending = Some((uart::RX_AT_LAST_QUEUED.load(Ordering::Relaxed), frame));
         }
-        if twist_pending && uart::tx_idle() {
-            let rx = uart::RX_AT_LAST_QUEUED.load(Ordering::Relaxed);
-            let tx = uart::TX_FRAME_START_RAW.load(Ordering::Relaxed);
+        if let Some((rx, frame)) = twist_pending
+            && let Some(tx) = uart::frame_start_raw(frame)
+        {
             latency.push(clock::ticks_ns(clock::elapsed(rx, tx)));
-            twist_pending = false;
+            twist_pending = None;
         }
         let now_us = firmware::Clock::now_us(fw.clock_mut());
         if uart::RX_LAST_BYTE_RAW.load(Ordering::Relaxed) != rx_before || !uart::tx_idle() {
@@ -247,10 +255,11 @@ fn main() -> ! {
                 rx_overruns: uart::RX_OVERRUNS.load(Ordering::Relaxed),
                 tx_frames_dropped: fw.link_mut().io_mut().dropped(),
                 control_overruns,
+                auth_refused: fw.auth_refused(),
                 period: fw.period_stats().stats(),
                 pose_to_twist: latency.stats(),
             });
-            let _ = firmware::Link::send(fw.link_mut(), &report);
+            let _ = fw.send(&report);
             // Until the last byte has left the UART, for at most ~100 ms of instructions.
             for _ in 0..100_000_000u32 {
                 if uart::tx_done() {

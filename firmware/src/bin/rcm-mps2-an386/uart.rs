@@ -56,10 +56,24 @@ pub static RX_LAST_BYTE_RAW: AtomicU32 = AtomicU32::new(0);
 /// [`RX_LAST_BYTE_RAW`] when the last frame was queued for sending: for the frame that
 /// answers a pose, the pose's last byte (read then, before the host can send more).
 pub static RX_AT_LAST_QUEUED: AtomicU32 = AtomicU32::new(0);
-/// Raw clock-timer value when the first byte of the last frame went to the transmitter.
-pub static TX_FRAME_START_RAW: AtomicU32 = AtomicU32::new(0);
-/// Whether the byte last written ended a frame (the next one starts a frame).
-static TX_AT_FRAME_START: AtomicBool = AtomicBool::new(true);
+/// Frames queued for sending since boot (one `kick` each).
+pub static TX_FRAMES_QUEUED: AtomicU32 = AtomicU32::new(0);
+/// Frames whose first byte went to the transmitter since boot.
+pub static TX_FRAMES_STARTED: AtomicU32 = AtomicU32::new(0);
+/// Raw clock-timer value when frame `n`'s first byte went to the transmitter, at
+/// `n % 8`: the main loop reads its twist's start even after later frames started.
+static TX_STARTS_RAW: [AtomicU32; 8] = [const { AtomicU32::new(0) }; 8];
+
+/// When frame `n` (by [`TX_FRAMES_QUEUED`] number) started, once it has.
+pub fn frame_start_raw(n: u32) -> Option<u32> {
+    let started = TX_FRAMES_STARTED.load(Ordering::Acquire);
+    // Started, and not so long ago that its slot was reused.
+    let ago = started.wrapping_sub(n);
+    (ago < 8).then(|| TX_STARTS_RAW.get(n as usize % 8).map_or(0, |a| a.load(Ordering::Relaxed)))
+}
+/// Whether the byte last written was a delimiter. A frame is `0 ‖ COBS ‖ 0` and COBS has
+/// no zero, so a frame starts with a zero written after a zero (or first of all).
+static TX_LAST_WAS_ZERO: AtomicBool = AtomicBool::new(true);
 
 fn read_reg(offset: usize) -> u32 {
     crate::mmio::read(BASE + offset)
@@ -98,10 +112,14 @@ fn send_next(tx: &mut Consumer<'static, u8>) {
         return;
     }
     if let Some(b) = tx.dequeue() {
-        if TX_AT_FRAME_START.load(Ordering::Relaxed) {
-            TX_FRAME_START_RAW.store(now_raw(), Ordering::Relaxed);
+        if b == 0 && TX_LAST_WAS_ZERO.load(Ordering::Relaxed) {
+            let started = TX_FRAMES_STARTED.load(Ordering::Relaxed).wrapping_add(1);
+            if let Some(slot) = TX_STARTS_RAW.get(started as usize % 8) {
+                slot.store(now_raw(), Ordering::Relaxed);
+            }
+            TX_FRAMES_STARTED.store(started, Ordering::Release);
         }
-        TX_AT_FRAME_START.store(b == 0, Ordering::Relaxed);
+        TX_LAST_WAS_ZERO.store(b == 0, Ordering::Relaxed);
         write_reg(DATA, u32::from(b));
     }
 }
@@ -110,6 +128,7 @@ fn send_next(tx: &mut Consumer<'static, u8>) {
 /// each frame is queued.
 fn kick() {
     RX_AT_LAST_QUEUED.store(RX_LAST_BYTE_RAW.load(Ordering::Relaxed), Ordering::Relaxed);
+    TX_FRAMES_QUEUED.store(TX_FRAMES_QUEUED.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
     interrupt::free(|cs| {
         if let Some(tx) = TX_OUT.borrow(cs).borrow_mut().as_mut() {
             send_next(tx);

@@ -28,6 +28,7 @@
 
 #[cfg(feature = "stm32f4-can")]
 mod can;
+mod key_page;
 #[cfg(not(feature = "stm32f4-can"))]
 mod serial;
 mod timer;
@@ -36,7 +37,7 @@ use core::sync::atomic::Ordering;
 
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use defmt_rtt as _;
-use firmware::{Clock, EStopPolarity, Firmware, Link, SafetyLines};
+use firmware::{Clock, EStopPolarity, Firmware, SafetyLines};
 use panic_probe as _;
 use protocol::{BoardReport, DeviceMessage};
 use stm32f4xx_hal::gpio::{Input, Output, PA5, PA8, PB0};
@@ -134,10 +135,11 @@ fn run(fw: &mut Board, watchdog: &mut IndependentWatchdog, tim2_hz: u32) -> ! {
                 rx_overruns: rx_overruns(),
                 tx_frames_dropped: tx_dropped(fw),
                 control_overruns: timer::OVERRUNS.load(Ordering::Relaxed),
+                auth_refused: fw.auth_refused(),
                 period: fw.period_stats().stats(),
                 ..BoardReport::default()
             });
-            if fw.link_mut().send(&report).is_err() {
+            if fw.send(&report).is_err() {
                 defmt::warn!("link error");
             }
         }
@@ -188,12 +190,16 @@ fn main() -> ! {
     let mut watchdog = IndependentWatchdog::new(dp.IWDG);
     watchdog.start(500.millis());
     let clock = DwtClock { last: 0, high: 0 };
+    let key = key_page::read();
+    if key.is_none() {
+        defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
+    }
 
     #[cfg(not(feature = "stm32f4-can"))]
     {
         let stream = serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
         let link = firmware::SerialLink::new(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines)) else {
+        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
             panic!("firmware made twice");
         };
         serial::unmask();
@@ -204,7 +210,7 @@ fn main() -> ! {
     {
         let stream = can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
         let link = firmware::CanLink::classic(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines)) else {
+        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
             panic!("firmware made twice");
         };
         can::unmask();

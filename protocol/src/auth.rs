@@ -1,0 +1,349 @@
+//! Authenticated frames: nobody without the key may configure, arm or move the robot;
+//! anybody may stop it.
+//!
+//! On the wire every message travels in an envelope ([`HostFrame`], [`DeviceFrame`]):
+//! - `Sealed { counter, message, tag }`: `tag` is the first [`TAG_LEN`] bytes of keyed
+//!   BLAKE2s-256 over `direction ‖ counter (u64, little-endian) ‖ postcard(message)`,
+//!   with the 32-byte link key shared by host and device. `direction` is `b'H'` host →
+//!   device and `b'D'` device → host, so a frame can never be reflected back as one of
+//!   the other side's. Each side's `counter` strictly increases over the messages it
+//!   sends; the receiver refuses a counter not above the last it accepted (a replay, a
+//!   reordered frame, a duplicate).
+//! - `Plain(message)`: no tag. The device takes only `EStop` so (anyone may stop the
+//!   robot); everything else plain is refused. A device with no key sends `Plain`
+//!   replies, which a host uses only to say that the device is not provisioned.
+//!
+//! Cost: 1 (envelope) + 1–10 (counter, a varint) + 8 (tag) bytes a message; one
+//! BLAKE2s compression per 64 bytes of input (every message here takes one or two).
+//! The tag is compared in constant time.
+
+use blake2::Blake2sMac256;
+use blake2::digest::{KeyInit, Mac};
+use postcard::experimental::max_size::MaxSize;
+use postcard_schema::Schema;
+use serde::{Deserialize, Serialize};
+
+use crate::{DeviceMessage, HostMessage};
+
+/// Bytes of a link key.
+pub const KEY_LEN: usize = 32;
+/// Bytes of a tag (a truncated BLAKE2s-256).
+pub const TAG_LEN: usize = 8;
+
+/// Domain of host → device tags.
+const HOST_TO_DEVICE: u8 = b'H';
+/// Domain of device → host tags.
+const DEVICE_TO_HOST: u8 = b'D';
+
+/// The 32-byte key shared by a host and a device. Its `Debug` does not print it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct LinkKey([u8; KEY_LEN]);
+
+impl core::fmt::Debug for LinkKey {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("LinkKey(..)")
+    }
+}
+
+/// Why a key was not taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyError {
+    /// Not 64 hexadecimal characters (surrounding whitespace is ignored).
+    NotHex,
+    /// All zero bytes or all 0xFF bytes: an erased or never-written key page.
+    Blank,
+}
+
+impl core::fmt::Display for KeyError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NotHex => f.write_str("a link key is 64 hexadecimal characters (32 bytes)"),
+            Self::Blank => f.write_str("a link key of all 0x00 or all 0xFF bytes is an unwritten key page, not a key"),
+        }
+    }
+}
+
+impl LinkKey {
+    /// A key from its bytes, refusing a blank page (all 0x00 or all 0xFF): a device
+    /// whose key page was never written has no key, not a guessable one.
+    ///
+    /// # Errors
+    /// [`KeyError::Blank`].
+    pub fn from_bytes(bytes: [u8; KEY_LEN]) -> Result<Self, KeyError> {
+        if bytes.iter().all(|b| *b == 0) || bytes.iter().all(|b| *b == 0xFF) {
+            return Err(KeyError::Blank);
+        }
+        Ok(Self(bytes))
+    }
+
+    /// A key from 64 hexadecimal characters (either case; surrounding whitespace, such
+    /// as a key file's newline, is ignored).
+    ///
+    /// # Errors
+    /// [`KeyError`].
+    pub fn from_hex(text: &str) -> Result<Self, KeyError> {
+        let text = text.trim().as_bytes();
+        if text.len() != 2 * KEY_LEN {
+            return Err(KeyError::NotHex);
+        }
+        let nibble = |c: u8| match c {
+            b'0'..=b'9' => Some(c - b'0'),
+            b'a'..=b'f' => Some(c - b'a' + 10),
+            b'A'..=b'F' => Some(c - b'A' + 10),
+            _ => None,
+        };
+        let mut bytes = [0u8; KEY_LEN];
+        for (byte, pair) in bytes.iter_mut().zip(text.chunks_exact(2)) {
+            let (Some(hi), Some(lo)) = (pair.first().copied().and_then(nibble), pair.get(1).copied().and_then(nibble))
+            else {
+                return Err(KeyError::NotHex);
+            };
+            *byte = hi << 4 | lo;
+        }
+        Self::from_bytes(bytes)
+    }
+
+    /// The key's bytes (to write a key page).
+    #[must_use]
+    pub fn bytes(&self) -> &[u8; KEY_LEN] {
+        &self.0
+    }
+
+    fn mac(&self, direction: u8, counter: u64, message: &[u8]) -> Blake2sMac256 {
+        // A 32-byte key is always a valid BLAKE2s key.
+        let mut mac = <Blake2sMac256 as KeyInit>::new(&self.0.into());
+        mac.update(&[direction]);
+        mac.update(&counter.to_le_bytes());
+        mac.update(message);
+        mac
+    }
+
+    fn tag(&self, direction: u8, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
+        let full = self.mac(direction, counter, message).finalize().into_bytes();
+        let mut tag = [0u8; TAG_LEN];
+        for (t, f) in tag.iter_mut().zip(full.iter()) {
+            *t = *f;
+        }
+        tag
+    }
+
+    fn verify(&self, direction: u8, counter: u64, message: &[u8], tag: &[u8; TAG_LEN]) -> bool {
+        self.mac(direction, counter, message).verify_truncated_left(tag).is_ok()
+    }
+}
+
+/// A sealed host → device message.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct SealedHost {
+    /// The host's message counter: above every one it sent before.
+    pub counter: u64,
+    /// The message.
+    pub message: HostMessage,
+    /// Truncated keyed BLAKE2s over `b'H' ‖ counter ‖ postcard(message)`.
+    pub tag: [u8; TAG_LEN],
+}
+
+/// A sealed device → host message.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct SealedDevice {
+    /// The device's message counter: above every one it sent since boot.
+    pub counter: u64,
+    /// The message.
+    pub message: DeviceMessage,
+    /// Truncated keyed BLAKE2s over `b'D' ‖ counter ‖ postcard(message)`.
+    pub tag: [u8; TAG_LEN],
+}
+
+/// What travels host → device.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum HostFrame {
+    /// Unauthenticated: the device takes only `EStop` so.
+    Plain(HostMessage),
+    /// Authenticated.
+    Sealed(SealedHost),
+}
+
+/// What travels device → host.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum DeviceFrame {
+    /// Unauthenticated: only from a device with no key, to say so.
+    Plain(DeviceMessage),
+    /// Authenticated.
+    Sealed(SealedDevice),
+}
+
+impl HostFrame {
+    /// The message inside, authenticated or not (to name it in a refusal).
+    #[must_use]
+    pub fn message(&self) -> &HostMessage {
+        match self {
+            Self::Plain(m) | Self::Sealed(SealedHost { message: m, .. }) => m,
+        }
+    }
+}
+
+impl DeviceFrame {
+    /// The message inside, authenticated or not.
+    #[must_use]
+    pub fn message(&self) -> &DeviceMessage {
+        match self {
+            Self::Plain(m) | Self::Sealed(SealedDevice { message: m, .. }) => m,
+        }
+    }
+}
+
+/// Why a frame was not authenticated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AuthError {
+    /// No tag (a `Plain` frame that is not an `EStop`), or a tag that does not match.
+    Unauthenticated,
+    /// A counter not above the last one accepted: a replay, a reordered frame or a
+    /// duplicate.
+    Replayed {
+        /// The last counter accepted.
+        last: u64,
+    },
+    /// The receiver has no key: it cannot authenticate anything.
+    NoKey,
+}
+
+/// Bytes of postcard of the largest message of either direction.
+const MESSAGE_MAX: usize = {
+    let (h, d) = (HostMessage::POSTCARD_MAX_SIZE, DeviceMessage::POSTCARD_MAX_SIZE);
+    if h > d { h } else { d }
+};
+
+fn with_bytes<M: Serialize, R>(message: &M, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
+    let mut buf = [0u8; MESSAGE_MAX];
+    postcard::to_slice(message, &mut buf).ok().map(|bytes| f(bytes))
+}
+
+/// One side's end of an authenticated link: the key (if any), the counter of the next
+/// message it sends, and the last counter it accepted from the other side.
+#[derive(Debug, Clone)]
+pub struct Authenticator {
+    key: Option<LinkKey>,
+    next_counter: u64,
+    last_received: Option<u64>,
+}
+
+impl Authenticator {
+    /// With `key` (`None`: an unprovisioned device, which refuses everything but
+    /// `EStop`). The first message sent carries `first_counter`: a host uses its clock
+    /// (µs since the epoch), so a restarted host is above what it sent before; a device
+    /// starts at 1 at boot.
+    #[must_use]
+    pub const fn new(key: Option<LinkKey>, first_counter: u64) -> Self {
+        Self { key, next_counter: first_counter, last_received: None }
+    }
+
+    /// Whether there is a key.
+    #[must_use]
+    pub fn has_key(&self) -> bool {
+        self.key.is_some()
+    }
+
+    /// The last counter accepted from the other side.
+    #[must_use]
+    pub fn last_received(&self) -> Option<u64> {
+        self.last_received
+    }
+
+    /// Forgets the other side's counter (the host, when the device announces a reboot:
+    /// its counter starts again).
+    pub fn peer_restarted(&mut self) {
+        self.last_received = None;
+    }
+
+    fn next(&mut self) -> u64 {
+        let c = self.next_counter;
+        self.next_counter = self.next_counter.saturating_add(1);
+        c
+    }
+
+    /// Seals a host message (plain without a key).
+    pub fn seal_host(&mut self, message: HostMessage) -> HostFrame {
+        let Some(key) = &self.key else { return HostFrame::Plain(message) };
+        let counter = self.next_counter;
+        match with_bytes(&message, |b| key.tag(HOST_TO_DEVICE, counter, b)) {
+            Some(tag) => {
+                self.next();
+                HostFrame::Sealed(SealedHost { counter, message, tag })
+            }
+            None => HostFrame::Plain(message),
+        }
+    }
+
+    /// Seals a device message (plain without a key).
+    pub fn seal_device(&mut self, message: DeviceMessage) -> DeviceFrame {
+        let Some(key) = &self.key else { return DeviceFrame::Plain(message) };
+        let counter = self.next_counter;
+        match with_bytes(&message, |b| key.tag(DEVICE_TO_HOST, counter, b)) {
+            Some(tag) => {
+                self.next();
+                DeviceFrame::Sealed(SealedDevice { counter, message, tag })
+            }
+            None => DeviceFrame::Plain(message),
+        }
+    }
+
+    fn accept(
+        &mut self,
+        counter: u64,
+        restarts: bool,
+        tag_ok: impl FnOnce(&LinkKey) -> Option<bool>,
+    ) -> Result<(), AuthError> {
+        let key = self.key.as_ref().ok_or(AuthError::NoKey)?;
+        if tag_ok(key) != Some(true) {
+            return Err(AuthError::Unauthenticated);
+        }
+        // Checked after the tag: an unauthenticated frame learns nothing of the counter.
+        if let Some(last) = self.last_received
+            && counter <= last
+            && !restarts
+        {
+            return Err(AuthError::Replayed { last });
+        }
+        self.last_received = Some(counter);
+        Ok(())
+    }
+
+    /// Opens a host frame on the device. `Plain(EStop)` is taken without a tag.
+    ///
+    /// # Errors
+    /// [`AuthError`]; the counter is then unchanged.
+    pub fn open_host(&mut self, frame: &HostFrame) -> Result<HostMessage, AuthError> {
+        match frame {
+            HostFrame::Plain(HostMessage::EStop) => Ok(HostMessage::EStop),
+            HostFrame::Plain(_) if self.key.is_none() => Err(AuthError::NoKey),
+            HostFrame::Plain(_) => Err(AuthError::Unauthenticated),
+            HostFrame::Sealed(s) => {
+                self.accept(s.counter, false, |key| {
+                    with_bytes(&s.message, |b| key.verify(HOST_TO_DEVICE, s.counter, b, &s.tag))
+                })?;
+                Ok(s.message)
+            }
+        }
+    }
+
+    /// Opens a device frame on the host. A sealed `Ready` is taken whatever its counter:
+    /// the device rebooted and counts from 1 again (a replayed old `Ready` can only make
+    /// the host end its session).
+    ///
+    /// # Errors
+    /// [`AuthError`] (`Unauthenticated` for every plain frame); the counter is then
+    /// unchanged.
+    pub fn open_device(&mut self, frame: &DeviceFrame) -> Result<DeviceMessage, AuthError> {
+        match frame {
+            DeviceFrame::Plain(_) => Err(AuthError::Unauthenticated),
+            DeviceFrame::Sealed(s) => {
+                // A genuine `Ready` is a reboot: the device's counter starts again.
+                let restarts = matches!(s.message, DeviceMessage::Ready(_));
+                self.accept(s.counter, restarts, |key| {
+                    with_bytes(&s.message, |b| key.verify(DEVICE_TO_HOST, s.counter, b, &s.tag))
+                })?;
+                Ok(s.message)
+            }
+        }
+    }
+}
