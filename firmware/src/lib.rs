@@ -2,7 +2,9 @@
 //!
 //! The RCM controller firmware as a library: [`App`] is the supervisor around
 //! `controller-core`'s controller, [`Firmware`] drives it over a [`Link`] (serial or
-//! CAN) with a [`Clock`] and the hardware [`SafetyLines`] (embedded-hal pins). Nothing here touches hardware, so the very same code runs in
+//! CAN) with a [`Clock`] and the hardware [`SafetyLines`] (embedded-hal pins), and
+//! authenticates every frame with the board's link key before the `App` sees it
+//! (`protocol::auth`: only `EStop` may come unsigned). Nothing here touches hardware, so the very same code runs in
 //! host tests and in the host simulator's closed loop, and on a board behind a thin
 //! board layer.
 //!
