@@ -75,6 +75,11 @@ impl<E: InputPin, M: OutputPin, S: OutputPin> SafetyLines<E, M, S> {
         }
     }
 
+    /// The motion-enable pin (a test reads its level back).
+    pub fn motion_enable_pin(&self) -> &M {
+        &self.motion_enable
+    }
+
     /// The pins back.
     pub fn release(self) -> (E, M, S) {
         (self.estop, self.motion_enable, self.status_led)

@@ -313,6 +313,10 @@ impl Exchange for Faulty {
         self.inner.auth_refused()
     }
 
+    fn motion_enabled(&self) -> Option<bool> {
+        self.inner.motion_enabled()
+    }
+
     fn state(&self) -> Option<State> {
         self.inner.state()
     }

@@ -21,6 +21,7 @@
 //! | [`keys`] | the link key (`--key-file`, `RCM_LINK_KEY`, or random) and the host's sealing and opening |
 //! | [`link`] | virtual serial pipe and CAN bus, and the host's end of each |
 //! | [`faults`] | link faults as middleware: lost, damaged and duplicated messages in both directions |
+//! | [`soak`] | the soak: 10^6 periods over faulty links with resets, restarts and EStops, invariants every period |
 //! | [`campaign`] | the fault campaign: loss and corruption per direction over many seeds, each run judged against the fault-free one |
 //! | [`report`] | the readable table, JSON, the README's grid |
 
@@ -41,5 +42,6 @@ pub mod scenario;
 pub mod scenario_file;
 pub mod session;
 pub mod sim;
+pub mod soak;
 pub mod sweep;
 pub mod tracker;

@@ -43,6 +43,10 @@ enum Command {
     /// Run a scenario over a grid of two parameters in parallel; write the grid as CSV
     /// and a heatmap.
     Sweep(SweepArgs),
+    /// The soak: 10^6 control periods through the firmware over faulty links, with
+    /// random device resets, session restarts and EStops; the invariants are checked
+    /// every period (exit status 1 on any violation).
+    Soak(SoakArgs),
     /// Link keys: make one, or write one as the raw key page a board is provisioned with.
     #[command(subcommand)]
     Key(KeyCommand),
@@ -50,6 +54,89 @@ enum Command {
     /// seeds, serial and CAN; per cell, the runs that ended with the fault-free digest,
     /// that stopped safely (and why), and that moved on bad data (exit status 1 if any).
     Faults(FaultsArgs),
+}
+
+#[derive(Debug, Args)]
+struct SoakArgs {
+    /// Control periods in all.
+    #[arg(long, default_value_t = 1_000_000)]
+    periods: u64,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Loss and corruption probability per message, each direction.
+    #[arg(long, default_value_t = 0.05)]
+    fault_probability: f64,
+    /// Duplication probability per message, each direction.
+    #[arg(long, default_value_t = 0.02)]
+    duplicate_probability: f64,
+    /// Host retries per request.
+    #[arg(long, default_value_t = 10)]
+    retries: u32,
+    /// Chance per period of a device reset, of a session restart and of an EStop.
+    #[arg(long, default_value_t = 1e-4)]
+    event_probability: f64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn run_soak(args: &SoakArgs) -> Result<(), String> {
+    let each = host_sim::faults::DirectionFaults {
+        loss_probability: args.fault_probability,
+        corrupt_probability: args.fault_probability,
+        duplicate_probability: args.duplicate_probability,
+    };
+    let faults = host_sim::faults::LinkFaults::symmetric(each, args.retries);
+    faults.validate().map_err(|(field, what)| format!("{field}: {what}"))?;
+    if !(0.0..0.1).contains(&args.event_probability) {
+        return Err(format!("--event-probability {} must be in [0, 0.1)", args.event_probability));
+    }
+    let started = std::time::Instant::now();
+    let r = host_sim::soak::soak(&host_sim::soak::SoakOptions {
+        periods: args.periods,
+        seed: args.seed,
+        faults,
+        reset_probability: args.event_probability,
+        restart_probability: args.event_probability,
+        estop_probability: args.event_probability,
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?);
+    } else {
+        println!(
+            "soak: {} periods ({} moving) in {:.1} s; {} device boots, {} sessions opened ({} openings failed and were tried again), {} restarts refused with the tip inside, {} runs to the end, {} EStops, {} poses unanswered after every retry",
+            r.periods,
+            r.moving_periods,
+            started.elapsed().as_secs_f64(),
+            r.device_boots,
+            r.sessions_opened,
+            r.open_failures,
+            r.restarts_refused_inside,
+            r.runs_done,
+            r.estops,
+            r.poses_unanswered
+        );
+        let (h, d) = (&r.link_faults.host_to_device, &r.link_faults.device_to_host);
+        println!(
+            "  link faults: host -> device {} lost, {} damaged, {} duplicated; device -> host {} lost, {} damaged, {} duplicated; {} damaged frames accepted",
+            h.lost,
+            h.damaged,
+            h.duplicated,
+            d.lost,
+            d.damaged,
+            d.duplicated,
+            h.escaped + d.escaped
+        );
+        println!("  invariant violations: {}", r.violations);
+        for v in &r.first_violations {
+            println!("    {v}");
+        }
+    }
+    if r.violations > 0 {
+        return Err(format!("{} invariant violations", r.violations));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]
@@ -460,6 +547,7 @@ fn main() -> ExitCode {
         Some(Command::Sweep(args)) => run_sweep(args),
         Some(Command::Faults(args)) => run_faults(args),
         Some(Command::Key(command)) => run_key(command),
+        Some(Command::Soak(args)) => run_soak(args),
         Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
             if *json {
                 println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);

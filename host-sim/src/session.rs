@@ -185,6 +185,10 @@ pub trait Exchange {
     fn auth_refused(&self) -> u64 {
         0
     }
+    /// The in-process firmware's motion-enable line; `None` for a remote device.
+    fn motion_enabled(&self) -> Option<bool> {
+        None
+    }
     /// Sends a message whose frame the link delivers twice (fault injection): one
     /// sealed frame, two copies; returns every reply.
     fn exchange_duplicated(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
@@ -278,6 +282,10 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
 
     fn auth_refused(&self) -> u64 {
         self.auth.refused
+    }
+
+    fn motion_enabled(&self) -> Option<bool> {
+        Some(self.fw.lines().motion_enable_pin().0)
     }
 
     fn exchange_duplicated(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
@@ -577,13 +585,16 @@ impl Session {
         self.pose_until(pose, |_| true)
     }
 
-    /// As [`Session::pose`], and also re-sends while the `Telemetry` did not come (the
-    /// device answers a repeated pose with its very replies, telemetry included).
+    /// As [`Session::pose`], and also re-sends while the `Telemetry` of an accepted pose
+    /// did not come (the device answers a repeated pose with its very replies,
+    /// telemetry included). A refused pose (a `Nack` came) has no telemetry to wait for.
     ///
     /// # Errors
     /// As [`Session::pose`].
     pub fn pose_with_telemetry(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
-        self.pose_until(pose, |r| r.telemetry.is_some())
+        self.pose_until(pose, |r| {
+            r.telemetry.is_some() || r.others.iter().any(|m| matches!(m, DeviceMessage::Nack { what: What::Pose, .. }))
+        })
     }
 
     fn pose_until(&mut self, pose: PoseMsg, complete: impl Fn(&PoseReply) -> bool) -> Result<PoseReply, SessionError> {
