@@ -197,11 +197,9 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
                     ));
                 }
             }
-        } else if latched_by_host {
-            if s.request(&HostMessage::Reset, What::Reset).is_ok() {
-                latched_by_host = false;
-                let _ = s.request(&HostMessage::Start, What::Start);
-            }
+        } else if latched_by_host && s.request(&HostMessage::Reset, What::Reset).is_ok() {
+            latched_by_host = false;
+            let _ = s.request(&HostMessage::Start, What::Start);
         }
         // The period: the pose, the twist, the invariants, the plant.
         seq += 1;
