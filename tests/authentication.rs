@@ -1,6 +1,6 @@
 //! The authenticated link, against the real firmware on every link: forged, replayed,
 //! reordered, wrong-key, unsigned and truncated frames are refused in every state, with
-//! one `Nack` and no other effect; an unsigned `EStop` is taken in every state.
+//! one `Nack` and no other effect; an `EStop` is taken in every state in any envelope.
 
 use controller_core::Config;
 use host_sim::scenario::paper_initial_pose;
@@ -139,15 +139,23 @@ fn every_unauthenticated_frame_is_refused_in_every_state() {
             assert_eq!(s.wire.state(), before);
             // And the session's own host is still served: its counter is above all that.
             assert!(s.request(&HostMessage::Heartbeat, What::Heartbeat).is_ok() || state == State::Idle);
-            // Anyone may stop the robot: an unsigned EStop, in every state.
-            let replies = s.wire.exchange_frame(&HostFrame::Plain(HostMessage::EStop));
-            assert!(
-                matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Ack { what: What::EStop }]
-                    if t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0)),
-                "{}: {replies:?}",
-                label("unsigned EStop")
-            );
-            assert_eq!(s.wire.state(), Some(State::EStop), "{}", label("unsigned EStop"));
+            // Anyone may stop the robot, in every state, in any envelope: a replayed
+            // sealed EStop, one under another key, an unsigned one.
+            let frames = [
+                old.seal_host(HostMessage::EStop),
+                stranger.seal_host(HostMessage::EStop),
+                HostFrame::Plain(HostMessage::EStop),
+            ];
+            for frame in frames {
+                let replies = s.wire.exchange_frame(&frame);
+                assert!(
+                    matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Ack { what: What::EStop }]
+                        if t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0)),
+                    "{}: {replies:?}",
+                    label("EStop")
+                );
+                assert_eq!(s.wire.state(), Some(State::EStop), "{}", label("EStop"));
+            }
         }
     }
 }
@@ -167,8 +175,8 @@ impl serde::Serialize for TruncatedFrame<'_> {
 }
 
 /// Two frames of one key delivered in the wrong order: the later one is taken, the
-/// earlier one is then a replay; and a host whose counter falls behind is refused until
-/// it is above again.
+/// earlier one is then a replay; a host whose counter fell behind goes above the
+/// device's on its authentic `Nack(Replayed)`.
 #[test]
 fn reordered_frames_are_refused() {
     for kind in LINKS {
@@ -183,16 +191,12 @@ fn reordered_frames_are_refused() {
             matches!(replies.as_slice(), [DeviceMessage::Nack { reason: NackReason::Replayed { .. }, .. }]),
             "{replies:?}"
         );
-        // The session's host now counts below what the device took: refused, by name.
+        // The device's `Nack(Replayed { last_counter })` is authentic: the session's host,
+        // whose counter is now below what the device took, goes above it, and its next
+        // request is served.
         let replies = s.wire.exchange(&HostMessage::Start);
-        assert!(
-            matches!(
-                replies.as_slice(),
-                [DeviceMessage::Nack { what: What::Start, reason: NackReason::Replayed { .. } }]
-            ),
-            "{replies:?}"
-        );
-        assert_eq!(s.wire.state(), Some(State::Armed));
+        assert_eq!(replies, [DeviceMessage::Ack { what: What::Start }]);
+        assert_eq!(s.wire.state(), Some(State::Running));
     }
 }
 

@@ -481,3 +481,57 @@ fn free_running_ignores_a_repeated_pose() {
         assert_eq!(s.wire.state().unwrap(), State::Running);
     }
 }
+
+/// Found by review: the first insertion step that trips the RCM limit still counts as
+/// "the tip went in" (no new approach after `Reset`); a resumed run takes a restarted
+/// host clock and refuses a `seq` at the top of the range; a cached reply is served
+/// only while it is fresh; a repeated `Configure` in Done is a new configuration.
+#[test]
+fn review_findings_on_the_restart_and_the_cache() {
+    let c = Config::default();
+    // The tip 50 µm beside R: within the phase-switch tolerance (0.1 mm), so the step
+    // switches to insertion, and its RCM error is above a 1 µm limit.
+    let sup = Supervision { rcm_fault_limit_m: 1e-6, ..Supervision::default() };
+    let mut s = open(LinkKind::Serial, sup);
+    let mut beside = aligned_pose(1, 100_000, 0.0, 0.0);
+    beside.position_m[0] += 5e-5;
+    let r = s.pose(beside).unwrap();
+    assert!(r.others.contains(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }), "{r:?}");
+    s.request(&HostMessage::Reset, What::Reset).unwrap();
+    s.request(&HostMessage::Configure(configure_message(&Config { lambda_per_s: 2.0, ..c }, &sup)), What::Configure)
+        .unwrap();
+    assert_eq!(
+        s.request(&HostMessage::Start, What::Start).map(|_| ()),
+        Err(SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
+    );
+
+    // Resume: the host's clock restarted (t_us below the last), then a seq at the top.
+    let mut s = open(LinkKind::Serial, Supervision::default());
+    s.pose(aligned_pose(1, 5_000_000, 0.0, 0.0)).unwrap();
+    s.pose(aligned_pose(2, 5_100_000, 1e-3, 0.0)).unwrap();
+    s.request(&HostMessage::Stop, What::Stop).unwrap();
+    s.request(&HostMessage::Start, What::Start).unwrap();
+    let r = s.pose(aligned_pose(u32::MAX, 100_000, 1e-3, 0.0)).unwrap();
+    assert_eq!(r.others, [DeviceMessage::Nack { what: What::Pose, reason: NackReason::SequenceJump { last: 2 } }]);
+    let r = s.pose(aligned_pose(5_000, 100_000, 1e-3, 0.0)).unwrap();
+    assert!(!is_zero(&r.twist) && r.others.is_empty(), "a restarted clock is taken after a resume: {r:?}");
+
+    // The cache is served only within pose_timeout_us of the first answer.
+    let sup = Supervision { pose_timeout_us: 50_000, ..Supervision::default() };
+    let mut s = open(LinkKind::Serial, sup);
+    s.wire.set_time(100_000);
+    let first = s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000)));
+    s.wire.set_time(140_000);
+    assert_eq!(s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000))), first);
+    s.wire.set_time(160_000);
+    let late = s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000)));
+    assert!(
+        late.contains(&DeviceMessage::Nack { what: What::Pose, reason: NackReason::SequenceNotIncreasing { last: 1 } })
+    );
+
+    // A repeated Configure in Done restarts the controller (Armed), as a new one would.
+    let mut s = open(LinkKind::Serial, Supervision::default());
+    integration_tests::check_no_new_approach_from_done(&mut s);
+    s.request(&HostMessage::Configure(configure_message(&c, &Supervision::default())), What::Configure).unwrap();
+    assert_eq!(s.wire.state(), Some(State::Armed));
+}

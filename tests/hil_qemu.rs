@@ -310,3 +310,49 @@ fn the_board_authenticates_every_frame() {
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
 }
+
+/// A watchdog reset in the middle of the insertion does not make the board forget that
+/// the tip went in: the build that stalls its control step is started with the tip at
+/// R (insertion from the first step), its watchdog resets it, and the rebooted board
+/// refuses the new approach a fresh session asks for (`TipPastIncision`), from the
+/// record it keeps in `.uninit` RAM.
+#[test]
+fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
+    use host_sim::session::SessionError;
+    use host_sim::sim::SimError;
+    use nalgebra::{UnitQuaternion, Vector3};
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386,inject-stall");
+    let mut scenario = Scenario::paper().with(None, Some(0.01), None);
+    let axis_down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
+    let r = scenario.incision_point();
+    let tool = f64::from(scenario.config.tool_length_m);
+    scenario.initial_pose = host_sim::robot::RobotPose {
+        position_world_m: r - (axis_down * Vector3::y()) * tool,
+        orientation_world: axis_down,
+    };
+    let key = host_sim::keys::random_key();
+    let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
+    let after_reset = stream.try_clone().unwrap();
+    let session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key.clone()))).unwrap();
+    match host_sim::realtime::run_free_running(&scenario, session, "qemu") {
+        Err(SimError::Session(SessionError::DeviceRebooted { .. })) => {}
+        other => panic!("expected a watchdog reboot, got {:?}", other.map(|(r, ..)| r.fault)),
+    }
+    // A fresh host on the rebooted board (what the first host's last poses got back is
+    // read and dropped first).
+    let mut wire = RemoteWire::new(after_reset, REPLY_TIMEOUT, key);
+    let _ = host_sim::session::Exchange::poll(&mut wire, Duration::from_millis(500));
+    let mut s = Session::attach(Box::new(wire)).unwrap();
+    let sup = Supervision { mode: Mode::FreeRunning, ..Supervision::default() };
+    let points = scenario.path.points().unwrap();
+    assert_eq!(
+        s.open(&configure_message(&scenario.config, &sup), &points),
+        Err(SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
+    );
+    drop(s);
+    let _ = finish_qemu(child, Duration::from_millis(100));
+}

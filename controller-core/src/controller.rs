@@ -269,10 +269,12 @@ impl<const N: usize> Controller<N> {
     }
 
     /// The robot has held still (stopped, latched) and the run goes on from where it
-    /// was: same phase, path and insertion frame; the pose estimate, which assumed the
-    /// last twist kept executing, is dropped.
+    /// was: same phase, path and insertion frame. The pose estimate, which assumed the
+    /// last twist kept executing, is dropped, and the time reference starts again (the
+    /// host's clock may have restarted meanwhile).
     pub fn hold_still(&mut self) {
         self.estimator.reset();
+        self.last_t_us = None;
     }
 
     /// The configuration.

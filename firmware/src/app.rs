@@ -123,6 +123,8 @@ struct CachedReply {
     pose: PoseMsg,
     replies: Outbox,
     state: State,
+    /// When the pose was first handled (device clock, µs).
+    at_us: u64,
 }
 
 impl<const N: usize> Default for App<N> {
@@ -190,6 +192,20 @@ impl<const N: usize> App<N> {
         // Rounded: 0.01 s is 9,999.9998 µs in f32, and truncating it ran the control
         // timer 100 ppm fast.
         self.settings.map(|(c, _)| (f64::from(c.period_s) * 1e6 + 0.5) as u64)
+    }
+
+    /// Whether the tip has been past the incision point since this application started
+    /// (or [`App::assume_tip_inside`]): a board keeps this across a reset it did not
+    /// expect.
+    #[must_use]
+    pub fn tip_inside(&self) -> bool {
+        self.tip_inside
+    }
+
+    /// The tip may be inside: the board restarted (a watchdog reset, a fault) after it
+    /// had recorded the tip past R. A new approach is refused until power is cycled.
+    pub fn assume_tip_inside(&mut self) {
+        self.tip_inside = true;
     }
 
     /// The message a device sends once at boot.
@@ -264,10 +280,14 @@ impl<const N: usize> App<N> {
         // the state it left unchanged (no latch, no timeout since), gets the very same
         // replies, not a new step and not a Hold. Any other message forgets the cache.
         let cached = self.last_reply.take();
+        let fresh = |c: &CachedReply| {
+            self.settings.is_some_and(|(_, sup)| now_us.saturating_sub(c.at_us) <= u64::from(sup.pose_timeout_us))
+        };
         if let (HostMessage::Pose(p), Some(c)) = (message, &cached)
             && c.pose == *p
             && c.state == self.state
             && self.helloed
+            && fresh(c)
         {
             out.clone_from(&c.replies);
             self.last_reply = cached;
@@ -351,7 +371,8 @@ impl<const N: usize> App<N> {
             HostMessage::Pose(p) => {
                 self.on_pose(p, now_us, clock, out);
                 twist_last(out);
-                self.last_reply = Some(CachedReply { pose: *p, replies: out.clone(), state: self.state });
+                self.last_reply =
+                    Some(CachedReply { pose: *p, replies: out.clone(), state: self.state, at_us: now_us });
             }
             _ if self.latched() => nack(out, NackReason::Latched),
             // A repeated `Start` in the state it led to (its `Ack` was lost).
@@ -361,7 +382,11 @@ impl<const N: usize> App<N> {
             }
             // A repeated `Configure`, `PathPoints` or `PathCommit` (its `Ack` was lost):
             // acknowledged again, nothing changes.
-            HostMessage::Configure(c) if self.last_configure == Some(*c) => ack(out),
+            HostMessage::Configure(c)
+                if self.last_configure == Some(*c) && matches!(self.state, State::Configured | State::Armed) =>
+            {
+                ack(out)
+            }
             HostMessage::PathPoints(chunk) if self.is_last_chunk(chunk) => ack(out),
             HostMessage::PathCommit { crc } if self.upload.is_none() && self.committed_crc == Some(*crc) => ack(out),
             HostMessage::Configure(c) => match self.on_configure(c) {
@@ -537,6 +562,10 @@ impl<const N: usize> App<N> {
             Some(last) if p.seq - last > protocol::MAX_SEQ_STEP && !self.seq_jump_allowed => {
                 return refuse(self, out, NackReason::SequenceJump { last });
             }
+            // After a resume the jump is free, but not to the top of the range.
+            Some(last) if p.seq > u32::MAX / 2 && p.seq - last > protocol::MAX_SEQ_STEP => {
+                return refuse(self, out, NackReason::SequenceJump { last });
+            }
             None if p.seq > u32::MAX / 2 => return refuse(self, out, NackReason::SequenceJump { last: 0 }),
             _ => {}
         }
@@ -599,6 +628,9 @@ impl<const N: usize> App<N> {
             }
         };
         let config = *ctl.config();
+        // Before anything can return: a step in insertion means the tip went in, even
+        // if that step faults.
+        self.tip_inside |= out_step.phase != controller_core::Phase::Approach;
         if out_step.phase == controller_core::Phase::Insertion
             && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m)
         {
@@ -607,7 +639,6 @@ impl<const N: usize> App<N> {
             let _ = out.push(DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
             return;
         }
-        self.tip_inside |= out_step.phase != controller_core::Phase::Approach;
         self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
         if self.state == State::Running {
             self.last_command_us = Some(clock.now_us());

@@ -114,6 +114,13 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
         self.link.send(&frame)
     }
 
+    /// After a reset the board did not expect, when it had recorded the tip past the
+    /// incision point before it: no new approach until power is cycled
+    /// ([`App::assume_tip_inside`]).
+    pub fn assume_tip_inside(&mut self) {
+        self.app.assume_tip_inside();
+    }
+
     /// Frames refused by authentication since boot.
     pub fn auth_refused(&self) -> u32 {
         self.auth_refused

@@ -309,8 +309,8 @@ impl Exchange for Faulty {
         self.inner.boot()
     }
 
-    fn auth_refused(&self) -> u64 {
-        self.inner.auth_refused()
+    fn auth_counts(&self) -> (u64, u64) {
+        self.inner.auth_counts()
     }
 
     fn motion_enabled(&self) -> Option<bool> {

@@ -240,9 +240,9 @@ pub fn start_qemu(
     let listener = TcpListener::bind("127.0.0.1:0").map_err(|e| HilError::Io(e.to_string()))?;
     let port = listener.local_addr().map_err(|e| HilError::Io(e.to_string()))?.port();
     let defmt_log = std::fs::File::create(elf.with_extension("defmt")).map_err(|e| HilError::Io(e.to_string()))?;
-    let key_page = match key {
-        Some(key) => {
-            let path = write_key_page(elf, key)?;
+    let key_file = key.map(|key| write_key_page(elf, key)).transpose()?;
+    let key_page = match &key_file {
+        Some(path) => {
             vec!["-device".to_owned(), format!("loader,file={},addr={KEY_PAGE_MPS2:#x},force-raw=on", path.display())]
         }
         None => Vec::new(),
@@ -267,11 +267,25 @@ pub fn start_qemu(
 
     listener.set_nonblocking(true).map_err(|e| HilError::Io(e.to_string()))?;
     let deadline = Instant::now() + Duration::from_secs(10);
+    // QEMU reads the key page image when it resets the machine, which may come after it
+    // connects the UART: the copy of the key on disk goes once the firmware has sent
+    // something (so it ran), or QEMU has failed.
+    let forget_key = || {
+        if let Some(path) = &key_file {
+            let _ = std::fs::remove_file(path);
+        }
+    };
     let stream = loop {
         match listener.accept() {
-            Ok((s, _)) => break s,
+            Ok((s, _)) => {
+                let _ = s.set_read_timeout(Some(Duration::from_secs(5)));
+                let _ = s.peek(&mut [0u8; 1]);
+                forget_key();
+                break s;
+            }
             Err(_) if Instant::now() < deadline => {
                 if let Ok(Some(status)) = child.try_wait() {
+                    forget_key();
                     let mut err = String::new();
                     if let Some(mut e) = child.stderr.take() {
                         let _ = e.read_to_string(&mut err);
@@ -284,6 +298,7 @@ pub fn start_qemu(
                 std::thread::sleep(Duration::from_millis(5));
             }
             Err(e) => {
+                forget_key();
                 let _ = child.kill();
                 return Err(HilError::Io(format!("QEMU did not connect within 10 s: {e}")));
             }

@@ -67,8 +67,11 @@ pub fn to_hex(key: &LinkKey) -> String {
 #[derive(Debug, Clone)]
 pub struct HostAuth {
     auth: Authenticator,
-    /// Device frames dropped: a bad tag, no tag, or a counter not above the last.
+    /// Device frames dropped: a bad tag, no tag, a counter not above the last, or a
+    /// plain frame once the device has authenticated itself.
     pub refused: u64,
+    /// Device frames opened.
+    pub opened: u64,
 }
 
 impl HostAuth {
@@ -78,26 +81,44 @@ impl HostAuth {
         let now_us = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(1, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX / 2));
-        Self { auth: Authenticator::new(Some(key), now_us), refused: 0 }
+        Self { auth: Authenticator::new(Some(key), now_us), refused: 0, opened: 0 }
     }
 
-    /// Seals a message. `EStop` is sealed too (the device takes it either way).
+    /// Seals a message. `EStop` goes plain: the device takes it in any envelope, and a
+    /// plain one cannot be refused for its counter (another holder of the key may have
+    /// moved the device's counter past this host's).
     pub fn seal(&mut self, message: &HostMessage) -> HostFrame {
+        if *message == HostMessage::EStop {
+            return HostFrame::Plain(HostMessage::EStop);
+        }
         self.auth.seal_host(*message)
     }
 
     /// Opens a device frame. A plain frame from a device with no key is let through
-    /// only where it says so (`Ready`, `Nack(NoKey)`), for the session to report it.
+    /// only where it says so (`Ready`, `Nack(NoKey)`), and only until a frame from the
+    /// device has authenticated: after that, a plain one is an impostor's.
     pub fn open(&mut self, frame: &DeviceFrame) -> Option<DeviceMessage> {
-        match (self.auth.open_device(frame), frame) {
+        let opened = match (self.auth.open_device(frame), frame) {
             (Ok(m), _) => Some(m),
             (
                 Err(AuthError::Unauthenticated),
                 DeviceFrame::Plain(
                     m @ (DeviceMessage::Ready(_) | DeviceMessage::Nack { reason: NackReason::NoKey, .. }),
                 ),
-            ) => Some(*m),
-            (Err(_), _) => {
+            ) if self.opened == 0 => return Some(*m),
+            (Err(_), _) => None,
+        };
+        match opened {
+            Some(m) => {
+                self.opened += 1;
+                // The device's last accepted counter is ahead of ours (another holder of
+                // the key spoke): the next request goes above it.
+                if let DeviceMessage::Nack { reason: NackReason::Replayed { last_counter }, .. } = m {
+                    self.auth.skip_past(last_counter);
+                }
+                Some(m)
+            }
+            None => {
                 self.refused += 1;
                 None
             }

@@ -163,7 +163,13 @@ fn run_key(command: &KeyCommand) -> Result<(), String> {
         }
         KeyCommand::Bin { key_file, out } => {
             let key = host_sim::keys::read_key_file(key_file)?;
-            std::fs::write(out, key.bytes()).map_err(|e| format!("{}: {e}", out.display()))?;
+            let io = |e: std::io::Error| format!("{}: {e}", out.display());
+            let mut options = std::fs::OpenOptions::new();
+            options.write(true).create(true).truncate(true);
+            // The key page is the key: readable by its owner only.
+            #[cfg(unix)]
+            std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+            std::io::Write::write_all(&mut options.open(out).map_err(io)?, key.bytes()).map_err(io)?;
             eprintln!("wrote {} (32 bytes)", out.display());
             Ok(())
         }

@@ -141,8 +141,8 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
         Vec::new()
     }
 
-    fn auth_refused(&self) -> u64 {
-        self.auth.refused
+    fn auth_counts(&self) -> (u64, u64) {
+        (self.auth.opened, self.auth.refused)
     }
 
     /// Writes the envelope as given and reads until its final reply or the `Nack` that

@@ -181,9 +181,10 @@ pub trait Exchange {
     /// Puts raw data on the wire (fault injection), lets the firmware poll, returns
     /// every reply.
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage>;
-    /// Device frames dropped because they did not authenticate, since the start.
-    fn auth_refused(&self) -> u64 {
-        0
+    /// Device frames opened, and dropped because they did not authenticate, since the
+    /// start.
+    fn auth_counts(&self) -> (u64, u64) {
+        (0, 0)
     }
     /// The in-process firmware's motion-enable line; `None` for a remote device.
     fn motion_enabled(&self) -> Option<bool> {
@@ -280,8 +281,8 @@ impl<H: HostEnd, L: Link<Error = Infallible>> Exchange for Wired<H, L> {
         self.drain()
     }
 
-    fn auth_refused(&self) -> u64 {
-        self.auth.refused
+    fn auth_counts(&self) -> (u64, u64) {
+        (self.auth.opened, self.auth.refused)
     }
 
     fn motion_enabled(&self) -> Option<bool> {
@@ -402,8 +403,9 @@ fn expect_ack(what: What, replies: &[DeviceMessage]) -> Result<(), SessionError>
             DeviceMessage::Ack { what: w } if *w == what => return Ok(()),
             DeviceMessage::HelloAck(_) if what == What::Hello => return Ok(()),
             // The refusal of a duplicate of this request's frame (the link delivered it
-            // twice): not the answer to it.
-            DeviceMessage::Nack { reason: NackReason::Replayed { .. }, .. } => {}
+            // twice), or of a frame someone else sent naming the same request: not the
+            // answer to this one.
+            DeviceMessage::Nack { reason: NackReason::Replayed { .. } | NackReason::Unauthenticated, .. } => {}
             DeviceMessage::Nack { what: w, reason } if *w == what => {
                 return Err(SessionError::Nack { what, reason: *reason });
             }
@@ -520,12 +522,14 @@ impl Session {
         mut attempt: impl FnMut(&mut Self) -> Result<T, SessionError>,
     ) -> Result<T, SessionError> {
         let mut sent = 0;
-        let refused_before = self.wire.auth_refused();
+        let (opened_before, refused_before) = self.wire.auth_counts();
         loop {
             sent += 1;
             match attempt(self) {
                 Err(SessionError::NoAnswer { .. }) if sent > self.retries => {
-                    return Err(if self.wire.auth_refused() > refused_before {
+                    // Frames came, and not one opened: the device holds another key.
+                    let (opened, refused) = self.wire.auth_counts();
+                    return Err(if refused > refused_before && opened == opened_before {
                         SessionError::KeyMismatch { what }
                     } else if self.retries == 0 {
                         SessionError::NoAnswer { what }
@@ -632,8 +636,8 @@ impl Session {
             .filter(|r| match r {
                 DeviceMessage::Twist(t) => t.seq > pose.seq,
                 DeviceMessage::Telemetry(t) => t.seq > pose.seq,
-                // A duplicate of the pose's frame, refused as such.
-                DeviceMessage::Nack { reason: NackReason::Replayed { .. }, .. } => false,
+                // A duplicate of the pose's frame, or someone else's frame, refused.
+                DeviceMessage::Nack { reason: NackReason::Replayed { .. } | NackReason::Unauthenticated, .. } => false,
                 _ => true,
             })
             .collect();

@@ -125,6 +125,7 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut open = false;
     let mut latched_by_host = false;
+    let mut open_attempts = 0u32;
     let mut seq = 0u32;
     let mut t_us = 0u64;
     let links = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
@@ -149,11 +150,26 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
         let s = &mut d.session;
         s.wire.set_time(t_us);
         if !open {
-            // Whatever the device was doing: stop it, then the whole opening.
+            // Whatever the device was doing: stop it, clear a latch, then the whole
+            // opening. A board that cannot be opened for long is rebooted.
+            if open_attempts >= 50 {
+                open_attempts = 0;
+                if let Some(d) = device.take() {
+                    add(&mut report.link_faults, &d.counts.get());
+                }
+                continue;
+            }
+            open_attempts += 1;
             let _ = s.request(&HostMessage::Stop, What::Stop);
+            if latched_by_host || matches!(s.wire.state(), Some(State::EStop | State::Fault)) {
+                if s.request(&HostMessage::Reset, What::Reset).is_ok() {
+                    latched_by_host = false;
+                }
+            }
             match s.open(&configure, &points) {
                 Ok(()) => {
                     open = true;
+                    open_attempts = 0;
                     report.sessions_opened += 1;
                 }
                 Err(SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision }) => {
@@ -161,11 +177,6 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
                     if let Some(d) = device.take() {
                         add(&mut report.link_faults, &d.counts.get());
                     }
-                    continue;
-                }
-                Err(SessionError::Nack { what: What::Start, reason: NackReason::Latched }) => {
-                    let _ = s.request(&HostMessage::Reset, What::Reset);
-                    report.open_failures += 1;
                     continue;
                 }
                 Err(_) => {

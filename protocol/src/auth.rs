@@ -3,15 +3,21 @@
 //!
 //! On the wire every message travels in an envelope ([`HostFrame`], [`DeviceFrame`]):
 //! - `Sealed { counter, message, tag }`: `tag` is the first [`TAG_LEN`] bytes of keyed
-//!   BLAKE2s-256 over `direction ‖ counter (u64, little-endian) ‖ postcard(message)`,
-//!   with the 32-byte link key shared by host and device. `direction` is `b'H'` host →
-//!   device and `b'D'` device → host, so a frame can never be reflected back as one of
-//!   the other side's. Each side's `counter` strictly increases over the messages it
-//!   sends; the receiver refuses a counter not above the last it accepted (a replay, a
-//!   reordered frame, a duplicate).
-//! - `Plain(message)`: no tag. The device takes only `EStop` so (anyone may stop the
-//!   robot); everything else plain is refused. A device with no key sends `Plain`
-//!   replies, which a host uses only to say that the device is not provisioned.
+//!   BLAKE2s-256 over `direction ‖ counter (u64 LE) ‖ postcard(message)` host →
+//!   device, and `direction ‖ session (u64 LE) ‖ counter (u64 LE) ‖ postcard(message)`
+//!   device → host, with the 32-byte link key shared by host and device.
+//!   `direction` is `b'H'` host → device and `b'D'` device → host, so a frame can never
+//!   be reflected back as one of the other side's. Each side's `counter` strictly
+//!   increases over the messages it sends; the receiver refuses a counter not above the
+//!   last it accepted (a replay, a reordered frame, a duplicate). `session` binds the
+//!   device's replies to the host's session: it is the counter of the last
+//!   authenticated `Hello` the device took (0 before one, and always 0 in `Ready`), so a
+//!   reply recorded in another session or another boot never
+//!   opens on a host that said `Hello` since.
+//! - `Plain(message)`: no tag. The device takes `EStop` in any envelope, plain, sealed,
+//!   even with a bad tag or an old counter (anyone may stop the robot); everything else
+//!   plain is refused. A device with no key sends `Plain` replies, which a host uses
+//!   only to say that the device is not provisioned.
 //!
 //! Cost: 1 (envelope) + 1–10 (counter, a varint) + 8 (tag) bytes a message; one
 //! BLAKE2s compression per 64 bytes of input (every message here takes one or two).
@@ -109,17 +115,22 @@ impl LinkKey {
         &self.0
     }
 
-    fn mac(&self, direction: u8, counter: u64, message: &[u8]) -> Blake2sMac256 {
+    /// `session`: only in device frames (host frames need no binding; leaving it out
+    /// keeps a `Pose` in one data block of BLAKE2s).
+    fn mac(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> Blake2sMac256 {
         // A 32-byte key is always a valid BLAKE2s key.
         let mut mac = <Blake2sMac256 as KeyInit>::new(&self.0.into());
         mac.update(&[direction]);
+        if let Some(session) = session {
+            mac.update(&session.to_le_bytes());
+        }
         mac.update(&counter.to_le_bytes());
         mac.update(message);
         mac
     }
 
-    fn tag(&self, direction: u8, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
-        let full = self.mac(direction, counter, message).finalize().into_bytes();
+    fn tag(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
+        let full = self.mac(direction, session, counter, message).finalize().into_bytes();
         let mut tag = [0u8; TAG_LEN];
         for (t, f) in tag.iter_mut().zip(full.iter()) {
             *t = *f;
@@ -127,8 +138,8 @@ impl LinkKey {
         tag
     }
 
-    fn verify(&self, direction: u8, counter: u64, message: &[u8], tag: &[u8; TAG_LEN]) -> bool {
-        self.mac(direction, counter, message).verify_truncated_left(tag).is_ok()
+    fn verify(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8], tag: &[u8; TAG_LEN]) -> bool {
+        self.mac(direction, session, counter, message).verify_truncated_left(tag).is_ok()
     }
 }
 
@@ -150,7 +161,7 @@ pub struct SealedDevice {
     pub counter: u64,
     /// The message.
     pub message: DeviceMessage,
-    /// Truncated keyed BLAKE2s over `b'D' ‖ counter ‖ postcard(message)`.
+    /// Truncated keyed BLAKE2s over `b'D' ‖ session ‖ counter ‖ postcard(message)`.
     pub tag: [u8; TAG_LEN],
 }
 
@@ -225,6 +236,9 @@ pub struct Authenticator {
     key: Option<LinkKey>,
     next_counter: u64,
     last_received: Option<u64>,
+    /// The session device replies are bound to: the counter of the last authenticated
+    /// `Hello` (the device: taken; the host: sent), 0 before one.
+    session: u64,
 }
 
 impl Authenticator {
@@ -234,7 +248,7 @@ impl Authenticator {
     /// starts at 1 at boot.
     #[must_use]
     pub const fn new(key: Option<LinkKey>, first_counter: u64) -> Self {
-        Self { key, next_counter: first_counter, last_received: None }
+        Self { key, next_counter: first_counter, last_received: None, session: 0 }
     }
 
     /// Whether there is a key.
@@ -255,19 +269,29 @@ impl Authenticator {
         self.last_received = None;
     }
 
+    /// Sends from above `counter` on (the host, when the device says its last
+    /// accepted counter is ahead of the host's: another holder of the key spoke).
+    pub fn skip_past(&mut self, counter: u64) {
+        self.next_counter = self.next_counter.max(counter.saturating_add(1));
+    }
+
     fn next(&mut self) -> u64 {
         let c = self.next_counter;
         self.next_counter = self.next_counter.saturating_add(1);
         c
     }
 
-    /// Seals a host message (plain without a key).
+    /// Seals a host message (plain without a key). Sealing a `Hello` starts a new
+    /// session: the device's replies to it and after it are bound to its counter.
     pub fn seal_host(&mut self, message: HostMessage) -> HostFrame {
         let Some(key) = &self.key else { return HostFrame::Plain(message) };
         let counter = self.next_counter;
-        match with_bytes(&message, |b| key.tag(HOST_TO_DEVICE, counter, b)) {
+        match with_bytes(&message, |b| key.tag(HOST_TO_DEVICE, None, counter, b)) {
             Some(tag) => {
                 self.next();
+                if matches!(message, HostMessage::Hello(_)) {
+                    self.session = counter;
+                }
                 HostFrame::Sealed(SealedHost { counter, message, tag })
             }
             None => HostFrame::Plain(message),
@@ -278,7 +302,9 @@ impl Authenticator {
     pub fn seal_device(&mut self, message: DeviceMessage) -> DeviceFrame {
         let Some(key) = &self.key else { return DeviceFrame::Plain(message) };
         let counter = self.next_counter;
-        match with_bytes(&message, |b| key.tag(DEVICE_TO_HOST, counter, b)) {
+        // `Ready` is sent at boot, before any session: always bound to 0.
+        let session = if matches!(message, DeviceMessage::Ready(_)) { 0 } else { self.session };
+        match with_bytes(&message, |b| key.tag(DEVICE_TO_HOST, Some(session), counter, b)) {
             Some(tag) => {
                 self.next();
                 DeviceFrame::Sealed(SealedDevice { counter, message, tag })
@@ -318,10 +344,19 @@ impl Authenticator {
             HostFrame::Plain(_) if self.key.is_none() => Err(AuthError::NoKey),
             HostFrame::Plain(_) => Err(AuthError::Unauthenticated),
             HostFrame::Sealed(s) => {
-                self.accept(s.counter, false, |key| {
-                    with_bytes(&s.message, |b| key.verify(HOST_TO_DEVICE, s.counter, b, &s.tag))
-                })?;
-                Ok(s.message)
+                let accepted = self.accept(s.counter, false, |key| {
+                    with_bytes(&s.message, |b| key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag))
+                });
+                match (accepted, s.message) {
+                    // Anyone may stop the robot, whatever the envelope says.
+                    (_, HostMessage::EStop) => Ok(HostMessage::EStop),
+                    (Err(e), _) => Err(e),
+                    (Ok(()), HostMessage::Hello(_)) => {
+                        self.session = s.counter;
+                        Ok(s.message)
+                    }
+                    (Ok(()), m) => Ok(m),
+                }
             }
         }
     }
@@ -337,10 +372,12 @@ impl Authenticator {
         match frame {
             DeviceFrame::Plain(_) => Err(AuthError::Unauthenticated),
             DeviceFrame::Sealed(s) => {
-                // A genuine `Ready` is a reboot: the device's counter starts again.
+                // A genuine `Ready` is a reboot: the device's counter starts again, and it
+                // is bound to no session.
                 let restarts = matches!(s.message, DeviceMessage::Ready(_));
+                let session = if restarts { 0 } else { self.session };
                 self.accept(s.counter, restarts, |key| {
-                    with_bytes(&s.message, |b| key.verify(DEVICE_TO_HOST, s.counter, b, &s.tag))
+                    with_bytes(&s.message, |b| key.verify(DEVICE_TO_HOST, Some(session), s.counter, b, &s.tag))
                 })?;
                 Ok(s.message)
             }

@@ -178,3 +178,66 @@ mod erased {
         }
     }
 }
+
+/// A device reply recorded in another session (another `Hello`, or an earlier boot)
+/// never opens on a host that has said `Hello` since, even with a counter above the
+/// last one it took: replies are bound to the host's `Hello`.
+#[test]
+fn replies_are_bound_to_the_session() {
+    let twist = DeviceMessage::Twist(protocol::TwistMsg { seq: 5, t_us: 0, v_ee: [0.05, 0.0, 0.0], w_ee: [0.0; 3] });
+    // An earlier boot: a long session, its counters far ahead.
+    // (Host counters are the host clock in µs: no two sessions share a `Hello` counter.)
+    let mut old_host = Authenticator::new(Some(key(7)), 500);
+    let mut old_device = Authenticator::new(Some(key(7)), 1_000_000);
+    old_device.open_host(&old_host.seal_host(HostMessage::Hello(HELLO))).unwrap();
+    let recorded = old_device.seal_device(twist);
+    // Now: a rebooted device (counting from 1) and the host's new session.
+    let (mut host, mut device) = pair();
+    let ready = device.seal_device(DeviceMessage::Ready(HELLO));
+    assert!(host.open_device(&ready).is_ok());
+    device.open_host(&host.seal_host(HostMessage::Hello(HELLO))).unwrap();
+    assert_eq!(host.open_device(&recorded), Err(AuthError::Unauthenticated), "recorded in another session");
+    assert_eq!(host.open_device(&device.seal_device(twist)), Ok(twist));
+    // A second Hello (a retry): replies bound to the first one no longer open.
+    let before = device.seal_device(twist);
+    device.open_host(&host.seal_host(HostMessage::Hello(HELLO))).unwrap();
+    assert_eq!(host.open_device(&before), Err(AuthError::Unauthenticated));
+    assert_eq!(host.open_device(&device.seal_device(twist)), Ok(twist));
+}
+
+/// `EStop` in any envelope: plain, sealed with another key, replayed, forged.
+#[test]
+fn estop_is_taken_in_any_envelope() {
+    let (mut host, mut device) = pair();
+    device.open_host(&host.seal_host(HostMessage::Start)).unwrap();
+    let mut stranger = Authenticator::new(Some(key(9)), 5);
+    let HostFrame::Sealed(mut forged) = host.seal_host(HostMessage::EStop) else { panic!("sealed") };
+    forged.tag[0] ^= 1;
+    for frame in [
+        HostFrame::Plain(HostMessage::EStop),
+        stranger.seal_host(HostMessage::EStop),
+        HostFrame::Sealed(forged),
+        Authenticator::new(Some(key(7)), 1).seal_host(HostMessage::EStop),
+    ] {
+        assert_eq!(device.open_host(&frame), Ok(HostMessage::EStop), "{frame:?}");
+    }
+    // None of them moved the counter: the host's next frame still opens.
+    assert_eq!(device.open_host(&host.seal_host(HostMessage::Reset)), Ok(HostMessage::Reset));
+}
+
+/// Classic CAN frames of a sealed `Pose` (the CAN section of docs/PROTOCOL.md).
+#[test]
+fn a_sealed_pose_on_classic_can() {
+    let mut host = Authenticator::new(Some(key(7)), 1_765_000_000_000_000);
+    let pose = HostMessage::Pose(protocol::PoseMsg {
+        seq: 12_345,
+        t_us: 1_234_500_000,
+        age_us: 15_000,
+        position_m: [0.4, 0.1, 0.35],
+        orientation_wxyz: [0.5, 0.5, 0.5, 0.5],
+    });
+    let frames = protocol::can::segment::<HostFrame, protocol::can::ClassicFrame>(&host.seal_host(pose), 8).unwrap();
+    assert_eq!(frames.len(), 9);
+    let fd = protocol::can::segment::<HostFrame, protocol::can::FdFrame>(&host.seal_host(pose), 64).unwrap();
+    assert_eq!(fd.len(), 1);
+}

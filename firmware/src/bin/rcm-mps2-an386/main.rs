@@ -30,6 +30,7 @@ mod clock;
 mod fpgaio;
 mod key_page;
 mod mmio;
+mod tip_record;
 mod uart;
 mod watchdog;
 
@@ -180,6 +181,10 @@ fn main() -> ! {
     let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(SerialLink::new(stream), clock, lines, key)) else {
         exit(debug::EXIT_FAILURE)
     };
+    if tip_record::tip_was_inside() {
+        defmt::warn!("reset with the tip past the incision point: no new approach until power is cycled");
+        fw.assume_tip_inside();
+    }
     paint_stack();
     // SAFETY: the handlers are installed in the vector table and their state is set up.
     unsafe {
@@ -243,6 +248,9 @@ fn main() -> ! {
         #[cfg(feature = "inject-panic")]
         if fw.app().state() == protocol::State::Running && TEST_COUNT.fetch_add(1, Ordering::Relaxed) > 5_000 {
             panic!("injected panic (feature inject-panic)");
+        }
+        if fw.app().tip_inside() {
+            tip_record::record_tip_inside();
         }
         if fw.watchdog_may_feed() {
             watchdog::feed();

@@ -32,6 +32,7 @@ mod key_page;
 #[cfg(not(feature = "stm32f4-can"))]
 mod serial;
 mod timer;
+mod tip_record;
 
 use core::sync::atomic::Ordering;
 
@@ -102,6 +103,10 @@ type Led = PA5<Output>;
 /// The control loop. A link error is logged and the loop goes on (the protocol detects
 /// what was lost).
 fn run(fw: &mut Board, watchdog: &mut IndependentWatchdog, tim2_hz: u32) -> ! {
+    if tip_record::tip_was_inside() {
+        defmt::warn!("reset with the tip past the incision point: no new approach until power is cycled");
+        fw.assume_tip_inside();
+    }
     if fw.boot().is_err() {
         defmt::warn!("link error at boot");
     }
@@ -125,6 +130,9 @@ fn run(fw: &mut Board, watchdog: &mut IndependentWatchdog, tim2_hz: u32) -> ! {
             if fw.tick().is_err() {
                 defmt::warn!("link error");
             }
+        }
+        if fw.app().tip_inside() {
+            tip_record::record_tip_inside();
         }
         if fw.watchdog_may_feed() {
             watchdog.feed();
