@@ -161,10 +161,10 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
             }
             open_attempts += 1;
             let _ = s.request(&HostMessage::Stop, What::Stop);
-            if latched_by_host || matches!(s.wire.state(), Some(State::EStop | State::Fault)) {
-                if s.request(&HostMessage::Reset, What::Reset).is_ok() {
-                    latched_by_host = false;
-                }
+            if (latched_by_host || matches!(s.wire.state(), Some(State::EStop | State::Fault)))
+                && s.request(&HostMessage::Reset, What::Reset).is_ok()
+            {
+                latched_by_host = false;
             }
             match s.open(&configure, &points) {
                 Ok(()) => {
