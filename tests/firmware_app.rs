@@ -535,3 +535,15 @@ fn review_findings_on_the_restart_and_the_cache() {
     s.request(&HostMessage::Configure(configure_message(&c, &Supervision::default())), What::Configure).unwrap();
     assert_eq!(s.wire.state(), Some(State::Armed));
 }
+
+/// Found by fuzzing (`fuzz/artifacts/known/app_session-free_running_pose_before_hello`):
+/// after a failed `Hello`, a free-running pose got `Nack(NoHello)` and a twist; a refused
+/// free-running pose gets its `Nack` alone.
+#[test]
+fn a_free_running_pose_before_hello_gets_its_nack_alone() {
+    let mut s = open(LinkKind::Serial, Supervision { mode: Mode::FreeRunning, ..Supervision::default() });
+    let bad = Hello { protocol_version: PROTOCOL_VERSION + 1, ..HELLO };
+    let _ = s.wire.exchange(&HostMessage::Hello(bad));
+    let replies = s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000)));
+    assert_eq!(replies, [DeviceMessage::Nack { what: What::Pose, reason: NackReason::NoHello }]);
+}

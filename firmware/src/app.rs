@@ -338,7 +338,10 @@ impl<const N: usize> App<N> {
         }
         if !self.helloed {
             nack(out, NackReason::NoHello);
-            if let HostMessage::Pose(p) = message {
+            // Lockstep: a pose's final reply is its twist. Free-running: a refused pose
+            // gets its `Nack` alone.
+            let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
+            if let (HostMessage::Pose(p), true) = (message, lockstep) {
                 let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
             }
             return;

@@ -376,10 +376,12 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                     self.stats.sequence_errors += 1;
                 }
                 let total = usize::from(u16::from_le_bytes([*data.get(1)?, *data.get(2)?]));
-                // A first frame is full (else the sender would have sent one frame) and
-                // announces more than it carries.
+                // A first frame is full, and the message could not have gone as one
+                // frame of this size (a message of n bytes goes single when n + 2 fits):
+                // one encoding of each message, as on the serial link.
                 let full = data.len() == 8 || (data.len() > 8 && FD_LENGTHS.contains(&data.len()));
-                if !(5..=MESSAGE_BUF).contains(&total) || header != 0x40 || !full || total <= data.len() - 3 {
+                let single_would_fit = total.saturating_sub(4) + 2 <= data.len();
+                if !(5..=MESSAGE_BUF).contains(&total) || header != 0x40 || !full || single_would_fit {
                     return Some(Err(CanError::Malformed));
                 }
                 let mut slot = Slot { id, buf: [0; MESSAGE_BUF], total, received: 0, next_seq: 1, started_us: now_us };

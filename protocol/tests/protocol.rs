@@ -618,3 +618,21 @@ fn segment_refuses_capacities_that_are_no_frame_length() {
         assert!(segment::<HostMessage, FdFrame>(&HostMessage::Start, good).is_ok(), "{good}");
     }
 }
+
+/// Found by fuzzing (`fuzz/artifacts/known/can_reassembly-two_frames_for_a_single_frame_message`):
+/// a message that fits one frame, sent as a first frame and a continuation, was
+/// delivered. One encoding of each message: it is refused.
+#[test]
+fn a_single_frame_message_in_two_frames_is_refused() {
+    let mut r = Reassembler::<HostMessage>::new();
+    assert_eq!(
+        r.push(&classic(0x200, &[0x40, 0x07, 0x00, 0x02, 0xac, 0x02, 0xb5, 0x9f]), 0),
+        Some(Err(CanError::Malformed))
+    );
+    assert!(!matches!(r.push(&classic(0x200, &[0x81, 0x79, 0x10]), 10), Some(Ok(_))));
+    // Its canonical frame is taken.
+    assert_eq!(
+        r.push(&classic(0x200, &[0x00, 0x03, 0x02, 0xac, 0x02]), 20),
+        Some(Ok(HostMessage::PathBegin { points: 300 }))
+    );
+}
