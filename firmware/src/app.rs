@@ -26,7 +26,8 @@
 //! - The motion-enable line is high only while [`App::motion_allowed`].
 //! - No new approach from inside: once the tip has been past R, `Start` only resumes a
 //!   stopped insertion, and is refused (`TipPastIncision`) in Done or after the path or
-//!   configuration was replaced. Only a reboot forgets that the tip went in.
+//!   configuration was replaced. Only a power cycle forgets that the tip went in (a
+//!   board restores it after a reset it did not expect: [`App::assume_tip_inside`]).
 //! - Staleness uses the pose's `age_us` and the device's own clock only: the host's
 //!   `t_us` is never compared with the device's clock, so a board that booted long before
 //!   the host connected, or whose clock drifts, judges poses the same way.
@@ -102,8 +103,9 @@ pub struct App<const N: usize> {
     /// When the controller last produced a command in Running (device clock, µs).
     last_command_us: Option<u64>,
     /// Whether the tip has been past the incision point (a step ran in insertion or
-    /// reached the end). Cleared only by a reboot, after the tool has been withdrawn by
-    /// hand: nothing the device measures yet proves the tip is out.
+    /// reached the end). Never cleared: a board keeps it across resets it did not
+    /// expect, and only a power cycle (after the tool has been withdrawn by hand)
+    /// forgets it; nothing the device measures yet proves the tip is out.
     tip_inside: bool,
     /// The next pose may jump any distance past `last_seq` (once, after a resume: the
     /// host may have counted refused poses while stopped).
