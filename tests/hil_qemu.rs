@@ -7,7 +7,12 @@
 //!   of the default path, with its period measured on its own clock.
 //! - An `EStop` sent while the device streams telemetry on every step: the very next
 //!   twist is zero and the state latched.
-//! - A build whose control step stalls is reset by its watchdog, and the host sees it.
+//! - A build whose control step stalls is reset by its watchdog, and the host sees it;
+//!   reset in the middle of an insertion, the board still refuses a new approach.
+//! - No new approach from inside (after Stop, Reset, a new path, or in Done).
+//! - The board authenticates every frame: forged, replayed and unsigned ones are
+//!   refused and counted, an unsigned EStop stops it, another key and a blank key page
+//!   are reported.
 //!
 //! Needs `qemu-system-arm`, the thumbv7em-none-eabihf target and flip-link. Without QEMU
 //! each test says so and passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
