@@ -10,6 +10,16 @@
 //! - arrive twice: the same frame, whose copy the receiver refuses by its counter
 //!   (the device answers it `Nack(Replayed)`, the host drops it).
 //!
+//! Where it sits: above the host's sealing and opening (the session's `Exchange`), so
+//! host → device duplicates are the very same sealed frame (the in-process wire sends it
+//! twice; over a remote wire, two sealings of one message), a damaged frame is the
+//! message's frame with a bit flipped for the device's CRC to judge, and device → host
+//! faults act on the opened replies: a lost or damaged reply is dropped (a damaged one
+//! after the host's own decoder has judged it), a duplicated one is delivered once, as
+//! the host's counter check would drop the copy. A fault below the envelopes (a
+//! bit flipped in a sealed frame) is the CRC's to catch, as here; what authentication
+//! refuses is tested on its own (`tests/authentication.rs`).
+//!
 //! The host re-sends a request that got no final reply, up to `retries` times, and the
 //! device answers a repeat as it answered the first (idempotent exchanges). Seeded, so a
 //! run is reproducible. In lockstep simulation a re-sent message arrives within the same
@@ -217,9 +227,9 @@ impl Faulty {
             }
             Fate::Damaged => {
                 self.count(|c| c.host_to_device.damaged += 1);
-                // The frame as the wire carries it (its envelope's tag is the session's,
-                // below this middleware; a frame of the same length will do: the CRC
-                // judges it before anything else).
+                // The message's frame with a bit flipped (the session seals below this
+                // middleware, so the plain envelope stands for it): the CRC judges a
+                // damaged frame before anything else looks at it.
                 let mut buf = [0u8; HOST_FRAME_MAX];
                 let Ok(n) = protocol::encode(&HostFrame::Plain(*message), &mut buf) else { return Vec::new() };
                 self.flip_a_bit(&mut buf[..n]);
