@@ -60,7 +60,8 @@ fn check<T: DeserializeOwned + Serialize + MaxSize + PartialEq + core::fmt::Debu
 /// any envelope); nothing panics on the way.
 fn check_auth(data: &[u8]) {
     let Some(frame) = protocol::frame::decode_canonical::<HostFrame>(data) else { return };
-    let Ok(key) = LinkKey::from_bytes([0x5a; 32]) else { return };
+    // Not the key the seed corpus is sealed with (0x5a…): the fuzzer does not know it.
+    let Ok(key) = LinkKey::from_bytes([0xa5; 32]) else { return };
     let mut device = Authenticator::new(Some(key.clone()), 1);
     if let Ok(m) = device.open_host(&frame) {
         assert_eq!(m, HostMessage::EStop, "{frame:?} opened without the key");
