@@ -495,7 +495,8 @@ fn review_findings_on_the_restart_and_the_cache() {
     let mut s = open(LinkKind::Serial, sup);
     let mut beside = aligned_pose(1, 100_000, 0.0, 0.0);
     beside.position_m[0] += 5e-5;
-    let r = s.pose(beside).unwrap();
+    // Through the host's telemetry-waiting path too: a Fault is a complete answer.
+    let r = s.pose_with_telemetry(beside).unwrap();
     assert!(r.others.contains(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }), "{r:?}");
     s.request(&HostMessage::Reset, What::Reset).unwrap();
     s.request(&HostMessage::Configure(configure_message(&Config { lambda_per_s: 2.0, ..c }, &sup)), What::Configure)

@@ -596,8 +596,12 @@ impl Session {
     /// # Errors
     /// As [`Session::pose`].
     pub fn pose_with_telemetry(&mut self, pose: PoseMsg) -> Result<PoseReply, SessionError> {
+        // Refused (a `Nack`) or faulted (a latched `Fault`): no telemetry will come.
         self.pose_until(pose, |r| {
-            r.telemetry.is_some() || r.others.iter().any(|m| matches!(m, DeviceMessage::Nack { what: What::Pose, .. }))
+            r.telemetry.is_some()
+                || r.others
+                    .iter()
+                    .any(|m| matches!(m, DeviceMessage::Nack { what: What::Pose, .. } | DeviceMessage::Fault { .. }))
         })
     }
 
