@@ -30,6 +30,7 @@ mod clock;
 mod fpgaio;
 mod key_page;
 mod mmio;
+#[path = "../shared/tip_record.rs"]
 mod tip_record;
 mod uart;
 mod watchdog;

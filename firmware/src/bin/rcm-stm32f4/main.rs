@@ -32,6 +32,7 @@ mod key_page;
 #[cfg(not(feature = "stm32f4-can"))]
 mod serial;
 mod timer;
+#[path = "../shared/tip_record.rs"]
 mod tip_record;
 
 use core::sync::atomic::Ordering;

@@ -3,8 +3,9 @@
 //! initialises. After such a reset the firmware must not forget that the tool may be in
 //! the tissue, or the next `Start` would begin a new approach from inside.
 //!
-//! The word holds [`MAGIC`] once the tip has gone in. Power-on RAM holds anything (QEMU
-//! starts it zeroed); a chance match with the magic only makes the board refuse an
+//! One file for both boards (each binary includes it with `#[path]`). The word holds
+//! [`MAGIC`] once the tip has gone in. Power-on RAM holds anything (QEMU starts it
+//! zeroed); a chance match with the magic only makes the board refuse an
 //! approach, never allow one. Nothing clears it but a power cycle: the firmware cannot
 //! tell that the tool was withdrawn.
 
