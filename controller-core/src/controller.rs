@@ -18,6 +18,7 @@
 //! dropped: the robot holds still from then on, which the estimate could not know) and
 //! the caller must command [`Twist::ZERO`]: no error path produces motion.
 
+use crate::math::HwNorm;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::config::{Config, ConfigError, Method};
@@ -352,7 +353,7 @@ impl<const N: usize> Controller<N> {
         let y_world = rot.column(1).into_owned();
         let e_rel = used.e_rel_world_m;
         let er = rot.transpose() * -e_rel;
-        let dist = er.norm();
+        let dist = er.hw_norm();
         if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
             return Err(StepError::EndEffectorAtIncision);
         }
@@ -366,7 +367,7 @@ impl<const N: usize> Controller<N> {
         let mut telemetry = Telemetry {
             e1,
             e2_m: tr,
-            rcm_error_m: dist * e1.norm(),
+            rcm_error_m: dist * e1.hw_norm(),
             path_error_m: 0.0,
             arc_length_m: 0.0,
             saturated: false,
@@ -376,7 +377,7 @@ impl<const N: usize> Controller<N> {
         let mut phase = self.phase;
         let mut frame = self.insertion_frame;
         let mut hint = self.segment_hint;
-        if phase == Phase::Approach && tr.norm() < c.phase_switch_tolerance_m {
+        if phase == Phase::Approach && tr.hw_norm() < c.phase_switch_tolerance_m {
             phase = Phase::Insertion;
             frame = rot;
             hint = 0;
@@ -397,7 +398,7 @@ impl<const N: usize> Controller<N> {
                 };
                 hint = proj.segment;
                 telemetry.e2_m = proj.offset;
-                telemetry.path_error_m = proj.offset.norm();
+                telemetry.path_error_m = proj.offset.hw_norm();
                 telemetry.arc_length_m = proj.arc_length_m;
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
@@ -467,9 +468,9 @@ fn precise_insertion_twist(
     let mut scale = 1.0_f32;
     let mut twist = precise_twist_for_step(c, tr, &step_ee(scale))?;
     for _ in 0..3 {
-        let v = twist.v_ee.norm() / c.max_linear_speed_m_s;
-        let w = twist.w_ee.norm() / c.max_angular_speed_rad_s;
-        let over = v.max(w);
+        let v = twist.v_ee.hw_norm() / c.max_linear_speed_m_s;
+        let w = twist.w_ee.hw_norm() / c.max_angular_speed_rad_s;
+        let over = crate::math::max(v, w);
         if !(over > 1.0) {
             break;
         }
@@ -482,7 +483,7 @@ fn precise_insertion_twist(
 fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>) -> Result<Twist, StepError> {
     let y = TOOL_AXIS_EE;
     let p_next = step_ee - tr;
-    let reach = p_next.norm();
+    let reach = p_next.hw_norm();
     let (axis_change, translation_ee) = if reach >= c.min_lever_arm_m && reach > 0.0 {
         let sign = if p_next.y >= 0.0 { 1.0 } else { -1.0 };
         let lateral2 = p_next.x * p_next.x + p_next.z * p_next.z;

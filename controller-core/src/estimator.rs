@@ -218,7 +218,7 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
             1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 / 362_880.0)),
         )
     } else {
-        let theta = libm::sqrtf(theta2);
+        let theta = crate::math::sqrtf(theta2);
         let half = libm::sinf(0.5 * theta);
         (2.0 * half * half / theta2, (theta - libm::sinf(theta)) / (theta2 * theta))
     };
@@ -245,7 +245,7 @@ fn compose(q: &UnitQuaternion<f32>, phi: &Vector3<f32>) -> UnitQuaternion<f32> {
             0.5 * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 / 5040.0))),
         )
     } else {
-        let theta = libm::sqrtf(theta2);
+        let theta = crate::math::sqrtf(theta2);
         (libm::cosf(0.5 * theta), libm::sinf(0.5 * theta) / theta)
     };
     let inc = Quaternion::new(c, phi.x * s, phi.y * s, phi.z * s);
@@ -254,7 +254,7 @@ fn compose(q: &UnitQuaternion<f32>, phi: &Vector3<f32>) -> UnitQuaternion<f32> {
     // 1/√n² by its series when n² is within 1e-4 of 1 (always, for unit factors): no
     // software square root.
     let e = n2 - 1.0;
-    let inv = if e.abs() < 1e-4 { 1.0 - e * (0.5 - e * 0.375) } else { 1.0 / libm::sqrtf(n2) };
+    let inv = if e.abs() < 1e-4 { 1.0 - e * (0.5 - e * 0.375) } else { 1.0 / crate::math::sqrtf(n2) };
     UnitQuaternion::new_unchecked(r * inv)
 }
 
@@ -269,7 +269,7 @@ fn rotation_vector_of(q: &UnitQuaternion<f32>) -> Vector3<f32> {
         let x2 = s2 / (w * w);
         (2.0 / w) * (1.0 - x2 * (1.0 / 3.0 - x2 * (1.0 / 5.0 - x2 / 7.0)))
     } else {
-        let s = libm::sqrtf(s2);
+        let s = crate::math::sqrtf(s2);
         if s > 0.0 { 2.0 * libm::atan2f(s, w) / s } else { 2.0 }
     };
     v * ratio

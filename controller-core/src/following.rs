@@ -5,6 +5,7 @@
 //! 14), and `α = 0` when `(β‖d‖)² > v²`. With `d ⟂ K_s` the tip moves at exactly the
 //! tissue speed; β < 0 (1/s) shrinks `d` (erratum 10).
 
+use crate::math::HwNorm;
 use nalgebra::Vector3;
 
 use crate::path::{Path, Projection};
@@ -21,9 +22,9 @@ pub struct TipCommand {
 /// Algorithm 2 at a projection: `beta` in 1/s (negative), `v_tissue` in m/s.
 #[must_use]
 pub fn tip_command(proj: &Projection, beta: f32, v_tissue_m_s: f32) -> TipCommand {
-    let bd = beta * proj.offset.norm();
+    let bd = beta * proj.offset.hw_norm();
     let v2 = v_tissue_m_s * v_tissue_m_s;
-    let alpha = if bd * bd > v2 { 0.0 } else { libm::sqrtf(v2 - bd * bd) };
+    let alpha = if bd * bd > v2 { 0.0 } else { crate::math::sqrtf(v2 - bd * bd) };
     TipCommand { alpha_m_s: alpha, tip_velocity: proj.tangent * alpha + proj.offset * beta }
 }
 

@@ -6,6 +6,7 @@
 //! `sinf`/`cosf`, which are exact to the bit on every target but slow on a
 //! single-precision FPU.
 
+use crate::math::HwNorm;
 use heapless::Vec;
 use nalgebra::Vector3;
 
@@ -23,7 +24,7 @@ pub fn line_points<const N: usize>(
     skip_first: bool,
 ) -> Result<(), PathError> {
     let delta = to - from;
-    let length = delta.norm();
+    let length = delta.hw_norm();
     let count = pieces(length, step_m);
     let first = usize::from(skip_first);
     for k in first..count {
@@ -67,7 +68,7 @@ impl Helix {
     #[must_use]
     pub fn speed_m_per_rad(&self) -> f32 {
         let c = self.pitch_m / (2.0 * core::f32::consts::PI);
-        libm::sqrtf(self.radius_m * self.radius_m + c * c)
+        crate::math::sqrtf(self.radius_m * self.radius_m + c * c)
     }
 
     /// Total arc length, m.

@@ -13,6 +13,7 @@
 //! nalgebra's `RealField`, which switches to the platform's maths library when `std` is
 //! enabled elsewhere in a build). That keeps the host and the target bit-identical.
 
+use crate::math::HwNorm;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector6};
 
 /// Tool axis in the end-effector frame.
@@ -70,7 +71,7 @@ impl Pose {
         }
         let [w, x, y, z] = quaternion_wxyz;
         let q = Quaternion::new(w, x, y, z);
-        let norm = libm::sqrtf(w * w + x * x + y * y + z * z);
+        let norm = crate::math::sqrtf(w * w + x * x + y * y + z * z);
         if !((norm - 1.0).abs() <= QUATERNION_NORM_TOLERANCE) {
             return Err(PoseError::NotUnitQuaternion { norm });
         }
@@ -138,21 +139,21 @@ impl Twist {
     /// it was scaled.
     #[must_use]
     pub fn saturated(&self, max_linear_m_s: f32, max_angular_rad_s: f32) -> (Self, bool) {
-        let v = self.v_ee.norm();
-        let w = self.w_ee.norm();
+        let v = self.v_ee.hw_norm();
+        let w = self.w_ee.hw_norm();
         let mut scale = 1.0_f32;
         if v > max_linear_m_s {
-            scale = scale.min(max_linear_m_s / v);
+            scale = crate::math::min(scale, max_linear_m_s / v);
         }
         if w > max_angular_rad_s {
-            scale = scale.min(max_angular_rad_s / w);
+            scale = crate::math::min(scale, max_angular_rad_s / w);
         }
         if !(scale < 1.0) {
             return (*self, false);
         }
         let mut out = Self { v_ee: self.v_ee * scale, w_ee: self.w_ee * scale };
         for _ in 0..4 {
-            if out.v_ee.norm() <= max_linear_m_s && out.w_ee.norm() <= max_angular_rad_s {
+            if out.v_ee.hw_norm() <= max_linear_m_s && out.w_ee.hw_norm() <= max_angular_rad_s {
                 break;
             }
             scale *= 1.0 - f32::EPSILON;
@@ -171,7 +172,7 @@ impl Twist {
 #[must_use]
 pub fn rotation_vector_between(from: &Vector3<f32>, to: &Vector3<f32>) -> Option<Vector3<f32>> {
     let axis = from.cross(to);
-    let sin_theta = axis.norm();
+    let sin_theta = axis.hw_norm();
     let one_plus_cos = 1.0 + from.dot(to);
     if !(one_plus_cos > 1e-6) || !sin_theta.is_finite() {
         return None;
@@ -185,7 +186,7 @@ pub fn rotation_vector_between(from: &Vector3<f32>, to: &Vector3<f32>) -> Option
 /// Rotation matrix of a rotation vector (Rodrigues), used to build target poses.
 #[must_use]
 pub fn rotation_from_vector(rotation_vector: &Vector3<f32>) -> Matrix3<f32> {
-    let theta = rotation_vector.norm();
+    let theta = rotation_vector.hw_norm();
     let k = skew(rotation_vector);
     // sin θ / θ and (1 − cos θ) / θ², with series near zero.
     let (a, b) = if theta < 1e-2 {
@@ -213,7 +214,7 @@ pub fn twist_of_increment(rotation_vector_ee: &Vector3<f32>, translation_ee: &Ve
         // Series of b(θ): 1/12 + θ²/720 + θ⁴/30240 + θ⁶/1209600 (θ < 0.5: error < 1e-10).
         1.0 / 12.0 + theta2 * (1.0 / 720.0 + theta2 * (1.0 / 30240.0 + theta2 / 1_209_600.0))
     } else {
-        let theta = libm::sqrtf(theta2);
+        let theta = crate::math::sqrtf(theta2);
         let half = 0.5 * theta;
         (1.0 - half * libm::cosf(half) / libm::sinf(half)) / theta2
     };

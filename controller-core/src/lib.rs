@@ -20,6 +20,7 @@
 //! | [`estimator`] | the pose estimator: prediction by the commanded twist, gated correction |
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
+//! | [`math`] | square root (the FPU's on the target), comparisons without panic branches |
 //!
 //! ```
 //! use controller_core::{Config, Controller, PaperPath, Pose};
@@ -39,6 +40,7 @@ pub mod estimator;
 pub mod following;
 pub mod generators;
 pub mod geometry;
+pub mod math;
 pub mod path;
 pub mod rcm;
 

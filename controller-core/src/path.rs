@@ -15,6 +15,7 @@
 //! does not depend on the length of the path, and it cannot jump to a neighbouring
 //! turn of a helix.
 
+use crate::math::{HwNorm, clamp, max, min};
 use heapless::Vec;
 use nalgebra::Vector3;
 
@@ -164,12 +165,12 @@ impl<const N: usize> Path<N> {
         let mut shortest_inner = f32::INFINITY;
         for (index, pair) in points.windows(2).enumerate() {
             let [a, b] = pair else { continue };
-            let length_m = (b - a).norm();
+            let length_m = (b - a).hw_norm();
             if !(length_m >= MIN_SEGMENT_LENGTH_M) {
                 return Err(PathError::ZeroLengthSegment { index });
             }
             if index + 1 < segments || segments == 1 {
-                shortest_inner = shortest_inner.min(length_m);
+                shortest_inner = min(shortest_inner, length_m);
             }
         }
         Ok(shortest_inner)
@@ -188,7 +189,7 @@ impl<const N: usize> Path<N> {
         for pair in points.windows(2) {
             let [a, b] = pair else { continue };
             let delta = b - a;
-            let length_m = delta.norm();
+            let length_m = delta.hw_norm();
             let seg = Segment { start: *a, unit: delta / length_m, length_m, s_start_m: s };
             // Cannot fail: checked above that the points fit.
             self.segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
@@ -211,7 +212,7 @@ impl<const N: usize> Path<N> {
     #[must_use]
     pub fn shortest_inner_segment_m(&self) -> f32 {
         let inner = self.segments.len().saturating_sub(1).max(1);
-        self.segments.iter().take(inner).map(|s| s.length_m).fold(f32::INFINITY, f32::min)
+        self.segments.iter().take(inner).map(|s| s.length_m).fold(f32::INFINITY, min)
     }
 
     /// Number of points (0 for an [unset](Path::unset) path).
@@ -267,7 +268,7 @@ impl<const N: usize> Path<N> {
     fn project_range(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> Projection {
         let mut best: Option<(f32, usize, f32)> = None;
         for (k, seg) in self.segments.iter().enumerate().skip(lo).take(hi.saturating_sub(lo).saturating_add(1)) {
-            let along = (x - seg.start).dot(&seg.unit).clamp(0.0, seg.length_m);
+            let along = clamp((x - seg.start).dot(&seg.unit), 0.0, seg.length_m);
             let dist2 = (x - (seg.start + seg.unit * along)).norm_squared();
             if best.is_none_or(|(d, _, _)| dist2 < d) {
                 best = Some((dist2, k, along));
@@ -323,11 +324,11 @@ impl<const N: usize> Path<N> {
     /// coordinates.
     #[must_use]
     pub fn displacement_along(&self, from: &Projection, distance_m: f32) -> Vector3<f32> {
-        let mut left = distance_m.max(0.0);
+        let mut left = max(distance_m, 0.0);
         let mut offset = from.segment_offset_m;
         let mut total = Vector3::zeros();
         for seg in self.segments.iter().skip(from.segment).take(WINDOW_AHEAD) {
-            let room = (seg.length_m - offset).max(0.0);
+            let room = max(seg.length_m - offset, 0.0);
             if left <= room {
                 return total + seg.unit * left;
             }
@@ -343,7 +344,7 @@ impl<const N: usize> Path<N> {
     /// Returns the point and its segment.
     #[must_use]
     pub fn point_at(&self, s_m: f32, hint: usize) -> (Vector3<f32>, usize) {
-        let s = s_m.clamp(0.0, self.length_m);
+        let s = clamp(s_m, 0.0, self.length_m);
         let mut k = hint.min(self.last_index());
         for _ in 0..WINDOW_AHEAD {
             let Some(seg) = self.segments.get(k) else {
@@ -359,7 +360,7 @@ impl<const N: usize> Path<N> {
         }
         match self.segments.get(k) {
             Some(_) if k == self.last_index() && s >= self.length_m => (self.end, k),
-            Some(seg) => (seg.start + seg.unit * (s - seg.s_start_m).clamp(0.0, seg.length_m), k),
+            Some(seg) => (seg.start + seg.unit * clamp(s - seg.s_start_m, 0.0, seg.length_m), k),
             None => (self.end, k),
         }
     }

@@ -19,6 +19,7 @@
 //!   `L_e2 L_e2ᵀ = (1 + ‖er‖²) I − er erᵀ` has the inverse `(I + er erᵀ)/(1 + ‖er‖²)`.
 //! - Insertion (eqs. 12–19, errata 8–9): `ω = (v⊥ × tr)/‖tr‖²`, `v = v_t − ω × (L y)`.
 
+use crate::math::HwNorm;
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x4, Vector3, Vector6};
 
 use crate::geometry::{TOOL_AXIS_EE, Twist, skew};
@@ -33,7 +34,7 @@ pub fn alignment_error(u_er: &Vector3<f32>) -> Vector3<f32> {
 /// Interaction matrix of task 1 (eq. 8): `de1/dt = L_e1 · [v; ω]`.
 #[must_use]
 pub fn alignment_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
-    let dist = er.norm();
+    let dist = er.hw_norm();
     let u = er / dist;
     let q = Matrix3::identity() - u * u.transpose();
     let left = skew(&TOOL_AXIS_EE) * q * (-1.0 / dist);
@@ -67,7 +68,7 @@ impl NullSpace {
     /// The null space at `er` (E→R in E, m). `er` must be non-zero.
     #[must_use]
     pub fn new(er: &Vector3<f32>) -> Self {
-        let dist_m = er.norm();
+        let dist_m = er.hw_norm();
         Self { u_er: er / dist_m, dist_m }
     }
 
@@ -113,9 +114,9 @@ impl NullSpace {
         } else {
             Vector3::z()
         };
-        let a1 = u.cross(&pick).normalize();
+        let a1 = u.cross(&pick).hw_normalize();
         let a2 = u.cross(&a1);
-        let n = 1.0 / libm::sqrtf(1.0 + c * c);
+        let n = 1.0 / crate::math::sqrtf(1.0 + c * c);
         let col = |v: Vector3<f32>, w: Vector3<f32>| Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
         Matrix6x4::from_columns(&[
             col(*u, Vector3::zeros()),
