@@ -392,7 +392,7 @@ impl<const N: usize> Controller<N> {
                 let tip_rel_world = e_rel + y_world * c.tool_length_m;
                 let tip = frame.transpose() * tip_rel_world;
                 let proj = if self.phase == Phase::Approach {
-                    self.path.project_global(&tip)
+                    self.path.project_from_origin(&tip)
                 } else {
                     self.path.project_near(&tip, hint)
                 };

@@ -101,6 +101,13 @@ pub struct Path<const N: usize> {
     segments: Vec<Segment, N>,
     end: Vector3<f32>,
     length_m: f32,
+    /// The segment nearest R (the origin), found when the path is loaded: the first
+    /// insertion projection searches the window around it.
+    nearest_origin: usize,
+    /// A lower bound of the distance from R to every segment outside that window, m
+    /// (`+∞` when the window holds the whole path): the certificate of
+    /// [`Path::project_from_origin`].
+    outside_clearance_m: f32,
 }
 
 /// The projection of a point on the path.
@@ -139,7 +146,13 @@ impl<const N: usize> Path<N> {
     /// neutral values, and a [`crate::Controller`] refuses to step on it.
     #[must_use]
     pub const fn unset() -> Self {
-        Self { segments: Vec::new(), end: Vector3::new(0.0, 0.0, 0.0), length_m: 0.0 }
+        Self {
+            segments: Vec::new(),
+            end: Vector3::new(0.0, 0.0, 0.0),
+            length_m: 0.0,
+            nearest_origin: 0,
+            outside_clearance_m: f32::INFINITY,
+        }
     }
 
     /// Checks points as [`Path::from_points`] would, without building anything, and
@@ -197,7 +210,23 @@ impl<const N: usize> Path<N> {
         }
         self.end = points.last().copied().unwrap_or(self.end);
         self.length_m = s;
+        self.index_origin();
         Ok(())
+    }
+
+    /// Finds the segment nearest R and the clearance of the segments outside its
+    /// window (see [`Path::project_from_origin`]). Once per load: O(N).
+    fn index_origin(&mut self) {
+        let origin = Vector3::zeros();
+        self.nearest_origin = self.project_global(&origin).segment;
+        let (lo, hi) = self.window(self.nearest_origin);
+        self.outside_clearance_m = self
+            .segments
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k < lo || *k > hi)
+            .map(|(_, seg)| segment_distance(&origin, seg))
+            .fold(f32::INFINITY, min);
     }
 
     /// Total arc length, m.
@@ -249,13 +278,55 @@ impl<const N: usize> Path<N> {
         self.segments.len().saturating_sub(1)
     }
 
+    /// The window of segments searched around `hint`: `hint − WINDOW_BEHIND ..= hint +
+    /// WINDOW_AHEAD`, clipped to the path.
+    fn window(&self, hint: usize) -> (usize, usize) {
+        let hint = if hint > self.last_index() { self.last_index() } else { hint };
+        (hint.saturating_sub(WINDOW_BEHIND), hint.saturating_add(WINDOW_AHEAD))
+    }
+
     /// Projection searched in the window around segment `hint` (constant cost).
     #[must_use]
     pub fn project_near(&self, x: &Vector3<f32>, hint: usize) -> Projection {
-        let hint = hint.min(self.last_index());
-        let lo = hint.saturating_sub(WINDOW_BEHIND);
-        let hi = hint.saturating_add(WINDOW_AHEAD);
+        let (lo, hi) = self.window(hint);
         self.project_range(x, lo, hi)
+    }
+
+    /// The projection of a point near R (the tip when insertion begins): the window
+    /// around the segment nearest R, certified equal to [`Path::project_global`].
+    /// Constant cost unless another part of the path comes near R.
+    ///
+    /// The certificate is the triangle inequality. For a segment `j` outside the window,
+    /// `dist(x, j) ≥ dist(R, j) − ‖x − R‖ ≥ clearance − ‖x‖` (R is the origin). If the
+    /// window's best distance is below that bound by more than the rounding of the
+    /// computed distances, no outside segment is as near, so the global search (which
+    /// keeps the first of equal minima) picks the same segment and, computing it the
+    /// same way, the same bits. Otherwise it searches globally.
+    #[must_use]
+    pub fn project_from_origin(&self, x: &Vector3<f32>) -> Projection {
+        let (lo, hi) = self.window(self.nearest_origin);
+        let (best_dist2, k, along) = self.nearest_in(x, lo, hi);
+        // Rounding of the f32 distances (relative 1e-6 of coordinates up to 10 m, and
+        // of the clearance itself): far more than their error, far less than any
+        // geometry that matters.
+        let slack = 1e-6 * (1.0 + self.outside_clearance_m);
+        let bound = self.outside_clearance_m - x.hw_norm() - slack;
+        if bound > 0.0 && crate::math::sqrtf(best_dist2) < bound {
+            self.projection_at(x, k, along)
+        } else {
+            self.project_global(x)
+        }
+    }
+
+    /// Whether [`Path::project_from_origin`] would answer `x` from its window (for
+    /// tests and analysis).
+    #[must_use]
+    pub fn origin_window_certifies(&self, x: &Vector3<f32>) -> bool {
+        let (lo, hi) = self.window(self.nearest_origin);
+        let (best_dist2, _, _) = self.nearest_in(x, lo, hi);
+        let slack = 1e-6 * (1.0 + self.outside_clearance_m);
+        let bound = self.outside_clearance_m - x.hw_norm() - slack;
+        bound > 0.0 && crate::math::sqrtf(best_dist2) < bound
     }
 
     /// Projection on the nearest segment of the whole path (cost ∝ length; use once to
@@ -266,16 +337,21 @@ impl<const N: usize> Path<N> {
     }
 
     fn project_range(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> Projection {
+        let (_, k, along) = self.nearest_in(x, lo, hi);
+        self.projection_at(x, k, along)
+    }
+
+    /// The nearest segment of `lo..=hi` (the first of equal ones): squared distance,
+    /// index, distance along it.
+    fn nearest_in(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> (f32, usize, f32) {
         let mut best: Option<(f32, usize, f32)> = None;
         for (k, seg) in self.segments.iter().enumerate().skip(lo).take(hi.saturating_sub(lo).saturating_add(1)) {
-            let along = clamp((x - seg.start).dot(&seg.unit), 0.0, seg.length_m);
-            let dist2 = (x - (seg.start + seg.unit * along)).norm_squared();
+            let (dist2, along) = segment_distance2(x, seg);
             if best.is_none_or(|(d, _, _)| dist2 < d) {
                 best = Some((dist2, k, along));
             }
         }
-        let (_, k, along) = best.unwrap_or((0.0, 0, 0.0));
-        self.projection_at(x, k, along)
+        best.unwrap_or((0.0, 0, 0.0))
     }
 
     fn projection_at(&self, x: &Vector3<f32>, k: usize, along: f32) -> Projection {
@@ -364,6 +440,17 @@ impl<const N: usize> Path<N> {
             None => (self.end, k),
         }
     }
+}
+
+/// Squared distance from `x` to a segment, and the distance along it of the nearest
+/// point.
+fn segment_distance2(x: &Vector3<f32>, seg: &Segment) -> (f32, f32) {
+    let along = clamp((x - seg.start).dot(&seg.unit), 0.0, seg.length_m);
+    ((x - (seg.start + seg.unit * along)).norm_squared(), along)
+}
+
+fn segment_distance(x: &Vector3<f32>, seg: &Segment) -> f32 {
+    crate::math::sqrtf(segment_distance2(x, seg).0)
 }
 
 #[cfg(test)]
@@ -474,6 +561,43 @@ mod tests {
             let printed = -c;
             assert!(printed.cross(&tangent).dot(&to_centre) < 0.0, "the printed sign points away");
         }
+    }
+
+    /// The first insertion projection: from the window around the segment nearest R
+    /// when that is certified, globally otherwise, and always the global answer.
+    #[test]
+    fn projection_from_origin_equals_the_global_one() {
+        let mut next = crate::test_rng::uniform(0xC0FF_EE11);
+        let paper = crate::PaperPath::default().build::<512>().unwrap();
+        // A path that leaves R and comes back to pass 0.3 mm from it, 40 segments later.
+        let mut hairpin = std::vec::Vec::new();
+        for i in 0..=20 {
+            hairpin.push(v(0.0, i as f32 * 5e-4, 0.0));
+        }
+        for i in (0..=20).rev() {
+            hairpin.push(v(3e-4, i as f32 * 5e-4, 0.0));
+        }
+        let hairpin = Path::<64>::from_points(&hairpin).unwrap();
+        let (mut certified, mut fallback) = (0, 0);
+        for _ in 0..2000 {
+            let x = v(next(), next(), next()) * (1e-3 * next().abs());
+            assert_eq!(paper.project_from_origin(&x), paper.project_global(&x), "{x}");
+            assert_eq!(hairpin.project_from_origin(&x), hairpin.project_global(&x), "{x}");
+            certified += usize::from(paper.origin_window_certifies(&x));
+            fallback += usize::from(!hairpin.origin_window_certifies(&x));
+            // Random walks that wander back near R.
+            let mut pts = std::vec::Vec::new();
+            let mut p = v(0.0, 0.0, 0.0);
+            for _ in 0..40 {
+                pts.push(p);
+                p += v(next(), next(), next()) * 1e-3 + v(1e-5, 0.0, 0.0);
+            }
+            let walk = Path::<64>::from_points(&pts).unwrap();
+            assert_eq!(walk.project_from_origin(&x), walk.project_global(&x), "{x} {pts:?}");
+        }
+        assert_eq!(certified, 2000, "within 1 mm of R the paper path's window always certifies");
+        assert!(fallback > 500, "the hairpin's return leg 0.3 mm from R often leaves it uncertified: {fallback}");
+        assert!(fallback < 2000, "and near R, far from the return leg, it certifies: {fallback}");
     }
 
     /// Erratum 17: the windowed search stays on the branch the tip is following even
