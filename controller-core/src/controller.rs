@@ -25,7 +25,7 @@ use crate::config::{Config, ConfigError, Method};
 use crate::estimator::{Estimate, MeasurementUse, PoseEstimator, PoseRelative};
 use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
-use crate::path::{Path, PathError, WINDOW_AHEAD};
+use crate::path::{Path, PathError, Projection, WINDOW_AHEAD};
 use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
 
 /// The tool must point towards R: `yᵀu_er` at least this (cos 84°), or the alignment
@@ -412,13 +412,19 @@ impl<const N: usize> Controller<N> {
                             alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2))
                         }
                         Method::Precise => {
+                            // Only what is above the measurement's rounding is corrected,
+                            // of the path offset as of the RCM miss (see `aim_point`).
+                            let floor_m = rounding_floor_m(&pose.position_world_m, dist);
+                            let proj = Projection { offset: beyond_floor(&proj.offset, floor_m), ..proj };
+                            let cmd = tip_command(&proj, c.beta_per_s, c.v_tissue_m_s);
                             // A shorter step is a shorter arc (and a smaller correction),
                             // never a shortened chord that would cut a vertex.
                             let step_ee = |scale: f32| {
                                 let step = tip_increment(&self.path, &proj, &cmd, c.beta_per_s, c.period_s * scale);
                                 rot.transpose() * (frame * step)
                             };
-                            let (twist, slowed) = precise_insertion_twist(c, &tr, step_ee)?;
+                            let tr_aim = aim_point(&tr, floor_m);
+                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, step_ee)?;
                             telemetry.saturated = slowed;
                             twist
                         }
@@ -440,6 +446,55 @@ impl<const N: usize> Controller<N> {
         }
         Ok(Output { twist_ee: twist, phase, telemetry })
     }
+}
+
+/// How far the measured tool axis (or tip) may be from where it is through the rounding
+/// of the pose alone, m: `2⁻²⁴·(max|E_i| + 4‖ER‖)`, half an f32 ulp of the largest
+/// world coordinate of E (the position went through f32 on the wire) plus the
+/// quaternion's rounding (four components, each within 2⁻²⁴, turn the axis by up to
+/// ~4·2⁻²⁴ rad) carried over the lever ‖ER‖. On the default geometry it is 7.4e-8 m.
+/// Measured at Ts = 1 ms, the rounding stays within it; twice as much changes nothing.
+#[must_use]
+pub fn rounding_floor_m(position_world_m: &Vector3<f32>, er_m: f32) -> f32 {
+    const HALF_ULP: f32 = 1.0 / 16_777_216.0; // 2⁻²⁴
+    let largest = crate::math::max(
+        crate::math::max(position_world_m.x.abs(), position_world_m.y.abs()),
+        position_world_m.z.abs(),
+    );
+    HALF_ULP * (largest + 4.0 * er_m)
+}
+
+/// The point the precise re-aim steers the axis through: R (`tr` is ᵉTR, E frame),
+/// moved towards the measured axis by up to `floor_m`. Only the part of the measured
+/// miss above the rounding floor is corrected.
+///
+/// Why. The precise method is dead-beat: it re-aims the axis exactly through R every
+/// period from the measured pose. The pose's f32 rounding makes the axis seem to miss R
+/// by ~1e-8 m at random, and re-aiming that about the tip, `depth` past R, turns the
+/// tool by `ε/depth` per period: at Ts = 1 ms just past R, |ω| jumped by up to 0.5 rad/s
+/// from one period to the next. A miss within the floor is indistinguishable from
+/// rounding, so it is left alone (the true axis is then within the floor of R, ≤ 1e-7 m
+/// on the default geometry); above it, the excess is corrected as before, and the
+/// correction is continuous in the miss. Alternatives measured: a λ-like gain near the
+/// pivot (the noise is still amplified by `1/depth`, only less), moving the tool
+/// sideways instead of turning it (the tip's offset then random-walks with the rounding
+/// faster than β corrects it at small Ts).
+/// The part of the path offset `d` (m) above the rounding floor: `d·(1 − floor/‖d‖)`,
+/// zero within it. An offset within the floor is the tip's rounding; correcting it by
+/// `β·Ts·d` each period is noise, which turns the tool by `β·Ts·ε/depth` near the pivot.
+fn beyond_floor(d: &Vector3<f32>, floor_m: f32) -> Vector3<f32> {
+    let norm = d.hw_norm();
+    if norm <= floor_m { Vector3::zeros() } else { d * (1.0 - floor_m / norm) }
+}
+
+fn aim_point(tr: &Vector3<f32>, floor_m: f32) -> Vector3<f32> {
+    let miss2 = tr.x * tr.x + tr.z * tr.z;
+    if !(miss2 > 0.0) {
+        return *tr;
+    }
+    let miss = crate::math::sqrtf(miss2);
+    let kept = if miss <= floor_m { 1.0 } else { floor_m / miss };
+    Vector3::new(tr.x - tr.x * kept, tr.y, tr.z - tr.z * kept)
 }
 
 /// The precise insertion twist: the twist whose exponential, held for one period,
@@ -566,6 +621,41 @@ mod tests {
             assert_eq!((out.phase, out.twist_ee), (Phase::Done, Twist::ZERO));
             assert_eq!(ctl.step(&aligned_pose(&c, -0.05), 4).unwrap().twist_ee, Twist::ZERO);
         }
+    }
+
+    /// A miss of R or an offset from the path within the rounding floor is left alone
+    /// (no rotation on a straight path: the twist is a pure axial push); beyond it, the
+    /// excess is corrected, continuously.
+    #[test]
+    fn precise_corrects_only_what_is_above_the_rounding_floor() {
+        let c = Config { period_s: 0.001, ..Config::default() };
+        let mut ctl = Controller::<8>::new(
+            c,
+            Path::from_points(&[Vector3::zeros(), Vector3::new(0.0, 0.002, 0.0), Vector3::new(0.0, 0.004, 0.0)])
+                .unwrap(),
+        )
+        .unwrap();
+        ctl.step(&aligned_pose(&c, -5e-5), 1).unwrap();
+        let floor = rounding_floor_m(&aligned_pose(&c, 3e-4).position_world_m, c.tool_length_m - 3e-4);
+        assert!(floor > 5e-8 && floor < 1e-7, "{floor}");
+        let shifted = |dx: f32, t: u64, ctl: &mut Controller<8>| {
+            let mut pose = aligned_pose(&c, 3e-4);
+            pose.position_world_m.x += dx;
+            ctl.step(&pose, t).unwrap().twist_ee
+        };
+        // The whole tool shifted sideways by 0.6 of the floor: axis misses R and tip is
+        // off the path by as much. Nothing lateral is commanded.
+        let within = shifted(0.6 * floor, 2, &mut ctl);
+        assert_eq!(within.w_ee, Vector3::zeros(), "{within:?}");
+        assert!(within.v_ee.x == 0.0 && within.v_ee.z == 0.0, "{within:?}");
+        // Twice the floor: the excess is corrected, about R's side (a rotation).
+        let beyond = shifted(2.0 * floor, 3, &mut ctl);
+        assert!(beyond.w_ee.norm() > 0.0);
+        let more = shifted(3.0 * floor, 4, &mut ctl);
+        let ratio = more.w_ee.norm() / beyond.w_ee.norm();
+        // 2 for the excess alone; the shifts are themselves rounded at the 0.45 m
+        // coordinate (an ulp is 3e-8 m), hence the margin.
+        assert!(ratio > 1.5 && ratio < 2.5, "the correction grows with the excess: {ratio}");
     }
 
     #[test]
