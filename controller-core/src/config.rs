@@ -4,6 +4,7 @@
 use nalgebra::Vector3;
 
 use crate::estimator::EstimatorConfig;
+use crate::path::PathShape;
 
 /// Which control laws the controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -240,6 +241,10 @@ pub struct Config {
     /// The pose estimator ([`crate::estimator`]); `None` (default) uses each measured
     /// pose as it is, which is right for an exact pose and wrong for a noisy tracker.
     pub estimator: Option<EstimatorConfig>,
+    /// How the precise method joins the path's points: a smooth curve through them
+    /// (default) or straight segments. The paper's method always follows the polyline
+    /// (Algorithm 2 as written), so its figures stay comparable with the paper's.
+    pub path_shape: PathShape,
 }
 
 impl Default for Config {
@@ -266,6 +271,7 @@ impl Config {
         max_angular_speed_rad_s: 1.0,
         min_lever_arm_m: 1e-4,
         estimator: None,
+        path_shape: PathShape::Smooth,
     };
 }
 

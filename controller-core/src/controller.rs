@@ -25,7 +25,7 @@ use crate::config::{Config, ConfigError, Method};
 use crate::estimator::{Estimate, MeasurementUse, PoseEstimator, PoseRelative};
 use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
-use crate::path::{Path, PathError, Projection, WINDOW_AHEAD};
+use crate::path::{Path, PathError, PathShape, Projection, WINDOW_AHEAD};
 use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
 
 /// The tool must point towards R: `yᵀu_er` at least this (cos 84°), or the alignment
@@ -185,8 +185,9 @@ impl<const N: usize> Controller<N> {
     /// # Errors
     /// [`ControllerError`] for an invalid configuration, or a path whose segments are
     /// too short for the tissue speed and period.
-    pub fn new(config: Config, path: Path<N>) -> Result<Self, ControllerError> {
+    pub fn new(config: Config, mut path: Path<N>) -> Result<Self, ControllerError> {
         Self::check(&config, &path)?;
+        path.reshape(followed_shape(&config));
         Ok(Self {
             config,
             path,
@@ -243,6 +244,7 @@ impl<const N: usize> Controller<N> {
         let shortest = Path::<N>::check_points(points).map_err(ControllerError::Path)?;
         Self::check_window(&config, shortest)?;
         self.path.rebuild(points).map_err(ControllerError::Path)?;
+        self.path.reshape(followed_shape(&config));
         self.config = config;
         self.restart();
         Ok(())
@@ -255,6 +257,9 @@ impl<const N: usize> Controller<N> {
     /// As [`Controller::check`].
     pub fn set_config(&mut self, config: Config) -> Result<(), ControllerError> {
         Self::check(&config, &self.path)?;
+        if followed_shape(&config) != self.path.shape() {
+            self.path.reshape(followed_shape(&config));
+        }
         self.config = config;
         self.restart();
         Ok(())
@@ -445,6 +450,16 @@ impl<const N: usize> Controller<N> {
             self.estimator.commit(e, t_us, twist);
         }
         Ok(Output { twist_ee: twist, phase, telemetry })
+    }
+}
+
+/// The shape the controller follows: the configured one for the precise method, the
+/// polyline for the paper's (Algorithm 2 as written).
+#[must_use]
+pub fn followed_shape(config: &Config) -> PathShape {
+    match config.method {
+        Method::Paper => PathShape::Polyline,
+        Method::Precise => config.path_shape,
     }
 }
 

@@ -49,7 +49,7 @@ pub use controller::{Controller, ControllerError, Output, Phase, StepError, Tele
 pub use estimator::{EstimatorConfig, MeasurementUse};
 pub use generators::{Helix, PaperPath};
 pub use geometry::{Pose, PoseError, Twist};
-pub use path::{Path, PathError, Projection};
+pub use path::{Path, PathError, PathShape, Projection};
 
 /// A deterministic generator for tests (xorshift32).
 #[cfg(test)]

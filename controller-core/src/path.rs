@@ -90,15 +90,41 @@ struct Segment {
     start: Vector3<f32>,
     /// K_s of eq. 22: unit vector from `M_k` to `M_{k+1}`.
     unit: Vector3<f32>,
+    /// Chord length, m.
     length_m: f32,
-    /// Arc length of `M_k` from the first point, m.
+    /// Arc length of `M_k` from the first point, m (along the curve when smooth).
     s_start_m: f32,
+    /// The curve of the segment, `c(u) = M_k + a u + b u² + d u³` for `u ∈ [0, 1]`
+    /// (m): `a` is the chord and `b = d = 0` for a polyline.
+    a: Vector3<f32>,
+    b: Vector3<f32>,
+    d: Vector3<f32>,
+    /// Arc length of the curve over the segment, m (the chord for a polyline).
+    arc_m: f32,
 }
+
+/// How the points of a path are joined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PathShape {
+    /// Straight segments (Algorithm 2 as the paper writes it).
+    Polyline,
+    /// A centripetal Catmull–Rom spline through the points (C¹, no cusps or
+    /// self-intersections within a segment), with a corner kept wherever the points
+    /// turn by more than [`CORNER_ANGLE_RAD`], and at both ends.
+    Smooth,
+}
+
+/// A point where consecutive chords turn by more than this (rad) is a corner of a
+/// smooth path: each side keeps its own chord's direction there.
+pub const CORNER_ANGLE_RAD: f32 = 0.5;
+/// `cos(CORNER_ANGLE_RAD)`.
+const CORNER_COSINE: f32 = 0.877_582_56;
 
 /// A polyline of at most `N` points (`N − 1` segments), in the insertion frame, m.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Path<const N: usize> {
     segments: Vec<Segment, N>,
+    shape: PathShape,
     end: Vector3<f32>,
     length_m: f32,
     /// The segment nearest R (the origin), found when the path is loaded: the first
@@ -123,7 +149,8 @@ pub struct Projection {
     pub tangent: Vector3<f32>,
     /// Arc length s of S from the first point, m.
     pub arc_length_m: f32,
-    /// Distance of S from the start of its segment, m.
+    /// Where S is on its segment: the distance from its start, m, on a polyline; the
+    /// curve parameter `u ∈ [0, 1]` on a [smooth](PathShape::Smooth) path.
     pub segment_offset_m: f32,
     /// Curvature vector C (eq. 26, corrected: `C = K × (K⁺ − K⁻)/(2Δs)`), 1/m;
     /// `C × K = dK/ds` and `‖C‖` = 1/radius.
@@ -148,6 +175,7 @@ impl<const N: usize> Path<N> {
     pub const fn unset() -> Self {
         Self {
             segments: Vec::new(),
+            shape: PathShape::Polyline,
             end: Vector3::new(0.0, 0.0, 0.0),
             length_m: 0.0,
             nearest_origin: 0,
@@ -203,15 +231,81 @@ impl<const N: usize> Path<N> {
             let [a, b] = pair else { continue };
             let delta = b - a;
             let length_m = delta.hw_norm();
-            let seg = Segment { start: *a, unit: delta / length_m, length_m, s_start_m: s };
+            let seg = Segment {
+                start: *a,
+                unit: delta / length_m,
+                length_m,
+                s_start_m: s,
+                a: delta,
+                b: Vector3::zeros(),
+                d: Vector3::zeros(),
+                arc_m: length_m,
+            };
             // Cannot fail: checked above that the points fit.
             self.segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
             s += length_m;
         }
         self.end = points.last().copied().unwrap_or(self.end);
         self.length_m = s;
+        self.shape = PathShape::Polyline;
         self.index_origin();
         Ok(())
+    }
+
+    /// How the points are joined.
+    #[must_use]
+    pub fn shape(&self) -> PathShape {
+        self.shape
+    }
+
+    /// Joins the same points as `shape` says, in place: the curve of every segment,
+    /// the arc lengths and the index of R are recomputed. O(N), once per load.
+    pub fn reshape(&mut self, shape: PathShape) {
+        let count = self.segments.len();
+        for k in 0..count {
+            let point = |i: usize| self.segments.get(i).map_or(self.end, |s| s.start);
+            let Some(seg) = self.segments.get(k) else { continue };
+            let chord = point(k + 1) - seg.start;
+            let (a, b, d) = match shape {
+                PathShape::Polyline => (chord, Vector3::zeros(), Vector3::zeros()),
+                PathShape::Smooth => {
+                    // Point i is smooth if it has both neighbours and the chords turn
+                    // there by less than the corner angle.
+                    let smooth = |i: usize| i >= 1 && i < count && !is_corner(&point(i - 1), &point(i), &point(i + 1));
+                    let (p0, p1) = (seg.start, point(k + 1));
+                    let m0 = if smooth(k) {
+                        catmull_rom_tangent(&point(k - 1), &p0, &p1, true)
+                    } else if smooth(k + 1) {
+                        one_sided_tangent(&p0, &p1, &point(k + 2))
+                    } else {
+                        chord
+                    };
+                    let m1 = if smooth(k + 1) {
+                        catmull_rom_tangent(&p0, &p1, &point(k + 2), false)
+                    } else if smooth(k) {
+                        -one_sided_tangent(&p1, &p0, &point(k - 1))
+                    } else {
+                        chord
+                    };
+                    (m0, chord * 3.0 - m0 * 2.0 - m1, m0 + m1 - chord * 2.0)
+                }
+            };
+            let arc_m = match shape {
+                PathShape::Polyline => seg.length_m,
+                PathShape::Smooth => arc_length(&a, &b, &d, 0.0, 1.0),
+            };
+            if let Some(seg) = self.segments.get_mut(k) {
+                (seg.a, seg.b, seg.d, seg.arc_m) = (a, b, d, arc_m);
+            }
+        }
+        let mut s = 0.0_f32;
+        for seg in &mut self.segments {
+            seg.s_start_m = s;
+            s += seg.arc_m;
+        }
+        self.length_m = s;
+        self.shape = shape;
+        self.index_origin();
     }
 
     /// Finds the segment nearest R and the clearance of the segments outside its
@@ -341,6 +435,45 @@ impl<const N: usize> Path<N> {
         self.projection_at(x, k, along)
     }
 
+    /// The nearest point of the curve to `x`, from the nearest chord's segment `k` and
+    /// the distance `along` it: Newton on `(c(u) − x)·c'(u) = 0`, moving to the
+    /// neighbouring segment when the root is past an end (at most twice). The tip is
+    /// within micrometres of the curve and the chord within `Δs²/(8ρ)` of it, so two
+    /// or three iterations reach f32 precision.
+    fn refine(&self, x: &Vector3<f32>, mut k: usize, along: f32) -> (usize, f32) {
+        let Some(first) = self.segments.get(k) else { return (k, 0.0) };
+        let mut u = along / first.length_m;
+        for _hop in 0..3 {
+            let Some(seg) = self.segments.get(k) else { break };
+            let rel = x - seg.start;
+            for _ in 0..4 {
+                let (c, c1, c2) = seg.eval(u);
+                let diff = c - rel;
+                let g = diff.dot(&c1);
+                let gp = c1.norm_squared() + diff.dot(&c2);
+                if !(gp > 0.0) {
+                    break;
+                }
+                let next = clamp(u - g / gp, -0.5, 1.5);
+                let done = (next - u).abs() < 1e-7;
+                u = next;
+                if done {
+                    break;
+                }
+            }
+            if u < 0.0 && k > 0 {
+                k -= 1;
+                u = 1.0;
+            } else if u > 1.0 && k < self.last_index() {
+                k += 1;
+                u = 0.0;
+            } else {
+                break;
+            }
+        }
+        (k, clamp(u, 0.0, 1.0))
+    }
+
     /// The nearest segment of `lo..=hi` (the first of equal ones): squared distance,
     /// index, distance along it.
     fn nearest_in(&self, x: &Vector3<f32>, lo: usize, hi: usize) -> (f32, usize, f32) {
@@ -366,6 +499,23 @@ impl<const N: usize> Path<N> {
                 curvature_per_m: Vector3::zeros(),
             };
         };
+        if self.shape == PathShape::Smooth {
+            let (k, u) = self.refine(x, k, along);
+            if let Some(seg) = self.segments.get(k) {
+                let (c, c1, c2) = seg.eval(u);
+                let speed = c1.hw_norm();
+                let on_curve = arc_length(&seg.a, &seg.b, &seg.d, 0.0, u);
+                return Projection {
+                    segment: k,
+                    point: seg.start + c,
+                    offset: (x - seg.start) - c,
+                    tangent: c1 / speed,
+                    arc_length_m: seg.s_start_m + on_curve,
+                    segment_offset_m: u,
+                    curvature_per_m: c1.cross(&c2) / (speed * speed * speed),
+                };
+            }
+        }
         let point = seg.start + seg.unit * along;
         Projection {
             segment: k,
@@ -400,6 +550,9 @@ impl<const N: usize> Path<N> {
     /// coordinates.
     #[must_use]
     pub fn displacement_along(&self, from: &Projection, distance_m: f32) -> Vector3<f32> {
+        if self.shape == PathShape::Smooth {
+            return self.displacement_along_curve(from, distance_m);
+        }
         let mut left = max(distance_m, 0.0);
         let mut offset = from.segment_offset_m;
         let mut total = Vector3::zeros();
@@ -411,6 +564,33 @@ impl<const N: usize> Path<N> {
             total += seg.unit * room;
             left -= room;
             offset = 0.0;
+        }
+        total
+    }
+
+    /// [`Path::displacement_along`] on the curve: from the parameter `u` of the
+    /// projection, the parameter `u'` a distance `δ` further is found by Newton on the
+    /// arc length (Gauss–Legendre), segment by segment; the displacement
+    /// `c(u') − c(u) = a Δu + b Δu (u' + u) + d Δu (u'² + u'u + u²)` is formed from
+    /// small numbers, so it is exact to the rounding of the displacement itself.
+    fn displacement_along_curve(&self, from: &Projection, distance_m: f32) -> Vector3<f32> {
+        let mut left = max(distance_m, 0.0);
+        let mut u = from.segment_offset_m;
+        let mut total = Vector3::zeros();
+        for seg in self.segments.iter().skip(from.segment).take(WINDOW_AHEAD) {
+            let room = arc_length(&seg.a, &seg.b, &seg.d, u, 1.0);
+            if left <= room {
+                let mut v = u + left / max(seg.eval(u).1.hw_norm(), 1e-12);
+                // One Newton step on the arc length: the first guess is already
+                // within δ²·(variation of ‖c'‖) of the root.
+                let v0 = clamp(v, u, 1.0);
+                let err = arc_length(&seg.a, &seg.b, &seg.d, u, v0) - left;
+                v = clamp(v0 - err / max(seg.eval(v0).1.hw_norm(), 1e-12), u, 1.0);
+                return total + seg.delta(u, v);
+            }
+            total += seg.delta(u, 1.0);
+            left -= room;
+            u = 0.0;
         }
         total
     }
@@ -440,6 +620,67 @@ impl<const N: usize> Path<N> {
             None => (self.end, k),
         }
     }
+}
+
+impl Segment {
+    /// `c(u) − M_k`, `c'(u)` and `c''(u)`.
+    fn eval(&self, u: f32) -> (Vector3<f32>, Vector3<f32>, Vector3<f32>) {
+        let (a, b, d) = (&self.a, &self.b, &self.d);
+        let c = (a + (b + d * u) * u) * u;
+        let c1 = a + (b * 2.0 + d * (3.0 * u)) * u;
+        let c2 = b * 2.0 + d * (6.0 * u);
+        (c, c1, c2)
+    }
+
+    /// `c(v) − c(u)`, from small numbers.
+    fn delta(&self, u: f32, v: f32) -> Vector3<f32> {
+        let du = v - u;
+        self.a * du + self.b * (du * (v + u)) + self.d * (du * (v * v + v * u + u * u))
+    }
+}
+
+/// Whether the chords `p0 → p1 → p2` turn at `p1` by more than [`CORNER_ANGLE_RAD`].
+fn is_corner(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>) -> bool {
+    let (c0, c1) = (p1 - p0, p2 - p1);
+    !(c0.dot(&c1) >= CORNER_COSINE * c0.hw_norm() * c1.hw_norm())
+}
+
+/// The Hermite tangent (derivative in the segment's `u ∈ [0, 1]`) of a centripetal
+/// Catmull–Rom spline at the middle point `p1` of `p0, p1, p2`, for the segment after it
+/// (`outgoing`: `p1 → p2`) or before it (`p0 → p1`). With knot intervals `dᵢ = ‖Δᵢ‖^½`,
+/// the derivative in the knot parameter is `Δ₀/d₀ − (p2 − p0)/(d₀ + d₁) + Δ₁/d₁`; it is
+/// scaled by the segment's interval.
+fn catmull_rom_tangent(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>, outgoing: bool) -> Vector3<f32> {
+    let (c0, c1) = (p1 - p0, p2 - p1);
+    let (d0, d1) = (crate::math::sqrtf(c0.hw_norm()), crate::math::sqrtf(c1.hw_norm()));
+    let dt = c0 / d0 - (p2 - p0) / (d0 + d1) + c1 / d1;
+    dt * if outgoing { d1 } else { d0 }
+}
+
+/// The tangent at `p1` of the segment `p1 → p2` at a corner or an end of the path,
+/// from the parabola through `p1, p2, p3` (chord-length parameters `h₁`, `h₂`):
+/// `Δ₁ (h₁ + h₂)/h₂ − (p3 − p1) h₁²/((h₁ + h₂) h₂)`. Second-order, where the chord
+/// alone is off by half the turn per segment (3e-3 mm on the first helix segment of
+/// the default path).
+fn one_sided_tangent(p1: &Vector3<f32>, p2: &Vector3<f32>, p3: &Vector3<f32>) -> Vector3<f32> {
+    let c1 = p2 - p1;
+    let (h1, h2) = (c1.hw_norm(), (p3 - p2).hw_norm());
+    c1 * ((h1 + h2) / h2) - (p3 - p1) * (h1 * h1 / ((h1 + h2) * h2))
+}
+
+/// Arc length of `c(u) = a u + b u² + d u³` from `u0` to `u1`, m: 3-point
+/// Gauss–Legendre on ‖c'‖ (exact for the chord; ‖c'‖ of a segment 1/10 of a radius
+/// long varies by parts in 10⁴, which the rule integrates far below f32 rounding).
+fn arc_length(a: &Vector3<f32>, b: &Vector3<f32>, d: &Vector3<f32>, u0: f32, u1: f32) -> f32 {
+    const NODES: [(f32, f32); 3] = [(0.0, 8.0 / 9.0), (-0.774_596_7, 5.0 / 9.0), (0.774_596_7, 5.0 / 9.0)];
+    let (half, mid) = (0.5 * (u1 - u0), 0.5 * (u1 + u0));
+    let mut sum = 0.0;
+    for (x, w) in NODES {
+        let u = mid + half * x;
+        let c1 = a + (b * 2.0 + d * (3.0 * u)) * u;
+        sum += w * c1.hw_norm();
+    }
+    sum * half
 }
 
 /// Squared distance from `x` to a segment, and the distance along it of the nearest

@@ -1,7 +1,9 @@
 //! Mapping between the wire messages and the controller's types: checks once, at the
 //! boundary, and names what is wrong in a `Nack` a user can act on.
 
-use controller_core::{Config, ConfigError, ControllerError, EstimatorConfig, Field, Method, PathError, Phase};
+use controller_core::{
+    Config, ConfigError, ControllerError, EstimatorConfig, Field, Method, PathError, PathShape, Phase,
+};
 use nalgebra::Vector3;
 use protocol::{ConfigField, ConfigProblem, Configure, EstimatorMsg, Mode, NackReason, PathProblem};
 
@@ -124,6 +126,10 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
         max_angular_speed_rad_s: c.max_angular_speed_rad_s,
         min_lever_arm_m: c.min_lever_arm_m,
         estimator: c.estimator.map(|e| estimator_config(&e)),
+        path_shape: match c.path_shape {
+            protocol::PathShape::Polyline => PathShape::Polyline,
+            protocol::PathShape::Smooth => PathShape::Smooth,
+        },
     };
     config.validate().map_err(config_error)?;
     let bad = |field, problem| NackReason::InvalidConfig { field, problem };
@@ -181,6 +187,10 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
         mode: s.mode,
         telemetry_every: s.telemetry_every,
         estimator: c.estimator.map(|e| estimator_msg(&e)),
+        path_shape: match c.path_shape {
+            PathShape::Polyline => protocol::PathShape::Polyline,
+            PathShape::Smooth => protocol::PathShape::Smooth,
+        },
     }
 }
 

@@ -36,6 +36,8 @@ fn configure(v_tissue: f32, beta: f32) -> Configure {
         mode: Mode::Lockstep,
         telemetry_every: 3,
         estimator: None,
+
+        path_shape: protocol::PathShape::Smooth,
     }
 }
 

@@ -25,7 +25,7 @@ use std::path::{Path as FsPath, PathBuf};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use controller_core::{Config, EstimatorConfig, Method, PaperPath};
+use controller_core::{Config, EstimatorConfig, Method, PaperPath, PathShape};
 
 use crate::faults::{DirectionFaults, LinkFaults};
 use crate::paths::{PathSpec, read_csv_points};
@@ -98,10 +98,21 @@ enum MethodFile {
     Precise,
 }
 
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum ShapeFile {
+    Polyline,
+    #[default]
+    Smooth,
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Controller {
     method: MethodFile,
+    /// How the precise method joins the path's points (default: smooth).
+    #[serde(default)]
+    path_shape: ShapeFile,
     lambda_per_s: f64,
     gamma: f64,
     beta_per_s: f64,
@@ -279,6 +290,10 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         max_linear_speed_m_s: c.max_linear_speed_m_s as f32,
         max_angular_speed_rad_s: c.max_angular_speed_rad_s as f32,
         min_lever_arm_m: c.min_lever_arm_m as f32,
+        path_shape: match c.path_shape {
+            ShapeFile::Polyline => PathShape::Polyline,
+            ShapeFile::Smooth => PathShape::Smooth,
+        },
         estimator: c.estimator.as_ref().map(|e| EstimatorConfig {
             gain: e.gain as f32,
             gate_position_m: e.gate_position_m as f32,
@@ -444,6 +459,13 @@ pub fn to_toml(s: &Scenario) -> String {
         Method::Precise => "precise",
     };
     line(format!("method = \"{method}\"   # \"precise\" (ours) or \"paper\" (the paper's laws, errata fixed)"));
+    let shape = match c.path_shape {
+        PathShape::Polyline => "polyline",
+        PathShape::Smooth => "smooth",
+    };
+    line(format!(
+        "path_shape = \"{shape}\"   # precise method: \"smooth\" curve through the points or \"polyline\" (paper: always polyline)"
+    ));
     line(format!("lambda_per_s = {:?}   # alignment gain, 1/s; lambda * Ts < 2", f64::from(c.lambda_per_s)));
     line(format!("gamma = {:?}          # approach gain (rate lambda * gamma)", f64::from(c.gamma)));
     line(format!("beta_per_s = {:?}     # path-distance gain, 1/s, in (-2/Ts, 0)", f64::from(c.beta_per_s)));

@@ -18,6 +18,16 @@ pub enum Method {
     Precise,
 }
 
+/// How the precise method joins the path's points, as in `controller_core::PathShape`
+/// (the paper's method always follows the polyline).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum PathShape {
+    /// Straight segments between the points.
+    Polyline,
+    /// A centripetal Catmull–Rom curve through the points, corners kept (default).
+    Smooth,
+}
+
 /// How the device paces its control steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum Mode {
@@ -78,6 +88,8 @@ pub struct Configure {
     pub telemetry_every: u16,
     /// The pose estimator; `None` uses each measured pose as it is.
     pub estimator: Option<EstimatorMsg>,
+    /// How the precise method joins the path's points.
+    pub path_shape: PathShape,
 }
 
 /// The pose estimator's settings (`controller_core::EstimatorConfig`).

@@ -48,6 +48,8 @@ fn configure() -> Configure {
             gate_rotation_rad: 1e-2,
             max_prediction_s: 1.0,
         }),
+
+        path_shape: protocol::PathShape::Smooth,
     }
 }
 
@@ -512,7 +514,7 @@ fn readme_enum_indices() {
 /// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (115, 87));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (116, 87));
 }
 
 /// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.
