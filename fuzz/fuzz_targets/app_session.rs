@@ -429,6 +429,7 @@ impl Harness {
             max_angular_speed_rad_s: f[11],
             min_lever_arm_m: f[12],
             estimator: c.estimator.then_some(EstimatorConfig::OPTICAL_TRACKER),
+            path_shape: Config::default().path_shape,
         };
         let s = Supervision::default();
         let sup = Supervision {

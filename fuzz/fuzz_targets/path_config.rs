@@ -126,6 +126,7 @@ fn build_config(c: &ConfigIn) -> Config {
             gate_rotation_rad: n[2].of(e.gate_rotation_rad),
             max_prediction_s: n[3].of(e.max_prediction_s),
         }),
+        path_shape: d.path_shape,
     }
 }
 
