@@ -252,6 +252,20 @@ impl<const N: usize> Path<N> {
         Ok(())
     }
 
+    /// The point of segment `k` at curve parameter `u ∈ [0, 1]` (clamped), m: on the
+    /// chord for a polyline, on the curve for a smooth path. For ground-truth metrics
+    /// and plots; `None` past the last segment.
+    #[must_use]
+    pub fn point_on_segment(&self, k: usize, u: f32) -> Option<Vector3<f32>> {
+        self.segments.get(k).map(|seg| seg.start + seg.eval(clamp(u, 0.0, 1.0)).0)
+    }
+
+    /// Number of segments (0 for an unset path).
+    #[must_use]
+    pub fn segment_count(&self) -> usize {
+        self.segments.len()
+    }
+
     /// How the points are joined.
     #[must_use]
     pub fn shape(&self) -> PathShape {
