@@ -68,6 +68,63 @@ impl Stats {
     }
 }
 
+/// The largest change of the commanded twist from one control period to the next, in
+/// insertion: the Euclidean norm of the difference of the E-frame vectors v and ω of two
+/// consecutive periods that are both in the insertion phase (the phase-switch period,
+/// whose predecessor is an approach period, and the Done period are not counted), and the
+/// same divided by the period Ts. All zero with fewer than two insertion periods.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct TwistChange {
+    /// max |v_k − v_(k−1)|, m/s.
+    pub linear_m_s: f64,
+    /// max |ω_k − ω_(k−1)|, rad/s.
+    pub angular_rad_s: f64,
+    /// `linear_m_s` / Ts: the largest commanded linear acceleration, m/s².
+    pub linear_m_s2: f64,
+    /// `angular_rad_s` / Ts: the largest commanded angular acceleration, rad/s².
+    pub angular_rad_s2: f64,
+}
+
+/// Running maximum of the change of the commanded twist between consecutive insertion
+/// periods (see [`TwistChange`]). Feed it every period's twist and whether the period was
+/// in insertion.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TwistChangeMax {
+    /// The previous period's twist, `[v; ω]` in f64, if that period was in insertion.
+    prev: Option<([f64; 3], [f64; 3])>,
+    linear: f64,
+    angular: f64,
+}
+
+impl TwistChangeMax {
+    /// One period's commanded twist (E frame, m/s and rad/s), `insertion` if the period
+    /// was in the insertion phase.
+    pub fn push(&mut self, v: [f32; 3], w: [f32; 3], insertion: bool) {
+        if !insertion {
+            self.prev = None;
+            return;
+        }
+        let (v, w) = (v.map(f64::from), w.map(f64::from));
+        if let Some((pv, pw)) = self.prev {
+            let norm = |a: [f64; 3], b: [f64; 3]| Vector3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2]).norm();
+            self.linear = self.linear.max(norm(v, pv));
+            self.angular = self.angular.max(norm(w, pw));
+        }
+        self.prev = Some((v, w));
+    }
+
+    /// The maxima, and per second over the control period `ts` (s).
+    #[must_use]
+    pub fn summary(&self, ts: f64) -> TwistChange {
+        TwistChange {
+            linear_m_s: self.linear,
+            angular_rad_s: self.angular,
+            linear_m_s2: self.linear / ts,
+            angular_rad_s2: self.angular / ts,
+        }
+    }
+}
+
 /// Distance from `r` to the line through `e` along the unit `axis`, m.
 #[must_use]
 pub fn distance_to_line(r: &Vector3<f64>, e: &Vector3<f64>, axis: &Vector3<f64>) -> f64 {

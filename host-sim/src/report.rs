@@ -66,6 +66,12 @@ pub fn table(r: &RunReport) -> String {
         "  {:<34} {:>11.3e} {:>11.3e} {:>11.3e} {:>11.3e}   (mrad)",
         "orientation of E", m.mean, m.std, m.rms, m.max
     );
+    let c = &r.twist_change_max;
+    let _ = writeln!(
+        out,
+        "  twist change, insertion, max per period: linear {:.3e} m/s ({:.3e} m/s2), angular {:.3e} rad/s ({:.3e} rad/s2)",
+        c.linear_m_s, c.linear_m_s2, c.angular_rad_s, c.angular_rad_s2
+    );
     let _ = writeln!(
         out,
         "  tracker: {} samples lost to dropouts, {} outliers; seed {}; path `{}`",
@@ -127,16 +133,16 @@ pub fn grid() -> Result<Vec<RunReport>, SimError> {
 #[must_use]
 pub fn grid_markdown(rows: &[RunReport]) -> String {
     let mut out = String::new();
-    out.push_str("| method | Ts (s) | v_tissue (mm/s) | approach steps | insertion steps | reached end | limited periods | RCM std (mm) | RCM max (mm) | path std (mm) | path rms (mm) | path max (mm) | curve rms (mm) |\n");
-    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    out.push_str("| method | Ts (s) | v_tissue (mm/s) | approach steps | insertion steps | reached end | limited periods | RCM std (mm) | RCM max (mm) | path std (mm) | path rms (mm) | path max (mm) | curve rms (mm) | twist change max (rad/s) |\n");
+    out.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let _ = writeln!(
         out,
-        "| paper's Fig. 4 (reported) | 0.1 | 1 | | | | | {PAPER_RCM_STD_MM} | | {PAPER_PATH_STD_MM} | | | |"
+        "| paper's Fig. 4 (reported) | 0.1 | 1 | | | | | {PAPER_RCM_STD_MM} | | {PAPER_PATH_STD_MM} | | | | |"
     );
     for r in rows {
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
             r.method,
             r.ts as f32,
             (r.v_tissue * 1e3) as f32,
@@ -150,6 +156,7 @@ pub fn grid_markdown(rows: &[RunReport]) -> String {
             r.path_error_mm.rms,
             r.path_error_mm.max,
             r.path_error_true_mm.rms,
+            r.twist_change_max.angular_rad_s,
         );
     }
     out

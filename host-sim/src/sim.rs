@@ -17,7 +17,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use protocol::PoseMsg;
 
 use crate::faults::{FaultCounts, Faulty};
-use crate::metrics::{Continuous, PathTruth, Stats, Summary};
+use crate::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
 use crate::paths::PathSpecError;
 use crate::robot::{Robot, RobotPose};
 use crate::scenario::Scenario;
@@ -64,6 +64,9 @@ pub struct RunReport {
     pub approach_tip_to_incision_mm: Summary,
     /// Periods whose twist was scaled down to the velocity limits.
     pub saturated_steps: u64,
+    /// Command smoothness: the largest change of the commanded twist between two
+    /// consecutive insertion periods, and per second (see [`TwistChange`]).
+    pub twist_change_max: TwistChange,
     /// Measured minus true position of E at the control instants (what the controller
     /// was given against where the robot was), whole run, mm.
     pub measured_vs_true_position_mm: Summary,
@@ -403,6 +406,7 @@ pub(crate) struct Recorder {
     approach_steps: u64,
     insertion_steps: u64,
     saturated_steps: u64,
+    twist_change: TwistChangeMax,
     rcm: Stats,
     path_err: Stats,
     path_true: Stats,
@@ -443,6 +447,7 @@ impl Recorder {
             approach_steps: 0,
             insertion_steps: 0,
             saturated_steps: 0,
+            twist_change: TwistChangeMax::default(),
             rcm: Stats::default(),
             path_err: Stats::default(),
             path_true: Stats::default(),
@@ -468,6 +473,7 @@ impl Recorder {
         let (v, w) = (out.twist.v_ee, out.twist.w_ee);
         self.twist_bits.push([v.x, v.y, v.z, w.x, w.y, w.z].map(f32::to_bits));
         self.saturated_steps += u64::from(out.saturated);
+        self.twist_change.push(v.into(), w.into(), out.phase == Phase::Insertion);
         match out.phase {
             Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
             Phase::Insertion => self.cycles_ins.push(f64::from(out.step_cycles)),
@@ -570,6 +576,7 @@ impl Recorder {
             approach_rcm_error_mm: self.app_rcm.summary(1e3),
             approach_tip_to_incision_mm: self.app_tip.summary(1e3),
             saturated_steps: self.saturated_steps,
+            twist_change_max: self.twist_change.summary(self.ts),
             measured_vs_true_position_mm: self.meas_pos.summary(1e3),
             measured_vs_true_rotation_mrad: self.meas_rot.summary(1e3),
             tracker_samples_lost: tracker.lost,
@@ -600,5 +607,49 @@ pub fn method_name(m: Method) -> &'static str {
     match m {
         Method::Paper => "paper",
         Method::Precise => "precise",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(v: [f32; 3], w: [f32; 3], phase: Phase) -> StepOutcome {
+        StepOutcome { twist: Twist { v_ee: v.into(), w_ee: w.into() }, phase, saturated: false, step_cycles: 0 }
+    }
+
+    /// The twist change counts only pairs of consecutive insertion periods: not the
+    /// approach, not the phase switch (its predecessor is an approach period), not Done.
+    #[test]
+    fn twist_change_max_on_a_hand_made_sequence() {
+        let scenario = Scenario::paper();
+        let pose = scenario.initial_pose;
+        let mut rec = Recorder::new(&scenario, &scenario.path.points().unwrap(), false);
+        let big = [9.0, -9.0, 9.0];
+        let seq = [
+            outcome([0.0; 3], [0.0; 3], Phase::Approach),
+            outcome(big, big, Phase::Approach), // approach to approach: not counted
+            outcome([1.0, 0.0, 0.0], [0.0; 3], Phase::Insertion), // the switch: not counted
+            outcome([1.0, 0.75, 1.0], [0.0; 3], Phase::Insertion), // |Δv| = 1.25
+            outcome([1.0, 0.75, 1.0], [0.0, 0.5, 0.0], Phase::Insertion), // |Δω| = 0.5
+            outcome([1.0, 0.5, 1.0], [0.0, 0.5, 0.125], Phase::Insertion), // smaller changes
+            outcome([-big[0]; 3], big, Phase::Done), // Done: not counted
+        ];
+        for (k, out) in seq.iter().enumerate() {
+            rec.observe(k as f64 * 0.1, out, &pose, None);
+        }
+        let tracker = Tracker::new(scenario.tracker, scenario.seed);
+        let (r, _, _) = rec.finish("direct", &tracker, FaultCounts::default());
+        let ts = f64::from(scenario.config.period_s);
+        assert_eq!(
+            r.twist_change_max,
+            TwistChange { linear_m_s: 1.25, angular_rad_s: 0.5, linear_m_s2: 1.25 / ts, angular_rad_s2: 0.5 / ts }
+        );
+        // No pair of insertion periods: zero.
+        let mut rec = Recorder::new(&scenario, &scenario.path.points().unwrap(), false);
+        rec.observe(0.0, &seq[1], &pose, None);
+        rec.observe(0.1, &seq[2], &pose, None);
+        let (r, _, _) = rec.finish("direct", &tracker, FaultCounts::default());
+        assert_eq!(r.twist_change_max, TwistChange::default());
     }
 }

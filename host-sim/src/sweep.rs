@@ -138,6 +138,10 @@ pub enum Metric {
     RcmMax,
     /// Time to the end of the path (approach and insertion), s.
     Duration,
+    /// Command smoothness: the largest change of the commanded angular velocity between
+    /// consecutive insertion periods, rad/s.
+    #[value(alias = "twist_change")]
+    TwistChange,
 }
 
 impl Metric {
@@ -151,6 +155,7 @@ impl Metric {
             Self::RcmRms => r.rcm_error_mm.rms,
             Self::RcmMax => r.rcm_error_mm.max,
             Self::Duration => (r.approach_steps + r.insertion_steps) as f64 * r.ts,
+            Self::TwistChange => r.twist_change_max.angular_rad_s,
         }
     }
 
@@ -164,6 +169,7 @@ impl Metric {
             Self::RcmRms => "rcm-rms",
             Self::RcmMax => "rcm-max",
             Self::Duration => "duration",
+            Self::TwistChange => "twist-change",
         }
     }
 
@@ -177,6 +183,7 @@ impl Metric {
             Self::RcmRms => "RCM error RMS, mm",
             Self::RcmMax => "RCM error max, mm",
             Self::Duration => "time to the end of the path, s",
+            Self::TwistChange => "largest change of the commanded angular velocity per period, rad/s",
         }
     }
 }

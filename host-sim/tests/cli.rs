@@ -65,6 +65,31 @@ fn every_built_in_prints_and_runs_from_its_file() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The command-smoothness metric is in the default scenario's JSON report: four finite,
+/// non-negative numbers, the per-second ones the per-period ones over Ts, and in the
+/// text report on one line. (Its size is not asserted: the precise method's chatter at
+/// small Ts is being worked on.)
+#[test]
+fn the_report_has_the_twist_change() {
+    let r = json(&host_sim(&["run", "--json"]));
+    let c = &r["twist_change_max"];
+    let field = |name: &str| {
+        let v = c[name].as_f64().unwrap_or_else(|| panic!("twist_change_max.{name} in {c}"));
+        assert!(v.is_finite() && v >= 0.0, "{name} = {v}");
+        v
+    };
+    let ts = r["ts"].as_f64().unwrap();
+    let (lin, ang) = (field("linear_m_s"), field("angular_rad_s"));
+    assert!(lin > 0.0 && ang > 0.0, "the commanded twist changes along the helix: {c}");
+    assert!((field("linear_m_s2") - lin / ts).abs() <= 1e-12 * lin / ts);
+    assert!((field("angular_rad_s2") - ang / ts).abs() <= 1e-12 * ang / ts);
+    assert_eq!(c.as_object().unwrap().len(), 4, "{c}");
+    let text = host_sim(&["run"]);
+    assert!(text.status.success());
+    let text = String::from_utf8(text.stdout).unwrap();
+    assert_eq!(text.lines().filter(|l| l.contains("twist change")).count(), 1, "{text}");
+}
+
 #[test]
 fn a_malformed_file_names_the_field() {
     let dir = temp_dir("malformed");
