@@ -2,10 +2,13 @@
 //!
 //! - RCM error: distance from R to the tool-axis line.
 //! - Path error to the sampled path: distance from the tip to the nearest segment of
-//!   the polyline the controller follows (searched over the whole path).
+//!   the polyline the controller follows (the whole path's nearest, found near the
+//!   previous one with a proof that no other is nearer: [`Polyline`]).
 //! - Path error to the continuous curve: distance from the tip to the analytic line and
 //!   helix the polyline samples (it adds the chord error `Δs²/(8·radius)`), to a user
 //!   polyline itself, or to the densely sampled smooth curve through waypoints.
+
+use std::cell::Cell;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -134,9 +137,152 @@ pub fn distance_to_line(r: &Vector3<f64>, e: &Vector3<f64>, axis: &Vector3<f64>)
 /// Distance from `p` to the segment `a`–`b`, m.
 #[must_use]
 pub fn distance_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    distance_sq_to_segment(p, a, b).sqrt()
+}
+
+/// The square of [`distance_to_segment`], m²: its square root is `distance_to_segment`
+/// bit for bit (nalgebra's `norm` is `norm_squared().sqrt()`). NaN for a segment of zero
+/// length, which `f64::min` then passes over.
+#[inline]
+fn distance_sq_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let d = b - a;
     let t = ((p - a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
-    (p - (a + d * t)).norm()
+    (p - (a + d * t)).norm_squared()
+}
+
+/// A polyline prepared for nearest-segment queries that answer exactly (the same f64
+/// bits) what the global search — [`distance_to_segment`] to every segment, folded with
+/// `f64::min` — answers, while computing only a few segments near the previous answer.
+///
+/// A query evaluates a window of segments around the previous nearest one (the hint),
+/// comparing squared distances, then walks from the window's ends to both ends of the
+/// path, skipping runs of segments that are *provably* not nearer than the best found so
+/// far, and evaluating exactly every segment it cannot skip. One square root per
+/// distance that decides a skip, one for the answer.
+///
+/// **Why a skip is safe.** Let `s_i` be the length along the polyline from its first
+/// point to its point `P_i`. For a vertex `P_j` and any point `q` on the polyline between
+/// `P_j` and `P_m`, the chord is no longer than the arc: `|P_j − q| ≤ |s_m − s_j|`. By the
+/// triangle inequality, `|p − q| ≥ |p − P_j| − |P_j − q| ≥ |p − P_j| − |s_m − s_j|`. So if
+/// `|s_m − s_j| ≤ |p − P_j| − best − margin`, every segment between `P_j` and `P_m` is at
+/// least `best + margin` from `p`, where `best` is the least (computed) distance found so
+/// far; the search skips them and goes on from `P_m`. Otherwise it evaluates the segment
+/// next to `P_j` and moves one vertex on.
+///
+/// **Why the bits are the global search's.** The computed distances differ from the true
+/// ones by rounding only: the computed nearest point lies within a few ulps of the
+/// segment, and `|p − P_j|` and the `s_i` are computed to a few ulps of `|p| + max|P_i|`
+/// and of the length `L` (each prefix sum to `(i + 2)` ulps of `L`). All of it is below
+/// `(n + 64)·ε·(|p|₁ + max|P_i|₁ + L)` for `n` segments, and `margin` is `1e-9 + (n + 64)·ε`
+/// times that scale: at least 4,000 times the bound for the controller's 1,024 points. So a
+/// skipped segment's *computed* distance is at least `best`, and cannot lower the minimum;
+/// `best` only decreases as the walk goes on. The answer is the minimum of the squared
+/// distances of the evaluated segments, then one square root: `sqrt` is correctly rounded,
+/// hence monotone, so `sqrt(min x_i) = min sqrt(x_i)`, and a NaN (a zero-length segment) is
+/// passed over as `f64::min` passes it over. A NaN point or budget never skips (every
+/// comparison with NaN is false), so it falls back to evaluating every segment.
+#[derive(Debug, Clone)]
+pub struct Polyline {
+    points: Vec<Vector3<f64>>,
+    /// `arc[i]`: the length along the polyline from `points[0]` to `points[i]`, m.
+    arc: Vec<f64>,
+    /// `max |P_i|₁ + L`, m: with `|p|₁`, the scale of the rounding errors.
+    scale: f64,
+    /// The margin per metre of scale: `1e-9 + (n + 64)·ε`.
+    margin_per_m: f64,
+    /// The nearest segment of the last query.
+    hint: Cell<usize>,
+}
+
+/// Segments on each side of the hint evaluated before the walk: the tip moves at most a
+/// few sampling steps per period.
+const WINDOW: usize = 2;
+
+impl Polyline {
+    /// `points`, m.
+    #[must_use]
+    pub fn new(points: Vec<Vector3<f64>>) -> Self {
+        let mut arc = Vec::with_capacity(points.len());
+        let mut s = 0.0;
+        for (i, p) in points.iter().enumerate() {
+            if i > 0 {
+                s += (p - points[i - 1]).norm();
+            }
+            arc.push(s);
+        }
+        let extent = points.iter().map(|p| p.abs().sum()).fold(0.0, f64::max);
+        let n = points.len().saturating_sub(1);
+        let margin_per_m = 1e-9 + (n as f64 + 64.0) * f64::EPSILON;
+        Self { points, arc, scale: extent + s, margin_per_m, hint: Cell::new(0) }
+    }
+
+    /// The points, m.
+    #[must_use]
+    pub fn points(&self) -> &[Vector3<f64>] {
+        &self.points
+    }
+
+    /// Distance from `p` to the nearest segment, m (infinite with fewer than two
+    /// points): the global search's answer, bit for bit (see [`Polyline`]).
+    #[must_use]
+    pub fn distance(&self, p: &Vector3<f64>) -> f64 {
+        let n = self.points.len().saturating_sub(1);
+        if n == 0 {
+            return f64::INFINITY;
+        }
+        let pts = &self.points;
+        let seg = |i: usize| distance_sq_to_segment(p, &pts[i], &pts[i + 1]);
+        let k = self.hint.get().min(n - 1);
+        let (lo, hi) = (k.saturating_sub(WINDOW), (k + WINDOW + 1).min(n));
+        let (mut best_sq, mut best_i) = (f64::INFINITY, k);
+        let mut take = |i: usize, best_sq: &mut f64| {
+            let d = seg(i);
+            if d < *best_sq {
+                *best_sq = d;
+                best_i = i;
+            }
+        };
+        for i in lo..hi {
+            take(i, &mut best_sq);
+        }
+        let margin = (self.scale + p.abs().sum()) * self.margin_per_m;
+        let arc = &self.arc;
+        // Forward from vertex `hi`: segments hi..n remain.
+        let mut j = hi;
+        while j < n {
+            let budget = (p - pts[j]).norm() - best_sq.sqrt() - margin;
+            // Vertices j..j+c are within `budget` of P_j along the path.
+            let c = arc[j..=n].partition_point(|&s| s - arc[j] <= budget);
+            if c <= 1 {
+                take(j, &mut best_sq);
+                j += 1;
+            } else {
+                j += c - 1;
+            }
+        }
+        // Backward from vertex `lo`: segments 0..lo remain.
+        let mut j = lo;
+        while j > 0 {
+            let budget = (p - pts[j]).norm() - best_sq.sqrt() - margin;
+            // Vertices m..=j are within `budget` of P_j along the path.
+            let m = arc[..=j].partition_point(|&s| !(arc[j] - s <= budget));
+            if m >= j {
+                take(j - 1, &mut best_sq);
+                j -= 1;
+            } else {
+                j = m;
+            }
+        }
+        self.hint.set(best_i);
+        best_sq.sqrt()
+    }
+
+    /// The global search: [`distance_to_segment`] to every segment, the least (for tests
+    /// and benchmarks).
+    #[must_use]
+    pub fn distance_global(&self, p: &Vector3<f64>) -> f64 {
+        self.points.windows(2).map(|w| distance_to_segment(p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
+    }
 }
 
 /// The continuous curve a path samples (insertion frame).
@@ -148,6 +294,13 @@ pub enum Continuous {
     Polyline(Vec<Vector3<f64>>),
 }
 
+/// [`Continuous`], prepared for queries.
+#[derive(Debug, Clone)]
+enum Curve {
+    LineHelix(PaperPath),
+    Polyline(Polyline),
+}
+
 /// The desired path in the world, as the metrics see it: the sampled polyline the
 /// controller follows and the continuous curve it samples, both placed by the
 /// insertion frame (origin R, world ← insertion rotation `frame`).
@@ -155,8 +308,10 @@ pub enum Continuous {
 pub struct PathTruth {
     origin: Vector3<f64>,
     frame: Matrix3<f64>,
-    polyline_insertion: Vec<Vector3<f64>>,
-    spec: Continuous,
+    /// `frame` transposed (insertion ← world).
+    frame_t: Matrix3<f64>,
+    polyline_insertion: Polyline,
+    curve: Curve,
 }
 
 impl PathTruth {
@@ -168,19 +323,29 @@ impl PathTruth {
         points: impl Iterator<Item = Vector3<f32>>,
         spec: Continuous,
     ) -> Self {
-        Self { origin, frame, polyline_insertion: points.map(|p| p.cast()).collect(), spec }
+        let curve = match spec {
+            Continuous::LineHelix(s) => Curve::LineHelix(s),
+            Continuous::Polyline(points) => Curve::Polyline(Polyline::new(points)),
+        };
+        Self {
+            origin,
+            frame,
+            frame_t: frame.transpose(),
+            polyline_insertion: Polyline::new(points.map(|p| p.cast()).collect()),
+            curve,
+        }
     }
 
     /// The controller's path points in the world frame, m.
     #[must_use]
     pub fn path_world(&self) -> Vec<Vector3<f64>> {
-        self.polyline_insertion.iter().map(|p| self.origin + self.frame * p).collect()
+        self.polyline_insertion.points().iter().map(|p| self.origin + self.frame * p).collect()
     }
 
     /// A world point in the insertion frame.
     #[must_use]
     pub fn to_insertion(&self, p_world: &Vector3<f64>) -> Vector3<f64> {
-        self.frame.transpose() * (p_world - self.origin)
+        self.frame_t * (p_world - self.origin)
     }
 
     /// Depth of a world point past R along the insertion axis y_r, m.
@@ -189,26 +354,24 @@ impl PathTruth {
         self.to_insertion(p_world).y
     }
 
-    /// Distance to the sampled polyline, m.
+    /// Distance to the sampled polyline, m: the nearest of all its segments (found near
+    /// the previous query's, with a proof that the others are not nearer: [`Polyline`]).
     #[must_use]
     pub fn distance_sampled(&self, p_world: &Vector3<f64>) -> f64 {
-        let p = self.to_insertion(p_world);
-        self.polyline_insertion.windows(2).map(|w| distance_to_segment(&p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
+        self.polyline_insertion.distance(&self.to_insertion(p_world))
     }
 
     /// Distance to the continuous curve, m.
     #[must_use]
     pub fn distance_continuous(&self, p_world: &Vector3<f64>) -> f64 {
         let p = self.to_insertion(p_world);
-        match &self.spec {
-            Continuous::LineHelix(s) => {
+        match &self.curve {
+            Curve::LineHelix(s) => {
                 let d_line = f64::from(s.line_length_m);
                 let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, d_line, 0.0));
                 line.min(distance_helix(s, &p))
             }
-            Continuous::Polyline(points) => {
-                points.windows(2).map(|w| distance_to_segment(&p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
-            }
+            Curve::Polyline(poly) => poly.distance(&p),
         }
     }
 }
@@ -247,6 +410,119 @@ fn distance_helix(s: &PaperPath, p: &Vector3<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// The paper's path, as the controller samples it (f32 points, in f64).
+    fn helix() -> Vec<Vector3<f64>> {
+        PaperPath::default().build::<1024>().unwrap().points().map(|p| p.cast()).collect()
+    }
+
+    /// 40 mm out along y, a U-turn of radius 0.2 mm, 40 mm back: the way back is 0.4 mm
+    /// from the way out in space and up to 80 mm from it along the path.
+    fn hairpin() -> Vec<Vector3<f64>> {
+        let step = 0.0005;
+        let mut pts: Vec<_> = (0..=80).map(|i| Vector3::new(0.0, f64::from(i) * step, 0.0)).collect();
+        let (r, top) = (0.0002, 80.0 * step);
+        for k in 1..8 {
+            let a = std::f64::consts::PI * f64::from(k) / 8.0;
+            pts.push(Vector3::new(r - r * a.cos(), top + r * a.sin(), 0.0));
+        }
+        pts.extend((0..=80).rev().map(|i| Vector3::new(2.0 * r, f64::from(i) * step, 0.0)));
+        pts
+    }
+
+    /// A query point: near a point of the path (within `near` m of it) or anywhere in a
+    /// box of ±0.3 m.
+    fn query(path: &[Vector3<f64>], pick: (usize, f64, [f64; 3], bool), near: f64) -> Vector3<f64> {
+        let (i, t, o, far) = pick;
+        if far {
+            return Vector3::from(o) * 0.3;
+        }
+        let (a, b) = (path[i % (path.len() - 1)], path[i % (path.len() - 1) + 1]);
+        a + (b - a) * t + Vector3::from(o) * near
+    }
+
+    fn picks() -> impl Strategy<Value = Vec<(usize, f64, [f64; 3], bool)>> {
+        prop::collection::vec(
+            (0usize..2000, 0.0..1.0f64, [-1.0..1.0f64, -1.0..1.0, -1.0..1.0], prop::bool::weighted(0.1)),
+            1..40,
+        )
+    }
+
+    fn same_bits(poly: &Polyline, p: &Vector3<f64>) -> Result<(), TestCaseError> {
+        let (fast, global) = (poly.distance(p), poly.distance_global(p));
+        prop_assert_eq!(fast.to_bits(), global.to_bits(), "at {:?}: {} vs {}", p, fast, global);
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        /// Sequences of queries on one polyline (each starts from the previous answer's
+        /// hint): near the helix (within 1 µm to 5 mm), far from it, jumping about.
+        #[test]
+        fn windowed_search_is_the_global_search_on_the_helix(picks in picks(), near in prop::sample::select(vec![1e-6, 1e-4, 1e-3, 5e-3])) {
+            let path = helix();
+            let poly = Polyline::new(path.clone());
+            for pick in picks {
+                same_bits(&poly, &query(&path, pick, near))?;
+            }
+        }
+
+        /// On the hairpin, where a part of the path far along it is near in space.
+        #[test]
+        fn windowed_search_is_the_global_search_on_a_hairpin(picks in picks(), near in prop::sample::select(vec![1e-6, 1e-4, 4e-4, 2e-3])) {
+            let path = hairpin();
+            let poly = Polyline::new(path.clone());
+            for pick in picks {
+                same_bits(&poly, &query(&path, pick, near))?;
+            }
+        }
+
+        /// A tip moving along the path by small steps, as in a run.
+        #[test]
+        fn windowed_search_is_the_global_search_along_the_path(start in 0usize..200, step in 1usize..6, o in [-1.0..1.0f64, -1.0..1.0, -1.0..1.0], near in 1e-7..1e-3f64) {
+            for path in [helix(), hairpin()] {
+                let poly = Polyline::new(path.clone());
+                let mut i = start % (path.len() - 1);
+                while i + 1 < path.len() {
+                    same_bits(&poly, &query(&path, (i, 0.5, o, false), near))?;
+                    i += step;
+                }
+            }
+        }
+
+        /// Random polylines (random walks, with repeated points: zero-length segments).
+        #[test]
+        fn windowed_search_is_the_global_search_on_random_polylines(
+            steps in prop::collection::vec(([-1.0..1.0f64, -1.0..1.0, -1.0..1.0], prop::bool::weighted(0.05)), 1..300),
+            picks in picks(),
+            near in 1e-6..1e-2f64,
+        ) {
+            let mut path = vec![Vector3::new(0.01, -0.02, 0.03)];
+            for (d, repeat) in steps {
+                let last = path[path.len() - 1];
+                path.push(if repeat { last } else { last + Vector3::from(d) * 1e-3 });
+            }
+            let poly = Polyline::new(path.clone());
+            if path.len() < 2 {
+                return Ok(());
+            }
+            for pick in picks {
+                same_bits(&poly, &query(&path, pick, near))?;
+            }
+        }
+    }
+
+    #[test]
+    fn degenerate_polylines() {
+        assert_eq!(Polyline::new(vec![]).distance(&Vector3::zeros()), f64::INFINITY);
+        assert_eq!(Polyline::new(vec![Vector3::x()]).distance(&Vector3::zeros()), f64::INFINITY);
+        let poly = Polyline::new(vec![Vector3::x(), Vector3::x(), Vector3::y()]);
+        for p in [Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0), Vector3::new(1.0, 1.0, 1.0) * 1e300] {
+            assert_eq!(poly.distance(&p).to_bits(), poly.distance_global(&p).to_bits(), "{p:?}");
+        }
+    }
 
     #[test]
     fn stats() {
