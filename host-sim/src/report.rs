@@ -53,7 +53,7 @@ pub fn table(r: &RunReport) -> String {
     );
     let _ = writeln!(out, "  insertion ({} samples: tip past R, before the end)", r.insertion_samples);
     row(&mut out, "RCM error (R to tool axis)", &r.rcm_error_mm, Some(PAPER_RCM_STD_MM));
-    row(&mut out, "path error (sampled path)", &r.path_error_mm, Some(PAPER_PATH_STD_MM));
+    row(&mut out, "path error (followed path)", &r.path_error_mm, Some(PAPER_PATH_STD_MM));
     row(&mut out, "path error (continuous curve)", &r.path_error_true_mm, None);
     let _ = writeln!(out, "  approach ({} samples)", r.approach_steps);
     row(&mut out, "RCM error (R to tool axis)", &r.approach_rcm_error_mm, None);

@@ -436,7 +436,7 @@ impl Recorder {
             v_tissue: f64::from(config.v_tissue_m_s),
             r: scenario.incision_point(),
             tool: f64::from(config.tool_length_m),
-            points: points.to_vec(),
+            points: followed_points(&config, points),
             continuous: match scenario.path.line_helix() {
                 Some(p) => Continuous::LineHelix(p),
                 None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
@@ -589,6 +589,32 @@ impl Recorder {
         let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
         (report, self.rows, path_world_m)
     }
+}
+
+/// Sub-samples per segment of a smooth path for the metrics: the chord error of the
+/// dense polyline is `(Δs/16)²/(8ρ)`, 2.4e-8 mm on the default path's helix.
+const CURVE_SUBSAMPLES: usize = 16;
+
+/// The path the controller follows, as points the metrics measure against: the
+/// uploaded points for a polyline, the controller's own curve sampled densely (f32, as
+/// the device evaluates it) when the precise method follows a smooth path.
+fn followed_points(config: &controller_core::Config, points: &[Vector3<f32>]) -> Vec<Vector3<f32>> {
+    let shape = controller_core::controller::followed_shape(config);
+    let Ok(mut path) = controller_core::Path::<PATH_CAPACITY>::from_points(points) else {
+        return points.to_vec();
+    };
+    if shape == controller_core::PathShape::Polyline {
+        return points.to_vec();
+    }
+    path.reshape(shape);
+    let mut dense = Vec::with_capacity(path.segment_count() * CURVE_SUBSAMPLES + 1);
+    for k in 0..path.segment_count() {
+        for i in 0..CURVE_SUBSAMPLES {
+            dense.extend(path.point_on_segment(k, i as f32 / CURVE_SUBSAMPLES as f32));
+        }
+    }
+    dense.push(path.end());
+    dense
 }
 
 /// The CSV name of a phase.
