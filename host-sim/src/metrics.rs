@@ -152,68 +152,163 @@ fn distance_sq_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) 
 
 /// A polyline prepared for nearest-segment queries that answer exactly (the same f64
 /// bits) what the global search — [`distance_to_segment`] to every segment, folded with
-/// `f64::min` — answers, while computing only a few segments near the previous answer.
+/// `f64::min` — answers, while computing only the few segments near the answer.
 ///
-/// A query evaluates a window of segments around the previous nearest one (the hint),
-/// comparing squared distances, then walks from the window's ends to both ends of the
-/// path, skipping runs of segments that are *provably* not nearer than the best found so
-/// far, and evaluating exactly every segment it cannot skip. One square root per
-/// distance that decides a skip, one for the answer.
+/// The segments are grouped in leaves of [`LEAF`] consecutive segments, under a binary
+/// tree of axis-aligned bounding boxes (each node the union of two). A query first
+/// evaluates the leaf of the previous answer (the hint), comparing squared distances:
+/// the tip moves little from one period to the next, so this is nearly always the answer
+/// already. It then proves it, or finds a nearer segment, by climbing from that leaf to
+/// the root and searching each sibling subtree on the way: a subtree is skipped when the
+/// distance from the point to its box is at least the best distance found so far plus a
+/// margin; a leaf that is not skipped has its segments evaluated. One square root at the
+/// end, and one each time a nearer segment is found.
 ///
-/// **Why a skip is safe.** Let `s_i` be the length along the polyline from its first
-/// point to its point `P_i`. For a vertex `P_j` and any point `q` on the polyline between
-/// `P_j` and `P_m`, the chord is no longer than the arc: `|P_j − q| ≤ |s_m − s_j|`. By the
-/// triangle inequality, `|p − q| ≥ |p − P_j| − |P_j − q| ≥ |p − P_j| − |s_m − s_j|`. So if
-/// `|s_m − s_j| ≤ |p − P_j| − best − margin`, every segment between `P_j` and `P_m` is at
-/// least `best + margin` from `p`, where `best` is the least (computed) distance found so
-/// far; the search skips them and goes on from `P_m`. Otherwise it evaluates the segment
-/// next to `P_j` and moves one vertex on.
+/// **Why a skip is safe.** A box holds every vertex of its segments (its bounds are their
+/// coordinates' exact minima and maxima), so, being convex, every point of them: no point
+/// of those segments is nearer to `p` than the box is.
 ///
-/// **Why the bits are the global search's.** The computed distances differ from the true
-/// ones by rounding only: the computed nearest point lies within a few ulps of the
-/// segment, and `|p − P_j|` and the `s_i` are computed to a few ulps of `|p| + max|P_i|`
-/// and of the length `L` (each prefix sum to `(i + 2)` ulps of `L`). All of it is below
-/// `(n + 64)·ε·(|p|₁ + max|P_i|₁ + L)` for `n` segments, and `margin` is `1e-9 + (n + 64)·ε`
-/// times that scale: at least 4,000 times the bound for the controller's 1,024 points. So a
-/// skipped segment's *computed* distance is at least `best`, and cannot lower the minimum;
-/// `best` only decreases as the walk goes on. The answer is the minimum of the squared
-/// distances of the evaluated segments, then one square root: `sqrt` is correctly rounded,
-/// hence monotone, so `sqrt(min x_i) = min sqrt(x_i)`, and a NaN (a zero-length segment) is
-/// passed over as `f64::min` passes it over. A NaN point or budget never skips (every
-/// comparison with NaN is false), so it falls back to evaluating every segment.
+/// **Why the bits are the global search's.** A computed distance differs from the true one
+/// by rounding only (the computed nearest point is within a few ulps of the segment, its
+/// distance to `p` a few ulps off), and so does the computed distance to a box: all of it
+/// below `32·ε·(|p|₁ + max|P_i|₁)`. The margin is `1e-9` times that scale, some 10⁵ times
+/// more. So a skipped segment's *computed* distance is at least the best computed so far,
+/// and cannot lower the minimum (the best only decreases as the search goes on). The answer
+/// is the least squared distance of the evaluated segments, then one square root: `sqrt` is
+/// correctly rounded, hence monotone, so `sqrt(min x_i) = min sqrt(x_i)`; a NaN (a
+/// zero-length segment) is passed over as `f64::min` passes it over. Each squared distance
+/// is computed by the same operations as in [`distance_to_segment`] (the segment's
+/// `b − a` and its squared norm are stored, not recomputed: the same bits). A NaN point
+/// never skips (every comparison with NaN is false), so every segment is evaluated.
+///
+/// (An earlier version skipped runs along the path with the triangle inequality and the
+/// arc length, `|p − q| ≥ |p − P_j| − arc(P_j, q)`: exact too, but on the paper's helix,
+/// whose turns are 2 mm apart and 31 mm long, it made some 35 short jumps per query.)
 #[derive(Debug, Clone)]
 pub struct Polyline {
     points: Vec<Vector3<f64>>,
-    /// `arc[i]`: the length along the polyline from `points[0]` to `points[i]`, m.
-    arc: Vec<f64>,
-    /// `max |P_i|₁ + L`, m: with `|p|₁`, the scale of the rounding errors.
-    scale: f64,
-    /// The margin per metre of scale: `1e-9 + (n + 64)·ε`.
-    margin_per_m: f64,
+    /// Per segment: its start `a`, `d = b − a` and `|d|²`.
+    segments: Vec<Segment>,
+    /// `levels[0]`: the box of each leaf (segments `LEAF·i ..`); `levels[k + 1][i]`: the
+    /// union of `levels[k][2i]` and `levels[k][2i + 1]`; the last level has one box.
+    levels: Vec<Vec<Aabb>>,
+    /// `max |P_i|₁`, m: with `|p|₁`, the scale of the rounding errors.
+    extent: f64,
     /// The nearest segment of the last query.
     hint: Cell<usize>,
 }
 
-/// Segments on each side of the hint evaluated before the walk: the tip moves at most a
-/// few sampling steps per period.
-const WINDOW: usize = 2;
+/// Segments per leaf of the box tree.
+pub const LEAF: usize = 4;
+
+/// The margin per metre of scale (see [`Polyline`]).
+const MARGIN_PER_M: f64 = 1e-9;
+
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    a: Vector3<f64>,
+    d: Vector3<f64>,
+    d_sq: f64,
+}
+
+impl Segment {
+    /// [`distance_sq_to_segment`], from the stored `d` and `|d|²`.
+    #[inline]
+    fn distance_sq(&self, p: &Vector3<f64>) -> f64 {
+        let t = ((p - self.a).dot(&self.d) / self.d_sq).clamp(0.0, 1.0);
+        (p - (self.a + self.d * t)).norm_squared()
+    }
+}
+
+/// An axis-aligned box, m.
+#[derive(Debug, Clone, Copy)]
+struct Aabb {
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+impl Aabb {
+    fn of(points: &[Vector3<f64>]) -> Self {
+        let mut b = Self { lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3] };
+        for p in points {
+            for k in 0..3 {
+                b.lo[k] = b.lo[k].min(p[k]);
+                b.hi[k] = b.hi[k].max(p[k]);
+            }
+        }
+        b
+    }
+
+    fn union(&self, o: &Self) -> Self {
+        let mut b = *self;
+        for k in 0..3 {
+            b.lo[k] = b.lo[k].min(o.lo[k]);
+            b.hi[k] = b.hi[k].max(o.hi[k]);
+        }
+        b
+    }
+
+    /// Squared distance from `p` to the box (0 inside; for a NaN `p`, whatever: a NaN
+    /// margin skips nothing).
+    #[inline]
+    fn distance_sq(&self, p: &Vector3<f64>) -> f64 {
+        let mut s = 0.0;
+        for k in 0..3 {
+            let (below, above) = (self.lo[k] - p[k], p[k] - self.hi[k]);
+            let e = if below > above { below } else { above };
+            let e = if e > 0.0 { e } else { 0.0 };
+            s += e * e;
+        }
+        s
+    }
+}
+
+/// The search's state: the best squared distance so far, its segment, and the squared
+/// distance a box must reach to be skipped.
+struct Best {
+    sq: f64,
+    segment: usize,
+    skip_sq: f64,
+    margin: f64,
+}
+
+impl Best {
+    #[inline]
+    fn take(&mut self, d_sq: f64, segment: usize) {
+        if d_sq < self.sq {
+            self.sq = d_sq;
+            self.segment = segment;
+            let bound = self.sq.sqrt() + self.margin;
+            self.skip_sq = bound * bound;
+        }
+    }
+}
 
 impl Polyline {
     /// `points`, m.
     #[must_use]
     pub fn new(points: Vec<Vector3<f64>>) -> Self {
-        let mut arc = Vec::with_capacity(points.len());
-        let mut s = 0.0;
-        for (i, p) in points.iter().enumerate() {
-            if i > 0 {
-                s += (p - points[i - 1]).norm();
+        let segments: Vec<Segment> = points
+            .windows(2)
+            .map(|w| {
+                let d = w[1] - w[0];
+                Segment { a: w[0], d, d_sq: d.norm_squared() }
+            })
+            .collect();
+        let n = segments.len();
+        let mut levels = Vec::new();
+        if n > 0 {
+            let leaves: Vec<Aabb> =
+                (0..n.div_ceil(LEAF)).map(|i| Aabb::of(&points[LEAF * i..=(LEAF * i + LEAF).min(n)])).collect();
+            levels.push(leaves);
+            while levels[levels.len() - 1].len() > 1 {
+                let last = &levels[levels.len() - 1];
+                let up = last.chunks(2).map(|c| c.iter().skip(1).fold(c[0], |a, b| a.union(b))).collect();
+                levels.push(up);
             }
-            arc.push(s);
         }
         let extent = points.iter().map(|p| p.abs().sum()).fold(0.0, f64::max);
-        let n = points.len().saturating_sub(1);
-        let margin_per_m = 1e-9 + (n as f64 + 64.0) * f64::EPSILON;
-        Self { points, arc, scale: extent + s, margin_per_m, hint: Cell::new(0) }
+        Self { points, segments, levels, extent, hint: Cell::new(0) }
     }
 
     /// The points, m.
@@ -226,55 +321,46 @@ impl Polyline {
     /// points): the global search's answer, bit for bit (see [`Polyline`]).
     #[must_use]
     pub fn distance(&self, p: &Vector3<f64>) -> f64 {
-        let n = self.points.len().saturating_sub(1);
-        if n == 0 {
+        if self.segments.is_empty() {
             return f64::INFINITY;
         }
-        let pts = &self.points;
-        let seg = |i: usize| distance_sq_to_segment(p, &pts[i], &pts[i + 1]);
-        let k = self.hint.get().min(n - 1);
-        let (lo, hi) = (k.saturating_sub(WINDOW), (k + WINDOW + 1).min(n));
-        let (mut best_sq, mut best_i) = (f64::INFINITY, k);
-        let mut take = |i: usize, best_sq: &mut f64| {
-            let d = seg(i);
-            if d < *best_sq {
-                *best_sq = d;
-                best_i = i;
+        let k = self.hint.get().min(self.segments.len() - 1);
+        let margin = (self.extent + p.abs().sum()) * MARGIN_PER_M;
+        let mut best = Best { sq: f64::INFINITY, segment: k, skip_sq: f64::INFINITY, margin };
+        let mut node = k / LEAF;
+        self.leaf(p, node, &mut best);
+        for level in 0..self.levels.len() - 1 {
+            let sibling = node ^ 1;
+            if sibling < self.levels[level].len() {
+                self.search(p, level, sibling, &mut best);
             }
-        };
-        for i in lo..hi {
-            take(i, &mut best_sq);
+            node /= 2;
         }
-        let margin = (self.scale + p.abs().sum()) * self.margin_per_m;
-        let arc = &self.arc;
-        // Forward from vertex `hi`: segments hi..n remain.
-        let mut j = hi;
-        while j < n {
-            let budget = (p - pts[j]).norm() - best_sq.sqrt() - margin;
-            // Vertices j..j+c are within `budget` of P_j along the path.
-            let c = arc[j..=n].partition_point(|&s| s - arc[j] <= budget);
-            if c <= 1 {
-                take(j, &mut best_sq);
-                j += 1;
-            } else {
-                j += c - 1;
-            }
+        self.hint.set(best.segment);
+        best.sq.sqrt()
+    }
+
+    #[inline]
+    fn leaf(&self, p: &Vector3<f64>, i: usize, best: &mut Best) {
+        let first = LEAF * i;
+        for (s, seg) in self.segments[first..(first + LEAF).min(self.segments.len())].iter().enumerate() {
+            best.take(seg.distance_sq(p), first + s);
         }
-        // Backward from vertex `lo`: segments 0..lo remain.
-        let mut j = lo;
-        while j > 0 {
-            let budget = (p - pts[j]).norm() - best_sq.sqrt() - margin;
-            // Vertices m..=j are within `budget` of P_j along the path.
-            let m = arc[..=j].partition_point(|&s| !(arc[j] - s <= budget));
-            if m >= j {
-                take(j - 1, &mut best_sq);
-                j -= 1;
-            } else {
-                j = m;
-            }
+    }
+
+    fn search(&self, p: &Vector3<f64>, level: usize, i: usize, best: &mut Best) {
+        // `>=` is false for a NaN: a NaN point or bound skips nothing.
+        if self.levels[level][i].distance_sq(p) >= best.skip_sq {
+            return;
         }
-        self.hint.set(best_i);
-        best_sq.sqrt()
+        if level == 0 {
+            self.leaf(p, i, best);
+            return;
+        }
+        self.search(p, level - 1, 2 * i, best);
+        if 2 * i + 1 < self.levels[level - 1].len() {
+            self.search(p, level - 1, 2 * i + 1, best);
+        }
     }
 
     /// The global search: [`distance_to_segment`] to every segment, the least (for tests
