@@ -92,7 +92,7 @@ pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    enc.set_compression(png::Compression::Best);
+    enc.set_compression(png::Compression::Default);
     let mut writer = enc.write_header().map_err(e)?;
     writer.write_image_data(&buf).map_err(e)?;
     writer.finish().map_err(e)?;
