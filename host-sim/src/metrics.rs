@@ -383,7 +383,8 @@ pub enum Continuous {
 /// [`Continuous`], prepared for queries.
 #[derive(Debug, Clone)]
 enum Curve {
-    LineHelix(PaperPath),
+    /// The line's length, m, and the helix.
+    LineHelix(f64, Helix),
     Polyline(Polyline),
 }
 
@@ -410,7 +411,7 @@ impl PathTruth {
         spec: Continuous,
     ) -> Self {
         let curve = match spec {
-            Continuous::LineHelix(s) => Curve::LineHelix(s),
+            Continuous::LineHelix(s) => Curve::LineHelix(f64::from(s.line_length_m), Helix::new(&s)),
             Continuous::Polyline(points) => Curve::Polyline(Polyline::new(points)),
         };
         Self {
@@ -452,45 +453,77 @@ impl PathTruth {
     pub fn distance_continuous(&self, p_world: &Vector3<f64>) -> f64 {
         let p = self.to_insertion(p_world);
         match &self.curve {
-            Curve::LineHelix(s) => {
-                let d_line = f64::from(s.line_length_m);
-                let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, d_line, 0.0));
-                line.min(distance_helix(s, &p))
+            Curve::LineHelix(d_line, helix) => {
+                let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, *d_line, 0.0));
+                line.min(helix.distance(&p))
             }
             Curve::Polyline(poly) => poly.distance(&p),
         }
     }
 }
 
-fn distance_helix(s: &PaperPath, p: &Vector3<f64>) -> f64 {
-    let (r, d0) = (f64::from(s.helix_radius_m), f64::from(s.line_length_m));
-    let c = f64::from(s.helix_pitch_m) / std::f64::consts::TAU;
-    let phi_end = f64::from(s.helix_turns) * std::f64::consts::TAU;
-    let h = |phi: f64| Vector3::new(r - r * phi.cos(), d0 + c * phi, r * phi.sin());
-    let dh = |phi: f64| Vector3::new(r * phi.sin(), c, r * phi.cos());
-    let ddh = |phi: f64| Vector3::new(r * phi.cos(), 0.0, -r * phi.sin());
-    // Start from the point's angle about the helix axis, on the turn nearest in depth.
-    let angle = p.z.atan2(r - p.x);
-    let turns = ((p.y - d0) / c - angle) / std::f64::consts::TAU;
-    let mut best = f64::INFINITY;
-    for k in [turns.floor(), turns.ceil()] {
-        let mut phi = (angle + k * std::f64::consts::TAU).clamp(0.0, phi_end);
-        for _ in 0..20 {
-            let diff = h(phi) - p;
-            let g = diff.dot(&dh(phi));
-            let gp = dh(phi).norm_squared() + diff.dot(&ddh(phi));
-            if gp <= 0.0 {
-                break;
-            }
-            let next = (phi - g / gp).clamp(0.0, phi_end);
-            if (next - phi).abs() < 1e-15 {
-                break;
-            }
-            phi = next;
-        }
-        best = best.min((h(phi) - p).norm());
+/// The paper's helix, prepared: its constants and end points computed once.
+#[derive(Debug, Clone)]
+struct Helix {
+    r: f64,
+    d0: f64,
+    c: f64,
+    phi_end: f64,
+    /// `h(0)` and `h(phi_end)`.
+    ends: [Vector3<f64>; 2],
+}
+
+impl Helix {
+    fn new(s: &PaperPath) -> Self {
+        let (r, d0) = (f64::from(s.helix_radius_m), f64::from(s.line_length_m));
+        let c = f64::from(s.helix_pitch_m) / std::f64::consts::TAU;
+        let phi_end = f64::from(s.helix_turns) * std::f64::consts::TAU;
+        let mut helix = Self { r, d0, c, phi_end, ends: [Vector3::zeros(); 2] };
+        helix.ends = [helix.h(0.0), helix.h(phi_end)];
+        helix
     }
-    best.min((h(0.0) - p).norm()).min((h(phi_end) - p).norm())
+
+    #[inline]
+    fn h(&self, phi: f64) -> Vector3<f64> {
+        let (r, d0, c) = (self.r, self.d0, self.c);
+        Vector3::new(r - r * phi.cos(), d0 + c * phi, r * phi.sin())
+    }
+
+    /// Distance from `p` to the helix: Newton from the point's angle about the helix axis
+    /// on the two turns nearest in depth, and the end points.
+    fn distance(&self, p: &Vector3<f64>) -> f64 {
+        let (r, d0, c, phi_end) = (self.r, self.d0, self.c, self.phi_end);
+        let dh = |phi: f64| Vector3::new(r * phi.sin(), c, r * phi.cos());
+        let ddh = |phi: f64| Vector3::new(r * phi.cos(), 0.0, -r * phi.sin());
+        let angle = p.z.atan2(r - p.x);
+        let turns = ((p.y - d0) / c - angle) / std::f64::consts::TAU;
+        let mut best = f64::INFINITY;
+        let starts = [turns.floor(), turns.ceil()];
+        // On a whole number of turns both starts are the same: once is enough.
+        let count = if starts[0] == starts[1] { 1 } else { 2 };
+        for k in &starts[..count] {
+            let mut phi = (angle + k * std::f64::consts::TAU).clamp(0.0, phi_end);
+            // `h(phi) − p` for the final `phi`, when the loop already has it.
+            let mut last = None;
+            for _ in 0..20 {
+                let diff = self.h(phi) - p;
+                let g = diff.dot(&dh(phi));
+                let gp = dh(phi).norm_squared() + diff.dot(&ddh(phi));
+                if gp <= 0.0 {
+                    last = Some(diff);
+                    break;
+                }
+                let next = (phi - g / gp).clamp(0.0, phi_end);
+                if (next - phi).abs() < 1e-15 {
+                    last = Some(diff);
+                    break;
+                }
+                phi = next;
+            }
+            best = best.min(last.unwrap_or_else(|| self.h(phi) - p).norm());
+        }
+        best.min((self.ends[0] - p).norm()).min((self.ends[1] - p).norm())
+    }
 }
 
 #[cfg(test)]
@@ -596,6 +629,52 @@ mod tests {
             }
             for pick in picks {
                 same_bits(&poly, &query(&path, pick, near))?;
+            }
+        }
+    }
+
+    /// The helix distance as it was before [`Helix`] kept its constants and end points
+    /// and reused the last Newton step's `h(phi) − p`: the reference for the bits.
+    fn distance_helix_reference(s: &PaperPath, p: &Vector3<f64>) -> f64 {
+        let (r, d0) = (f64::from(s.helix_radius_m), f64::from(s.line_length_m));
+        let c = f64::from(s.helix_pitch_m) / std::f64::consts::TAU;
+        let phi_end = f64::from(s.helix_turns) * std::f64::consts::TAU;
+        let h = |phi: f64| Vector3::new(r - r * phi.cos(), d0 + c * phi, r * phi.sin());
+        let dh = |phi: f64| Vector3::new(r * phi.sin(), c, r * phi.cos());
+        let ddh = |phi: f64| Vector3::new(r * phi.cos(), 0.0, -r * phi.sin());
+        let angle = p.z.atan2(r - p.x);
+        let turns = ((p.y - d0) / c - angle) / std::f64::consts::TAU;
+        let mut best = f64::INFINITY;
+        for k in [turns.floor(), turns.ceil()] {
+            let mut phi = (angle + k * std::f64::consts::TAU).clamp(0.0, phi_end);
+            for _ in 0..20 {
+                let diff = h(phi) - p;
+                let g = diff.dot(&dh(phi));
+                let gp = dh(phi).norm_squared() + diff.dot(&ddh(phi));
+                if gp <= 0.0 {
+                    break;
+                }
+                let next = (phi - g / gp).clamp(0.0, phi_end);
+                if (next - phi).abs() < 1e-15 {
+                    break;
+                }
+                phi = next;
+            }
+            best = best.min((h(phi) - p).norm());
+        }
+        best.min((h(0.0) - p).norm()).min((h(phi_end) - p).norm())
+    }
+
+    proptest! {
+        /// The prepared helix gives the former function's bits, near the helix and far.
+        #[test]
+        fn helix_distance_keeps_its_bits(picks in picks(), near in prop::sample::select(vec![0.0, 1e-7, 1e-4, 3e-3, 2e-2])) {
+            let spec = PaperPath::default();
+            let prepared = Helix::new(&spec);
+            let path = helix();
+            for pick in picks {
+                let p = query(&path, pick, near);
+                prop_assert_eq!(prepared.distance(&p).to_bits(), distance_helix_reference(&spec, &p).to_bits(), "{:?}", p);
             }
         }
     }
