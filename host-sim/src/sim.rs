@@ -269,9 +269,20 @@ pub struct Row {
 /// # Errors
 /// As [`run_with`].
 pub fn simulate(scenario: &Scenario, link: LinkKind, record: bool) -> Result<RunOutput, SimError> {
-    let config = scenario.config;
     let points = scenario.path.points().map_err(SimError::Path)?;
-    let path = controller_core::Path::<PATH_CAPACITY>::from_points(&points)
+    simulate_with_points(scenario, link, record, &points)
+}
+
+/// As [`simulate`], with the scenario's path points already made (`scenario.path.points()`,
+/// which builds and checks the path): for many runs on one path, as a sweep's.
+pub(crate) fn simulate_with_points(
+    scenario: &Scenario,
+    link: LinkKind,
+    record: bool,
+    points: &[Vector3<f32>],
+) -> Result<RunOutput, SimError> {
+    let config = scenario.config;
+    let path = controller_core::Path::<PATH_CAPACITY>::from_points(points)
         .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     Controller::check(&config, &path).map_err(SimError::Controller)?;
     let stepper = match link {
@@ -281,7 +292,7 @@ pub fn simulate(scenario: &Scenario, link: LinkKind, record: bool) -> Result<Run
                 .map_err(SimError::Session)?,
         )),
     };
-    run_loop(scenario, stepper, link.name(), &points, record).map(|(out, _, _)| out)
+    run_loop(scenario, stepper, link.name(), points, record).map(|(out, _, _)| out)
 }
 
 /// Runs a scenario against a device already wired to `session` (the firmware binary

@@ -15,9 +15,10 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use rayon::prelude::*;
 
+use crate::paths::PathSpecError;
 use crate::plots::{Figure, render, viridis};
 use crate::scenario::Scenario;
-use crate::sim::{RunReport, run_with};
+use crate::sim::{RunReport, SimError, simulate_with_points};
 
 /// A parameter a sweep can vary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -272,10 +273,12 @@ pub fn sweep(base: &Scenario, x: &Axis, y: &Axis, metric: Metric, progress: bool
             .progress_chars("=> "),
     );
     let started = Instant::now();
+    // No parameter moves the path: it is made (built and checked) once for every run.
+    let points = base.path.points();
     let cells: Vec<Cell> = jobs
         .par_iter()
         .map(|&(xv, yv)| {
-            let cell = run_cell(base, x.param, xv, y.param, yv, metric);
+            let cell = run_cell(base, points.as_deref(), x.param, xv, y.param, yv, metric);
             bar.inc(1);
             cell
         })
@@ -286,13 +289,25 @@ pub fn sweep(base: &Scenario, x: &Axis, y: &Axis, metric: Metric, progress: bool
     SweepResult { x: x.clone(), y: y.clone(), metric, cells, wall_s, steps }
 }
 
-fn run_cell(base: &Scenario, px: Param, xv: f64, py: Param, yv: f64, metric: Metric) -> Cell {
+fn run_cell(
+    base: &Scenario,
+    points: Result<&[nalgebra::Vector3<f32>], &PathSpecError>,
+    px: Param,
+    xv: f64,
+    py: Param,
+    yv: f64,
+    metric: Metric,
+) -> Cell {
     let mut s = base.clone();
     let cell = |value, status, steps| Cell { x: xv, y: yv, value, status, steps };
     if let Err(e) = px.apply(&mut s, xv).and_then(|()| py.apply(&mut s, yv)) {
         return cell(f64::NAN, Status::Invalid(e), 0);
     }
-    match run_with(&s, s.link) {
+    let run = match points {
+        Ok(points) => simulate_with_points(&s, s.link, false, points).map(|o| o.report),
+        Err(e) => Err(SimError::Path(e.clone())),
+    };
+    match run {
         Err(e) => cell(f64::NAN, Status::Invalid(e.to_string()), 0),
         Ok(r) => {
             let steps = r.approach_steps + r.insertion_steps;
