@@ -21,7 +21,9 @@ fn paper_method_beats_the_reported_values() {
 }
 
 /// The precise method (default) on the default scenario: RCM error max ≤ 1e-4 mm and
-/// path error RMS ≤ 1e-4 mm, in f32, at Ts = 0.1 s and 1 mm/s.
+/// path error RMS ≤ 1e-4 mm, in f32, at Ts = 0.1 s and 1 mm/s. It follows the smooth
+/// curve through the points, so the error to the continuous line and helix is as small
+/// (it was the chord error of the 0.5 mm sampling, 4.2e-3 mm RMS, on the polyline).
 #[test]
 fn precise_method_default_scenario() {
     let r = paper_run(Method::Precise, 0.1, 0.001);
@@ -29,12 +31,63 @@ fn precise_method_default_scenario() {
     assert!(r.reached_end);
     assert!(r.rcm_error_mm.max <= 1e-4, "{:?}", r.rcm_error_mm);
     assert!(r.path_error_mm.rms <= 1e-4, "{:?}", r.path_error_mm);
-    // The continuous curve adds the chord error of the 0.5 mm sampling, Δs²/(8ρ) with
-    // ρ = (r² + c²)/r the helix's radius of curvature, and nothing else.
+    assert!(r.path_error_true_mm.rms <= 1e-4, "{:?}", r.path_error_true_mm);
+}
+
+/// With `path_shape = polyline` the precise method follows the chords, and the
+/// continuous curve adds their error Δs²/(8ρ) (ρ = (r² + c²)/r the helix's radius of
+/// curvature) and nothing else.
+#[test]
+fn precise_method_on_the_polyline_has_the_chord_error() {
+    let mut s = host_sim::scenario::Scenario::paper();
+    s.config.path_shape = controller_core::PathShape::Polyline;
+    let r = host_sim::sim::run(&s).unwrap();
+    assert!(r.reached_end && r.fault.is_none());
+    assert!(r.path_error_mm.rms <= 1e-4, "{:?}", r.path_error_mm);
     let rho_mm = (25.0 + (2.0 / std::f64::consts::TAU).powi(2)) / 5.0;
     let chord_mm = 0.25 / (8.0 * rho_mm);
     assert!(r.path_error_true_mm.max <= chord_mm + r.path_error_mm.max, "{:?}", r.path_error_true_mm);
     assert!(r.path_error_true_mm.max > 0.9 * chord_mm, "{:?}", r.path_error_true_mm);
+}
+
+/// Smooth commands: the largest change of the commanded twist between consecutive
+/// insertion periods, away from the path's one corner (the paper's line meets the helix
+/// at 86°, so there the tip's velocity must turn), is below 1e-3 rad/s and 1e-4 m/s at
+/// Ts = 1 ms, with the accuracy kept. Before, the precise method re-aimed the f32
+/// rounding of every pose and ω jumped by up to 0.48 rad/s from one period to the next.
+#[test]
+fn precise_commands_are_smooth_at_1_khz() {
+    let s = host_sim::scenario::Scenario::paper().with(Some(Method::Precise), Some(0.001), Some(0.001));
+    let out = host_sim::sim::simulate(&s, host_sim::session::LinkKind::Direct, true).unwrap();
+    let r = &out.report;
+    assert!(r.reached_end && r.fault.is_none());
+    assert!(r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4 && r.path_error_true_mm.rms <= 1e-4, "{r:?}");
+    let (mut linear, mut angular, mut at_corner) = (0.0_f64, 0.0_f64, 0.0_f64);
+    let mut previous: Option<[f64; 6]> = None;
+    for row in &out.rows {
+        if row.phase != "insertion" {
+            previous = None;
+            continue;
+        }
+        if let Some(p) = previous {
+            let d = |i: std::ops::Range<usize>| i.map(|j| (row.twist_ee[j] - p[j]).powi(2)).sum::<f64>().sqrt();
+            let (dv, dw) = (d(0..3), d(3..6));
+            if (row.tip_to_incision_m - 0.015).abs() < 1e-3 {
+                at_corner = at_corner.max(dw);
+            } else {
+                linear = linear.max(dv);
+                angular = angular.max(dw);
+            }
+        }
+        previous = Some(row.twist_ee);
+    }
+    assert!(angular <= 1e-3 && linear <= 1e-4, "angular {angular} rad/s, linear {linear} m/s");
+    // The corner is where the report's maximum is.
+    assert!(
+        (r.twist_change_max.angular_rad_s - at_corner).abs() < 1e-9,
+        "{} vs {at_corner}",
+        r.twist_change_max.angular_rad_s
+    );
 }
 
 /// The same bounds hold for every period and tissue speed of the README grid.

@@ -55,6 +55,10 @@ pub enum Field {
     EstimatorGateRotation,
     /// [`EstimatorConfig::max_prediction_s`].
     EstimatorMaxPrediction,
+    /// [`EstimatorConfig::robot_latency_s`].
+    EstimatorRobotLatency,
+    /// [`EstimatorConfig::robot_lag_s`].
+    EstimatorRobotLag,
 }
 
 /// Why a configuration was refused.
@@ -139,6 +143,8 @@ impl Field {
     /// | estimator position gate, m | [1e-6, 0.1] |
     /// | estimator rotation gate, rad | [1e-6, 1] |
     /// | estimator prediction limit, s | [Ts, 10] |
+    /// | estimator robot latency, s | [0, 1] |
+    /// | estimator robot lag time constant, s | [0, 1] |
     #[must_use]
     pub fn range(self) -> (f32, f32) {
         match self {
@@ -156,6 +162,7 @@ impl Field {
             Self::EstimatorGatePosition => (1e-6, 0.1),
             Self::EstimatorGateRotation => (1e-6, 1.0),
             Self::EstimatorMaxPrediction => (1e-4, 10.0),
+            Self::EstimatorRobotLatency | Self::EstimatorRobotLag => (0.0, 1.0),
         }
     }
 
@@ -184,6 +191,8 @@ impl Field {
             Self::EstimatorGatePosition => "estimator.gate_position_m",
             Self::EstimatorGateRotation => "estimator.gate_rotation_rad",
             Self::EstimatorMaxPrediction => "estimator.max_prediction_s",
+            Self::EstimatorRobotLatency => "estimator.robot_latency_s",
+            Self::EstimatorRobotLag => "estimator.robot_lag_s",
         }
     }
 }
@@ -353,6 +362,8 @@ impl EstimatorConfig {
             (Field::EstimatorGatePosition, self.gate_position_m),
             (Field::EstimatorGateRotation, self.gate_rotation_rad),
             (Field::EstimatorMaxPrediction, self.max_prediction_s),
+            (Field::EstimatorRobotLatency, self.robot_latency_s),
+            (Field::EstimatorRobotLag, self.robot_lag_s),
         ];
         for (field, value) in fields {
             if !value.is_finite() {
@@ -363,7 +374,11 @@ impl EstimatorConfig {
             return Err(ConfigError::GainOutOfRange { field: Field::EstimatorGain });
         }
         for (field, value) in fields.iter().skip(1) {
-            if !(*value > 0.0) {
+            let robot = matches!(field, Field::EstimatorRobotLatency | Field::EstimatorRobotLag);
+            if robot && *value < 0.0 {
+                return Err(ConfigError::Negative { field: *field });
+            }
+            if !robot && !(*value > 0.0) {
                 return Err(ConfigError::NotPositive { field: *field });
             }
         }

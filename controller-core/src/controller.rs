@@ -349,11 +349,17 @@ impl<const N: usize> Controller<N> {
             None => None,
             Some(e) => Some(
                 self.estimator
-                    .estimate(e, &measured, t_us, age_us)
+                    .estimate(
+                        e,
+                        &measured,
+                        t_us,
+                        age_us,
+                        rounding_floor_m(&pose.position_world_m, measured.e_rel_world_m.hw_norm()),
+                    )
                     .map_err(|since_us| StepError::TrackingLost { since_us })?,
             ),
         };
-        let used = estimate.as_ref().map_or(&measured, |e: &Estimate| &e.pose);
+        let used = estimate.as_ref().map_or(&measured, |e: &Estimate| &e.lead_pose);
         let rot = used.orientation_world.to_rotation_matrix().into_inner();
         let y_world = rot.column(1).into_owned();
         let e_rel = used.e_rel_world_m;
@@ -552,9 +558,20 @@ fn precise_insertion_twist(
 
 fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>) -> Result<Twist, StepError> {
     let y = TOOL_AXIS_EE;
-    let p_next = step_ee - tr;
-    let reach = p_next.hw_norm();
-    let (axis_change, translation_ee) = if reach >= c.min_lever_arm_m && reach > 0.0 {
+    let target = step_ee - tr;
+    let reach = target.hw_norm();
+    let k = lever_ramp(reach, c.min_lever_arm_m);
+    let (axis_change, translation_ee) = if k > 0.0 && reach > 0.0 {
+        // Within the ramp the tip goes to the target's depth but only `k` of its
+        // lateral offset, on the axis through R: the RCM stays exact, the path catches
+        // up by β once the lever allows it.
+        let (p_next, step) = if k < 1.0 {
+            let p = Vector3::new(target.x * k, target.y, target.z * k);
+            (p, p + tr)
+        } else {
+            (target, *step_ee)
+        };
+        let reach = if k < 1.0 { p_next.hw_norm() } else { reach };
         let sign = if p_next.y >= 0.0 { 1.0 } else { -1.0 };
         let lateral2 = p_next.x * p_next.x + p_next.z * p_next.z;
         let dy = Vector3::new(
@@ -562,12 +579,25 @@ fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>)
             -lateral2 / (reach * (reach + p_next.y.abs())),
             sign * p_next.z / reach,
         );
-        (dy, step_ee - dy * c.tool_length_m)
+        (dy, step - dy * c.tool_length_m)
     } else {
-        (Vector3::zeros(), Vector3::new(0.0, p_next.y, 0.0) + tr)
+        (Vector3::zeros(), Vector3::new(0.0, target.y, 0.0) + tr)
     };
     let phi = rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
+}
+
+/// How much of the lateral step the precise method takes at `reach` (‖TR‖ after the
+/// step, m): none within `min_lever_arm_m` (erratum 9: turning about a point that near
+/// the tip is singular), all beyond 3× it, and a smoothstep `3x² − 2x³` between. The
+/// paper's guard switches at once, and the lateral offset the tip gathered inside it
+/// was then corrected in one period: a jump of 0.07 rad/s in ω at Ts = 10 ms.
+fn lever_ramp(reach: f32, min_lever_arm_m: f32) -> f32 {
+    if !(reach >= min_lever_arm_m) {
+        return 0.0;
+    }
+    let x = (reach - min_lever_arm_m) / (2.0 * min_lever_arm_m);
+    if x >= 1.0 { 1.0 } else { x * x * (3.0 - 2.0 * x) }
 }
 
 #[cfg(test)]

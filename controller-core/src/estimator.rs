@@ -33,8 +33,13 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use crate::geometry::{Twist, skew};
 
-/// Periods of estimates and twists kept to place a late measurement in time.
-pub const HISTORY: usize = 8;
+/// Periods of estimates and twists kept to place a late measurement in time, and to
+/// know the commands the robot is still executing through its latency.
+pub const HISTORY: usize = 16;
+
+/// A rotation innovation below this (rad) is the rounding of an f32 quaternion (four
+/// components, each within 2⁻²⁴, turn it by up to ~4·2⁻²⁴ rad), doubled.
+pub const ROTATION_ROUNDING_RAD: f32 = 8.0 / 16_777_216.0;
 
 /// Estimator settings. All SI.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,14 +53,26 @@ pub struct EstimatorConfig {
     pub gate_rotation_rad: f32,
     /// Longest time without an accepted measurement before the step fails, s.
     pub max_prediction_s: f32,
+    /// The robot's command latency: a twist takes effect this long after it is
+    /// commanded, s (0: at once). The prediction uses it.
+    pub robot_latency_s: f32,
+    /// The time constant of the robot's first-order lag from the command (after the
+    /// latency) to the executed twist, s (0: none). The prediction uses it.
+    pub robot_lag_s: f32,
 }
 
 impl EstimatorConfig {
     /// Settings for an optical tracker of the Polaris class at a 0.1 s period: averages
     /// about 100 measurements, refuses jumps over 1 mm or 10 mrad, gives up after 1 s
     /// without one.
-    pub const OPTICAL_TRACKER: Self =
-        Self { gain: 0.02, gate_position_m: 1e-3, gate_rotation_rad: 1e-2, max_prediction_s: 1.0 };
+    pub const OPTICAL_TRACKER: Self = Self {
+        gain: 0.02,
+        gate_position_m: 1e-3,
+        gate_rotation_rad: 1e-2,
+        max_prediction_s: 1.0,
+        robot_latency_s: 0.0,
+        robot_lag_s: 0.0,
+    };
 }
 
 /// What the estimator did with this step's measurement.
@@ -96,20 +113,47 @@ pub struct Estimate {
     pub innovation_m: Vector3<f32>,
     /// Acquisition time of the measurement, µs (control clock).
     measured_at_us: u64,
+    /// The twist the robot executes at the step's time, by the robot model (E frame).
+    executed_ee: Twist,
+    /// The pose predicted for when this step's command takes effect: `pose` carried
+    /// through the robot's latency by the commands already sent (which alone act then),
+    /// so the controller commands from where the robot will be, not from where it is.
+    /// Equal to `pose` without latency.
+    pub lead_pose: PoseRelative,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Knot {
     t_us: u64,
     pose: PoseRelative,
-    /// The twist held from `t_us` on (E frame).
+    /// The twist commanded from `t_us` on (E frame).
     twist_ee: Twist,
+    /// The twist the robot executes at `t_us`, by the robot model (E frame).
+    executed_ee: Twist,
+}
+
+/// The robot model of the prediction, in the controller's time unit.
+#[derive(Debug, Clone, Copy)]
+struct RobotModel {
+    latency_us: u64,
+    lag_s: f32,
+}
+
+impl RobotModel {
+    fn of(config: &EstimatorConfig) -> Self {
+        // Validated: in [0, 1] s, so the conversion is exact to the µs and cannot wrap.
+        let latency_us = libm::roundf(crate::math::max(config.robot_latency_s, 0.0) * 1e6) as u64;
+        Self { latency_us, lag_s: crate::math::max(config.robot_lag_s, 0.0) }
+    }
 }
 
 /// The predictor–corrector. See the module docs.
 #[derive(Debug, Clone)]
 pub struct PoseEstimator {
     history: Deque<Knot, HISTORY>,
+    /// The command before the oldest knot (what the robot may still execute through
+    /// its latency after the history has moved on); zero after a reset.
+    before_history_ee: Twist,
     last_measured_at_us: u64,
     last_accepted_us: u64,
 }
@@ -124,17 +168,78 @@ impl PoseEstimator {
     /// An estimator with no estimate yet: the next measurement starts it.
     #[must_use]
     pub const fn new() -> Self {
-        Self { history: Deque::new(), last_measured_at_us: 0, last_accepted_us: 0 }
+        Self { history: Deque::new(), before_history_ee: Twist::ZERO, last_measured_at_us: 0, last_accepted_us: 0 }
     }
 
-    /// Forgets the estimate.
+    /// Forgets the estimate (the robot holds still from then on).
     pub fn reset(&mut self) {
         self.history.clear();
+        self.before_history_ee = Twist::ZERO;
+    }
+
+    /// The command in effect at the robot at time `t_us`: the one commanded
+    /// `latency_us` before.
+    fn input_at(&self, model: &RobotModel, t_us: u64) -> Twist {
+        let Some(commanded_at) = t_us.checked_sub(model.latency_us) else { return self.before_history_ee };
+        self.history.iter().rev().find(|k| k.t_us <= commanded_at).map_or(self.before_history_ee, |k| k.twist_ee)
+    }
+
+    /// The pose and executed twist at `to_us` from those of `knot`: the executed twist
+    /// follows the delayed command through the first-order lag, piecewise exactly
+    /// (`w(t) = u + (w₀ − u)e^(−t/τ)` between the instants the delayed command
+    /// changes), and the pose advances by each piece's mean twist (exact SE(3)
+    /// exponential). Without latency and lag this is one exponential of the commanded
+    /// twist: the prediction of an ideal robot, bit for bit.
+    fn propagate(&self, model: &RobotModel, knot: &Knot, to_us: u64) -> (PoseRelative, Twist) {
+        let (mut pose, mut w, mut t) = (knot.pose, knot.executed_ee, knot.t_us);
+        if model.latency_us == 0 && !(model.lag_s > 0.0) {
+            return (advance(&knot.pose, &knot.twist_ee, to_us.saturating_sub(knot.t_us)), knot.twist_ee);
+        }
+        // At most one piece per knot (the delayed command changes at each knot's time
+        // plus the latency) and one more.
+        for _ in 0..=HISTORY {
+            if t >= to_us {
+                break;
+            }
+            let u = self.input_at(model, t);
+            let next_change = self
+                .history
+                .iter()
+                .map(|k| k.t_us.saturating_add(model.latency_us))
+                .find(|&c| c > t)
+                .unwrap_or(u64::MAX);
+            let end = if next_change < to_us { next_change } else { to_us };
+            let h_us = end - t;
+            let (mean, last) = if model.lag_s > 0.0 {
+                let h = h_us as f32 * 1e-6;
+                let decay = libm::expf(-h / model.lag_s);
+                let kept = model.lag_s / h * (1.0 - decay);
+                (lerp(&u, &w, kept), lerp(&u, &w, decay))
+            } else {
+                (u, u)
+            };
+            pose = advance(&pose, &mean, h_us);
+            w = last;
+            t = end;
+        }
+        (pose, w)
     }
 
     /// The estimate at control time `t_us` from a measurement `age_us` old. Pure: the
     /// estimator changes only on [`PoseEstimator::commit`]. `t_us` must be after the
     /// last committed step (the controller checks it).
+    ///
+    /// # Errors
+    /// `Err(since_us)`: no measurement accepted for longer than `max_prediction_s`.
+    ///
+    /// `rounding_m` is the position rounding of the measurement (see
+    /// [`crate::controller::rounding_floor_m`]). An innovation within it (and a rotation
+    /// within [`ROTATION_ROUNDING_RAD`]) is taken whole: measurement and estimate agree
+    /// to their rounding, so the estimate is re-anchored to the measurement. Otherwise
+    /// each prediction's own f32 rounding (~1e-8 m, partly systematic) would accumulate
+    /// for ~1/gain periods before the gain pulled it back: with exact poses the
+    /// estimator cost RCM RMS 7e-4 mm instead of 8e-6 mm. A noisy tracker's innovations
+    /// are thousands of times larger, so the gain averages them as before.
     ///
     /// # Errors
     /// `Err(since_us)`: no measurement accepted for longer than `max_prediction_s`.
@@ -144,23 +249,33 @@ impl PoseEstimator {
         measured: &PoseRelative,
         t_us: u64,
         age_us: u32,
+        rounding_m: f32,
     ) -> Result<Estimate, u64> {
         let measured_at_us = t_us.saturating_sub(u64::from(age_us));
+        let model = RobotModel::of(config);
         let Some(last) = self.history.back() else {
             return Ok(Estimate {
                 pose: *measured,
                 used: MeasurementUse::Initialised,
                 innovation_m: Vector3::zeros(),
                 measured_at_us,
+                executed_ee: self.before_history_ee,
+                lead_pose: *measured,
             });
         };
-        let predicted = advance(&last.pose, &last.twist_ee, t_us.saturating_sub(last.t_us));
-        let mut estimate =
-            Estimate { pose: predicted, used: MeasurementUse::NotNew, innovation_m: Vector3::zeros(), measured_at_us };
+        let (predicted, executed_ee) = self.propagate(&model, last, t_us);
+        let mut estimate = Estimate {
+            pose: predicted,
+            used: MeasurementUse::NotNew,
+            innovation_m: Vector3::zeros(),
+            measured_at_us,
+            executed_ee,
+            lead_pose: predicted,
+        };
         if measured_at_us > self.last_measured_at_us {
             estimate.used = MeasurementUse::TooOld;
             if let Some(knot) = self.history.iter().rev().find(|k| k.t_us <= measured_at_us) {
-                let then = advance(&knot.pose, &knot.twist_ee, measured_at_us - knot.t_us);
+                let (then, _) = self.propagate(&model, knot, measured_at_us);
                 let dp = measured.e_rel_world_m - then.e_rel_world_m;
                 let dq = then.orientation_world.inverse() * measured.orientation_world;
                 let dphi = rotation_vector_of(&dq);
@@ -170,14 +285,23 @@ impl PoseEstimator {
                     estimate.used = MeasurementUse::Outlier;
                 } else {
                     estimate.used = MeasurementUse::Accepted;
+                    let within_rounding = dp.norm_squared() <= rounding_m * rounding_m
+                        && dphi.norm_squared() <= ROTATION_ROUNDING_RAD * ROTATION_ROUNDING_RAD;
+                    let gain = if within_rounding { 1.0 } else { config.gain };
                     estimate.pose = PoseRelative {
-                        e_rel_world_m: predicted.e_rel_world_m + dp * config.gain,
-                        orientation_world: compose(&predicted.orientation_world, &(dphi * config.gain)),
+                        e_rel_world_m: predicted.e_rel_world_m + dp * gain,
+                        orientation_world: compose(&predicted.orientation_world, &(dphi * gain)),
                     };
                 }
             }
         } else {
             estimate.measured_at_us = self.last_measured_at_us;
+        }
+        if model.latency_us > 0 {
+            let now = Knot { t_us, pose: estimate.pose, twist_ee: Twist::ZERO, executed_ee: estimate.executed_ee };
+            estimate.lead_pose = self.propagate(&model, &now, t_us.saturating_add(model.latency_us)).0;
+        } else {
+            estimate.lead_pose = estimate.pose;
         }
         let since_us = t_us.saturating_sub(self.last_accepted_us);
         if estimate.used != MeasurementUse::Accepted && since_us as f32 * 1e-6 > config.max_prediction_s {
@@ -192,11 +316,13 @@ impl PoseEstimator {
             self.last_accepted_us = t_us;
         }
         self.last_measured_at_us = estimate.measured_at_us;
-        if self.history.is_full() {
-            let _ = self.history.pop_front();
+        if self.history.is_full()
+            && let Some(oldest) = self.history.pop_front()
+        {
+            self.before_history_ee = oldest.twist_ee;
         }
         // Cannot fail: a slot was just freed if there was none.
-        let _ = self.history.push_back(Knot { t_us, pose: estimate.pose, twist_ee });
+        let _ = self.history.push_back(Knot { t_us, pose: estimate.pose, twist_ee, executed_ee: estimate.executed_ee });
     }
 }
 
@@ -229,6 +355,11 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
         e_rel_world_m: pose.e_rel_world_m + rot * translation_ee,
         orientation_world: compose(&pose.orientation_world, &phi),
     }
+}
+
+/// `u + (w − u)·k`, per component.
+fn lerp(u: &Twist, w: &Twist, k: f32) -> Twist {
+    Twist { v_ee: u.v_ee + (w.v_ee - u.v_ee) * k, w_ee: u.w_ee + (w.w_ee - u.w_ee) * k }
 }
 
 /// Below this θ² (θ < 0.1 rad) the exponential and logarithm use their series.
@@ -327,7 +458,7 @@ mod tests {
     const CONFIG: EstimatorConfig = EstimatorConfig::OPTICAL_TRACKER;
 
     fn run(estimator: &mut PoseEstimator, measured: &PoseRelative, t_us: u64, age_us: u32) -> Estimate {
-        let e = estimator.estimate(&CONFIG, measured, t_us, age_us).unwrap();
+        let e = estimator.estimate(&CONFIG, measured, t_us, age_us, 0.0).unwrap();
         estimator.commit(&e, t_us, Twist::ZERO);
         e
     }
@@ -382,16 +513,16 @@ mod tests {
         let twist = Twist { v_ee: Vector3::new(1e-3, 0.0, 0.0), w_ee: Vector3::zeros() };
         let mut est = PoseEstimator::new();
         // Started from a frame acquired at 40 ms.
-        let e = est.estimate(&CONFIG, &pose(0.0, 0.0), 100_000, 60_000).unwrap();
+        let e = est.estimate(&CONFIG, &pose(0.0, 0.0), 100_000, 60_000, 0.0).unwrap();
         est.commit(&e, 100_000, twist);
         // At 0.2 s the tracker reports the true pose of 0.185 s (15 ms old): no innovation.
         let measured = pose(0.085e-3, 0.0);
-        let e = est.estimate(&CONFIG, &measured, 200_000, 15_000).unwrap();
+        let e = est.estimate(&CONFIG, &measured, 200_000, 15_000, 0.0).unwrap();
         assert_eq!(e.used, MeasurementUse::Accepted);
         assert!(e.innovation_m.norm() < 1e-8, "{}", e.innovation_m);
         assert!((e.pose.e_rel_world_m.x - 0.1e-3).abs() < 1e-8);
         // Newer than the last frame used (40 ms) but older than the history (100 ms).
-        let e = est.estimate(&CONFIG, &measured, 200_000, 150_000).unwrap();
+        let e = est.estimate(&CONFIG, &measured, 200_000, 150_000, 0.0).unwrap();
         assert_eq!(e.used, MeasurementUse::TooOld);
     }
 
@@ -422,8 +553,11 @@ mod tests {
             let e = run(&mut est, &pose(0.0, 0.0), 100_000 * k, (100_000 * (k - 1)) as u32);
             assert_eq!(e.used, MeasurementUse::NotNew);
         }
-        assert_eq!(est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 1_000_001), Err(1_000_001));
+        assert_eq!(est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 1_000_001, 0.0), Err(1_000_001));
         // A fresh measurement brings it back.
-        assert_eq!(est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 0).map(|e| e.used), Ok(MeasurementUse::Accepted));
+        assert_eq!(
+            est.estimate(&CONFIG, &pose(0.0, 0.0), 1_100_001, 0, 0.0).map(|e| e.used),
+            Ok(MeasurementUse::Accepted)
+        );
     }
 }

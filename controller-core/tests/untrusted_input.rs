@@ -97,6 +97,8 @@ proptest! {
             gate_position_m: e[1] * 0.01,
             gate_rotation_rad: e[2],
             max_prediction_s: e[3] * scale,
+            robot_latency_s: e[0] * 0.5,
+            robot_lag_s: e[1],
         });
         let c = Config {
             estimator,

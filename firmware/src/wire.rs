@@ -57,6 +57,8 @@ fn field(f: Field) -> ConfigField {
         Field::EstimatorGatePosition => ConfigField::EstimatorGatePosition,
         Field::EstimatorGateRotation => ConfigField::EstimatorGateRotation,
         Field::EstimatorMaxPrediction => ConfigField::EstimatorMaxPrediction,
+        Field::EstimatorRobotLatency => ConfigField::EstimatorRobotLatency,
+        Field::EstimatorRobotLag => ConfigField::EstimatorRobotLag,
     }
 }
 
@@ -196,14 +198,15 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
 
 /// The estimator settings on the wire → the controller's.
 fn estimator_config(e: &EstimatorMsg) -> EstimatorConfig {
-    let EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s } = *e;
-    EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s }
+    let EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s, robot_latency_s, robot_lag_s } = *e;
+    EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s, robot_latency_s, robot_lag_s }
 }
 
 /// The controller's estimator settings → the wire's.
 fn estimator_msg(e: &EstimatorConfig) -> EstimatorMsg {
-    let EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s } = *e;
-    EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s }
+    let EstimatorConfig { gain, gate_position_m, gate_rotation_rad, max_prediction_s, robot_latency_s, robot_lag_s } =
+        *e;
+    EstimatorMsg { gain, gate_position_m, gate_rotation_rad, max_prediction_s, robot_latency_s, robot_lag_s }
 }
 
 /// The wire phase.

@@ -125,6 +125,7 @@ fn build_config(c: &ConfigIn) -> Config {
             gate_position_m: n[1].of(e.gate_position_m),
             gate_rotation_rad: n[2].of(e.gate_rotation_rad),
             max_prediction_s: n[3].of(e.max_prediction_s),
+            ..e
         }),
         path_shape: d.path_shape,
     }

@@ -133,6 +133,12 @@ struct Estimator {
     gate_position_m: f64,
     gate_rotation_rad: f64,
     max_prediction_s: f64,
+    /// The robot's latency the prediction assumes, s (default: `[robot]`'s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    robot_latency_s: Option<f64>,
+    /// The robot's lag time constant the prediction assumes, s (default: `[robot]`'s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    robot_lag_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -299,6 +305,10 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             gate_position_m: e.gate_position_m as f32,
             gate_rotation_rad: e.gate_rotation_rad as f32,
             max_prediction_s: e.max_prediction_s as f32,
+            robot_latency_s: e.robot_latency_s.unwrap_or_else(|| f.robot.as_ref().map_or(0.0, |r| r.command_latency_s))
+                as f32,
+            robot_lag_s: e.robot_lag_s.unwrap_or_else(|| f.robot.as_ref().map_or(0.0, |r| r.lag_time_constant_s))
+                as f32,
         }),
     };
     config.validate().map_err(|e| {
@@ -503,6 +513,14 @@ pub fn to_toml(s: &Scenario) -> String {
             line(format!(
                 "max_prediction_s = {:?}    # longest time without an accepted measurement, s",
                 f64::from(e.max_prediction_s)
+            ));
+            line(format!(
+                "robot_latency_s = {:?}    # the robot's command latency the prediction assumes, s (default: [robot]'s)",
+                f64::from(e.robot_latency_s)
+            ));
+            line(format!(
+                "robot_lag_s = {:?}    # the robot's lag time constant the prediction assumes, s (default: [robot]'s)",
+                f64::from(e.robot_lag_s)
             ));
         }
         None => line("# [controller.estimator] (absent: each measured pose is used as it is)".into()),

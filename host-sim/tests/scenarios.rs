@@ -143,16 +143,51 @@ fn a_long_dropout_stops_the_run() {
     assert!(!r.reached_end);
 }
 
-/// The estimator is for noisy trackers. With exact poses it costs accuracy: each
-/// prediction's f32 rounding (about 1e-8 m per period) accumulates for ~1/gain periods
-/// before the measurements pull it back. Still far inside the paper's figures.
+/// With exact poses the estimator costs almost nothing: an innovation within the
+/// pose's rounding re-anchors the estimate to the measurement. Before, each
+/// prediction's f32 rounding accumulated for ~1/gain periods (RCM RMS 7e-4 mm).
 #[test]
-fn with_exact_poses_the_estimator_costs_a_little_accuracy() {
-    let exact = run(&Scenario::paper()).unwrap();
+fn with_exact_poses_the_estimator_costs_almost_nothing() {
     let mut s = Scenario::paper();
     s.config.estimator = Some(controller_core::EstimatorConfig::OPTICAL_TRACKER);
     let r = run(&s).unwrap();
     assert!(r.reached_end && r.fault.is_none());
-    assert!(r.rcm_error_mm.rms > 10.0 * exact.rcm_error_mm.rms, "{} vs {}", r.rcm_error_mm.rms, exact.rcm_error_mm.rms);
-    assert!(r.rcm_error_mm.rms < 1.5e-3 && r.path_error_mm.rms < 1.5e-3, "{r:?}");
+    assert!(r.rcm_error_mm.rms <= 5e-5 && r.path_error_mm.rms <= 1e-4, "{r:?}");
+}
+
+/// A robot with 10 ms of latency and a 20 ms lag, seen by the noisy tracker: the
+/// estimator that models it (and commands from where the robot will be when the command
+/// acts) keeps path and RCM RMS ≤ 5e-3 mm and the maxima ≤ 0.03 mm over seeds 1–5. With
+/// an estimator that assumes every twist executes at once, the path RMS was 1.3–1.45e-2.
+#[test]
+fn the_estimator_models_a_lagging_robot() {
+    for seed in 1..=5 {
+        let mut s = Scenario::built_in("noisy-tracker").unwrap();
+        s.seed = seed;
+        s.robot.command_latency_s = 0.01;
+        s.robot.lag_time_constant_s = 0.02;
+        let mut blind = s.clone();
+        if let Some(e) = &mut s.config.estimator {
+            e.robot_latency_s = 0.01;
+            e.robot_lag_s = 0.02;
+        }
+        let r = run(&s).unwrap();
+        assert!(r.reached_end && r.fault.is_none(), "seed {seed}: {r:?}");
+        assert!(r.path_error_mm.rms <= 5e-3 && r.rcm_error_mm.rms <= 5e-3, "seed {seed}: {r:?}");
+        assert!(r.path_error_mm.max <= 0.03 && r.rcm_error_mm.max <= 0.03, "seed {seed}: {r:?}");
+        if seed == 1 {
+            blind.config.estimator = blind.config.estimator.map(|e| controller_core::EstimatorConfig {
+                robot_latency_s: 0.0,
+                robot_lag_s: 0.0,
+                ..e
+            });
+            let b = run(&blind).unwrap();
+            assert!(
+                b.path_error_mm.rms > 2.0 * r.path_error_mm.rms,
+                "{} vs {}",
+                b.path_error_mm.rms,
+                r.path_error_mm.rms
+            );
+        }
+    }
 }

@@ -103,6 +103,10 @@ pub struct EstimatorMsg {
     pub gate_rotation_rad: f32,
     /// Longest time without an accepted measurement, s.
     pub max_prediction_s: f32,
+    /// The robot's command latency the prediction assumes, s, in [0, 1].
+    pub robot_latency_s: f32,
+    /// The robot's first-order lag time constant the prediction assumes, s, in [0, 1].
+    pub robot_lag_s: f32,
 }
 
 /// `PathPoints`: one chunk of the path upload.
@@ -259,6 +263,10 @@ pub enum ConfigField {
     EstimatorGateRotation,
     /// Estimator prediction limit.
     EstimatorMaxPrediction,
+    /// Estimator's robot latency.
+    EstimatorRobotLatency,
+    /// Estimator's robot lag time constant.
+    EstimatorRobotLag,
 }
 
 /// What is wrong with a configuration field.

@@ -47,6 +47,8 @@ fn configure() -> Configure {
             gate_position_m: 1e-3,
             gate_rotation_rad: 1e-2,
             max_prediction_s: 1.0,
+            robot_latency_s: 0.0,
+            robot_lag_s: 0.0,
         }),
 
         path_shape: protocol::PathShape::Smooth,
