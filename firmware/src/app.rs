@@ -276,25 +276,30 @@ impl<const N: usize> App<N> {
     }
 
     /// Handles one message received at `now_us` (device clock); replies go to `out`.
+    // Not inlined: its frame is on the stack only while a message is handled, not while
+    // the link's frames are decoded and authenticated.
+    #[inline(never)]
     pub fn handle<C: Clock>(&mut self, message: &HostMessage, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.last_rx_us = Some(now_us);
         // Idempotent retries: the same pose again, with nothing handled in between and
         // the state it left unchanged (no latch, no timeout since), gets the very same
         // replies, not a new step and not a Hold. Any other message forgets the cache.
-        let cached = self.last_reply.take();
+        // (In place, never moved: a cached reply is a few hundred bytes, and its copies
+        // were on the stack under the control step.)
         let fresh = |c: &CachedReply| {
             self.settings.is_some_and(|(_, sup)| now_us.saturating_sub(c.at_us) <= u64::from(sup.pose_timeout_us))
         };
-        if let (HostMessage::Pose(p), Some(c)) = (message, &cached)
+        if let (HostMessage::Pose(p), Some(c)) = (message, &self.last_reply)
             && c.pose == *p
             && c.state == self.state
             && self.helloed
             && fresh(c)
         {
-            out.clone_from(&c.replies);
-            self.last_reply = cached;
+            out.clear();
+            let _ = out.extend_from_slice(&c.replies);
             return;
         }
+        self.last_reply = None;
         let w = message.what();
         let nack = |out: &mut Outbox, reason| {
             let _ = out.push(DeviceMessage::Nack { what: w, reason });
@@ -376,8 +381,13 @@ impl<const N: usize> App<N> {
             HostMessage::Pose(p) => {
                 self.on_pose(p, now_us, clock, out);
                 twist_last(out);
-                self.last_reply =
-                    Some(CachedReply { pose: *p, replies: out.clone(), state: self.state, at_us: now_us });
+                let cached = self.last_reply.insert(CachedReply {
+                    pose: *p,
+                    replies: Outbox::new(),
+                    state: self.state,
+                    at_us: now_us,
+                });
+                let _ = cached.replies.extend_from_slice(out);
             }
             _ if self.latched() => nack(out, NackReason::Latched),
             // A repeated `Start` in the state it led to (its `Ack` was lost).
@@ -428,6 +438,7 @@ impl<const N: usize> App<N> {
     /// the stopped insertion resumed. A new approach from inside is refused
     /// ([`NackReason::TipPastIncision`]): its first twists would pull the tool towards R
     /// without the insertion's RCM guarantee.
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_start(&mut self) -> Result<(), NackReason> {
         if !(self.armed && matches!(self.state, State::Armed | State::Done)) {
             return Err(NackReason::WrongState { state: self.state });
@@ -469,6 +480,7 @@ impl<const N: usize> App<N> {
                 .is_some_and(|got| got.iter().zip(&chunk.points).all(|(a, b)| [a.x, a.y, a.z] == *b))
     }
 
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_configure(&mut self, c: &protocol::Configure) -> Result<(), NackReason> {
         let (config, supervision) = wire::configure(c)?;
         if self.armed {
@@ -483,6 +495,7 @@ impl<const N: usize> App<N> {
         Ok(())
     }
 
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_path_begin(&mut self, points: u16) -> Result<(), NackReason> {
         if self.settings.is_none() {
             return Err(NackReason::WrongState { state: self.state });
@@ -498,6 +511,7 @@ impl<const N: usize> App<N> {
         Ok(())
     }
 
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_path_points(&mut self, chunk: &PathPoints) -> Result<(), NackReason> {
         let up = self.upload.as_mut().ok_or(NackReason::NoUploadInProgress)?;
         let received = u16::try_from(up.points.len()).unwrap_or(u16::MAX);
@@ -514,6 +528,7 @@ impl<const N: usize> App<N> {
         Ok(())
     }
 
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_path_commit(&mut self, crc: u32) -> Result<(), NackReason> {
         let up = self.upload.as_ref().ok_or(NackReason::NoUploadInProgress)?;
         let received = u16::try_from(up.points.len()).unwrap_or(u16::MAX);

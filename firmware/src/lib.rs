@@ -20,9 +20,10 @@
 //!
 //! Memory: an `App<N>` holds one path of `N` points (32 bytes a point) and an upload
 //! buffer of `N` points (12 bytes a point): about 22 KiB for `N = 512`. Keep it in static
-//! memory (the boards use `cortex_m::singleton!`): it never moves afterwards, and a path
-//! commit loads the points into it in place, so the stack stays small (about 1.5 KB
-//! measured under QEMU).
+//! memory: the boards build their [`Firmware`] in a `static` with the `const`
+//! [`Firmware::unstarted`] and start it in place ([`Firmware::start`]), so it is never on
+//! the stack at any optimisation level; a path commit loads the points into it in place,
+//! so the stack stays small (see `docs/FIRMWARE.md` for the figure measured under QEMU).
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
@@ -43,7 +44,7 @@ pub use link::{CanLink, Link, SerialLink};
 pub use queued::{QueuedCan, QueuedSerial};
 
 use embedded_hal::digital::{InputPin, OutputPin};
-use protocol::{AuthError, Authenticator, DeviceMessage, HostMessage, LinkKey, Mode, NackReason, State};
+use protocol::{AuthError, Authenticator, DeviceMessage, HostFrame, HostMessage, LinkKey, Mode, NackReason, State};
 use timing::PeriodStats;
 
 /// Path capacity of the firmware build, points.
@@ -52,6 +53,33 @@ pub const PATH_CAPACITY: usize = 512;
 /// How late a free-running control step may be, beyond one period, before the watchdog
 /// stops being fed, µs.
 pub const CONTROL_LATE_US: u64 = 10_000;
+
+// The next three are not inlined: the decoder's buffers, the MAC's and the handling of
+// the message are on the stack one after the other, never together (the control step
+// runs below the handling).
+
+/// The next frame from `link`.
+#[inline(never)]
+fn receive<L: Link>(link: &mut L, now_us: u64) -> Result<Option<HostFrame>, L::Error> {
+    link.receive(now_us)
+}
+
+/// Whether `frame` opens ([`Authenticator::open_host`]); the message it opens to is
+/// always `frame.message()`.
+#[inline(never)]
+fn open_host(auth: &mut Authenticator, frame: &HostFrame) -> Result<(), AuthError> {
+    let opened = auth.open_host(frame)?;
+    debug_assert!(opened == *frame.message());
+    Ok(())
+}
+
+/// Seals `message` with the link key (plain without one) and sends it. Not inlined: the
+/// envelope and the frame's buffer are on the stack only while it runs.
+#[inline(never)]
+fn seal_and_send<L: Link>(auth: &mut Authenticator, link: &mut L, message: &DeviceMessage) -> Result<(), L::Error> {
+    let frame = auth.seal_device(*message);
+    link.send(&frame)
+}
 
 /// The application on a link, with a clock and the safety lines.
 #[derive(Debug)]
@@ -71,6 +99,9 @@ pub struct Firmware<L, C, E, M, S, const N: usize = PATH_CAPACITY> {
     auth: Authenticator,
     /// Frames refused by authentication since boot.
     auth_refused: u32,
+    /// The replies to what is being handled (here, not on the stack: the control step
+    /// runs below the frames that would hold them).
+    out: Outbox,
 }
 
 impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize> Firmware<L, C, E, M, S, N> {
@@ -78,7 +109,18 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     /// `key` is the link key from the board's key page; `None` (a blank page): the
     /// firmware takes only `EStop` and answers everything else `Nack(NoKey)`.
     pub fn new(link: L, clock: C, lines: SafetyLines<E, M, S>, key: Option<LinkKey>) -> Self {
-        let mut fw = Self {
+        let mut fw = Self::unstarted(link, clock, lines);
+        fw.start(key);
+        fw
+    }
+
+    /// A firmware not started yet, with no key: `const`, so that a board builds it
+    /// where it stays, in a `static`, and never on the stack (a `Firmware` holds the
+    /// whole path: built at run time and moved into its static, it took a frame of its
+    /// size, ~26 KB, at some optimisation levels). Call [`Firmware::start`] on it, in
+    /// place, before anything else.
+    pub const fn unstarted(link: L, clock: C, lines: SafetyLines<E, M, S>) -> Self {
+        Self {
             app: App::new(),
             link,
             clock,
@@ -87,13 +129,21 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
             polled: false,
             last_step_us: None,
             pose_replies: 0,
-            // The device's counter starts at 1 at every boot; the host resets what it
-            // expects when it sees `Ready`.
-            auth: Authenticator::new(key, 1),
+            auth: Authenticator::new(None, 1),
             auth_refused: 0,
-        };
-        fw.lines.set_motion_enable(false);
-        fw
+            out: Outbox::new(),
+        }
+    }
+
+    /// Starts the firmware in place, with motion disabled: takes `key` (the link key
+    /// from the board's key page; `None`, a blank page: the firmware takes only `EStop`
+    /// and answers everything else `Nack(NoKey)`) and drives motion-enable low. Then
+    /// call [`Firmware::boot`] to announce it.
+    pub fn start(&mut self, key: Option<LinkKey>) {
+        // The device's counter starts at 1 at every boot; the host resets what it
+        // expects when it sees `Ready`.
+        self.auth = Authenticator::new(key, 1);
+        self.lines.set_motion_enable(false);
     }
 
     /// Sends `Ready`.
@@ -110,8 +160,15 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     /// # Errors
     /// The link's error.
     pub fn send(&mut self, message: &DeviceMessage) -> Result<(), L::Error> {
-        let frame = self.auth.seal_device(*message);
-        self.link.send(&frame)
+        seal_and_send(&mut self.auth, &mut self.link, message)
+    }
+
+    /// Sends the replies in `self.out`, in order.
+    fn send_out(&mut self) -> Result<(), L::Error> {
+        for m in &self.out {
+            seal_and_send(&mut self.auth, &mut self.link, m)?;
+        }
+        Ok(())
     }
 
     /// After a reset the board did not expect, when it had recorded the tip past the
@@ -132,6 +189,9 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     ///
     /// # Errors
     /// The link's error (the outputs are driven all the same).
+    // Not inlined (nor `tick`): inlined into a board's main loop, the locals of every
+    // message handler added up in its frame, below which the control step then ran.
+    #[inline(never)]
     pub fn poll(&mut self) -> Result<(), L::Error> {
         let result = self.check_estop().and_then(|()| self.handle_messages());
         self.drive_outputs();
@@ -142,16 +202,15 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     fn handle_messages(&mut self) -> Result<(), L::Error> {
         loop {
             let now = self.clock.now_us();
-            let Some(frame) = self.link.receive(now)? else {
+            let Some(frame) = receive(&mut self.link, now)? else {
                 return Ok(());
             };
             let was_controlling = self.controlling();
-            let mut out = Outbox::new();
-            let message = match self.auth.open_host(&frame) {
-                Ok(message) => {
-                    self.app.handle(&message, now, &mut self.clock, &mut out);
-                    message
-                }
+            self.out.clear();
+            // Whatever it opens to is the message in the envelope (an `EStop` in any).
+            let message = frame.message();
+            match open_host(&mut self.auth, &frame) {
+                Ok(()) => self.app.handle(message, now, &mut self.clock, &mut self.out),
                 Err(e) => {
                     // Not a message from the host: one `Nack`, nothing else, and it
                     // does not even count as a sign of life for the link watchdog.
@@ -161,17 +220,14 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
                         AuthError::Replayed { last } => NackReason::Replayed { last_counter: last },
                         AuthError::NoKey => NackReason::NoKey,
                     };
-                    let _ = out.push(DeviceMessage::Nack { what: frame.message().what(), reason });
-                    *frame.message()
+                    let _ = self.out.push(DeviceMessage::Nack { what: message.what(), reason });
                 }
-            };
+            }
             self.on_state_change(was_controlling, now);
             let lockstep_pose = matches!(message, HostMessage::Pose(_))
                 && self.app.supervision().is_none_or(|s| s.mode == Mode::Lockstep);
-            for m in &out {
-                self.send(m)?;
-            }
-            if lockstep_pose && out.iter().any(|m| matches!(m, DeviceMessage::Twist(_))) {
+            self.send_out()?;
+            if lockstep_pose && self.out.iter().any(|m| matches!(m, DeviceMessage::Twist(_))) {
                 self.pose_replies = self.pose_replies.wrapping_add(1);
             }
         }
@@ -181,13 +237,10 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
         let asserted = self.lines.estop_asserted();
         let now = self.clock.now_us();
         let was_controlling = self.controlling();
-        let mut out = Outbox::new();
-        self.app.estop_input(asserted, now, &mut out);
+        self.out.clear();
+        self.app.estop_input(asserted, now, &mut self.out);
         self.on_state_change(was_controlling, now);
-        for m in &out {
-            self.send(m)?;
-        }
-        Ok(())
+        self.send_out()
     }
 
     /// Running or Hold: the states in which control steps are due.
@@ -214,6 +267,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     ///
     /// # Errors
     /// The link's error.
+    #[inline(never)]
     pub fn tick(&mut self) -> Result<(), L::Error> {
         let result = self.check_estop().and_then(|()| self.run_tick());
         self.drive_outputs();
@@ -230,13 +284,10 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
             self.period.step_started(now_ns, period_ns);
             self.last_step_us = Some(now);
         }
-        let mut out = Outbox::new();
-        self.app.tick(now, &mut self.clock, &mut out);
+        self.out.clear();
+        self.app.tick(now, &mut self.clock, &mut self.out);
         self.on_state_change(was_controlling, now);
-        for m in &out {
-            self.send(m)?;
-        }
-        Ok(())
+        self.send_out()
     }
 
     /// Whether the hardware watchdog may be fed now: a poll ran to its end since the

@@ -12,7 +12,8 @@
 //!   counts as asserted: a line that cannot be read is not a line that says "go".
 //! - **Motion-enable output.** The line a robot's brake release or drive enable hangs on.
 //!   High only while the supervisor is Running with a fresh command (see
-//!   [`crate::App::motion_allowed`]); driven low at construction, and at the end of every
+//!   [`crate::App::motion_allowed`]); driven low at construction (or, for a firmware
+//!   built in its static, when it starts), and at the end of every
 //!   poll and tick in any other case. A board also drives it low from its panic and
 //!   fault handlers, and a pull-down resistor keeps it low while the MCU is in reset.
 //! - **Status LED.** A blink code per state ([`led_on`]).
@@ -44,9 +45,16 @@ pub struct SafetyLines<E, M, S> {
 impl<E: InputPin, M: OutputPin, S: OutputPin> SafetyLines<E, M, S> {
     /// The lines; `motion_enable` is driven low at once.
     pub fn new(estop: E, polarity: EStopPolarity, motion_enable: M, status_led: S) -> Self {
-        let mut lines = Self { estop, polarity, motion_enable, status_led, output_errors: 0 };
+        let mut lines = Self::undriven(estop, polarity, motion_enable, status_led);
         lines.set_motion_enable(false);
         lines
+    }
+
+    /// The lines, with nothing driven yet: `const`, for a firmware built in its static
+    /// ([`crate::Firmware::unstarted`]), which drives `motion_enable` low when it
+    /// starts ([`crate::Firmware::start`]). The board keeps the pin low until then.
+    pub const fn undriven(estop: E, polarity: EStopPolarity, motion_enable: M, status_led: S) -> Self {
+        Self { estop, polarity, motion_enable, status_led, output_errors: 0 }
     }
 
     /// Whether the E-stop input is asserted; a read error counts as asserted.

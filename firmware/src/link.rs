@@ -39,7 +39,7 @@ pub struct SerialLink<T> {
 
 impl<T> SerialLink<T> {
     /// Wraps a byte stream.
-    pub fn new(io: T) -> Self {
+    pub const fn new(io: T) -> Self {
         Self { io, decoder: FrameDecoder::new(), rx: [0; 32], rx_start: 0, rx_end: 0 }
     }
 
@@ -97,12 +97,12 @@ pub struct CanLink<T> {
 
 impl<T> CanLink<T> {
     /// Classic CAN (8-byte frames).
-    pub fn classic(can: T) -> Self {
+    pub const fn classic(can: T) -> Self {
         Self { can, capacity: 8, reassembler: Reassembler::new() }
     }
 
     /// CAN FD (64-byte frames).
-    pub fn fd(can: T) -> Self {
+    pub const fn fd(can: T) -> Self {
         Self { can, capacity: 64, reassembler: Reassembler::new() }
     }
 

@@ -34,7 +34,7 @@ impl<K> core::fmt::Debug for QueuedSerial<'_, K> {
 
 impl<'q, K: FnMut()> QueuedSerial<'q, K> {
     /// The main context's ends of the two queues, and the transmitter's kick.
-    pub fn new(rx: Consumer<'q, u8>, tx: Producer<'q, u8>, kick: K) -> Self {
+    pub const fn new(rx: Consumer<'q, u8>, tx: Producer<'q, u8>, kick: K) -> Self {
         Self { rx, tx, kick, dropped: 0, written: 0 }
     }
 
@@ -112,7 +112,7 @@ impl<F, K> core::fmt::Debug for QueuedCan<'_, F, K> {
 
 impl<'q, F, K: FnMut()> QueuedCan<'q, F, K> {
     /// The main context's ends of the two queues, and the transmitter's kick.
-    pub fn new(rx: Consumer<'q, F>, tx: Producer<'q, F>, kick: K) -> Self {
+    pub const fn new(rx: Consumer<'q, F>, tx: Producer<'q, F>, kick: K) -> Self {
         Self { rx, tx, kick, dropped: 0 }
     }
 

@@ -67,8 +67,13 @@ pub struct BoardClock {
 }
 
 impl BoardClock {
-    /// Starts the clock timer, and SysTick as the loop's wake-up.
-    pub fn start(syst: &mut SYST) -> Self {
+    /// The clock before [`BoardClock::start`] (`const`, for the firmware's static).
+    pub const fn new() -> Self {
+        Self { last: 0, ticks: 0 }
+    }
+
+    /// Starts the clock timer, and SysTick as the loop's wake-up; the clock counts from 0.
+    pub fn start(&mut self, syst: &mut SYST) {
         timer_write(TIMER1, TIMER_CTRL, 0);
         timer_write(TIMER1, TIMER_RELOAD, u32::MAX);
         timer_write(TIMER1, TIMER_VALUE, u32::MAX);
@@ -78,7 +83,7 @@ impl BoardClock {
         syst.clear_current();
         syst.enable_counter();
         syst.enable_interrupt();
-        Self { last: raw(), ticks: 0 }
+        *self = Self { last: raw(), ticks: 0 };
     }
 
     fn ticks(&mut self) -> u64 {

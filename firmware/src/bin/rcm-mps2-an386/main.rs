@@ -161,27 +161,64 @@ const ACTIVE_POLL_US: u64 = 2_000;
 
 type Board = Firmware<SerialLink<uart::Stream>, BoardClock, Level, Led, Led>;
 
-#[entry]
-fn main() -> ! {
-    let Some(mut core) = cortex_m::Peripherals::take() else { exit(debug::EXIT_FAILURE) };
-    fpgaio::motion_off();
-    let clock = BoardClock::start(&mut core.SYST);
-    let stream = uart::init();
-    // The E-stop input: QEMU models no input the host can drive (see `fpgaio.rs`).
-    let lines = SafetyLines::new(
+/// The firmware, built where it stays: `Firmware::unstarted` is `const`, so this is the
+/// static's initial value and the firmware is never on the stack, at any optimisation
+/// level; `main` starts it in place. (Its initial value is not all zero bytes, so it is
+/// in `.data`, and its image takes flash: see docs/FIRMWARE.md.) The E-stop input: QEMU
+/// models no input the host can drive (see `fpgaio.rs`).
+static mut FIRMWARE: Board = Firmware::unstarted(
+    // SAFETY: the main context's ends of the UART queues, taken here only.
+    SerialLink::new(unsafe { uart::stream() }),
+    BoardClock::new(),
+    SafetyLines::undriven(
         Level(false),
         EStopPolarity::ActiveHigh,
         Led(fpgaio::MOTION_ENABLE_BIT),
         Led(fpgaio::STATUS_BIT),
-    );
+    ),
+);
+
+/// After `Shutdown`: the board's `Report`, then the emulation ends. Not inlined: the
+/// report's frames are not in the main loop's stack frame.
+#[inline(never)]
+fn shutdown(fw: &mut Board, control_overruns: u32, latency: &Durations) -> ! {
+    let report = DeviceMessage::Report(BoardReport {
+        stack_used_bytes: stack_used(),
+        stack_size_bytes: (stack_top() - RAM_START) as u32,
+        rx_overruns: uart::RX_OVERRUNS.load(Ordering::Relaxed),
+        tx_frames_dropped: fw.link_mut().io_mut().dropped(),
+        control_overruns,
+        auth_refused: fw.auth_refused(),
+        period: fw.period_stats().stats(),
+        pose_to_twist: latency.stats(),
+    });
+    let _ = fw.send(&report);
+    // Until the last byte has left the UART, for at most ~100 ms of instructions.
+    for _ in 0..100_000_000u32 {
+        if uart::tx_done() {
+            break;
+        }
+        watchdog::feed();
+    }
+    defmt::info!("shutdown: stack used {} bytes", stack_used());
+    exit(debug::EXIT_SUCCESS)
+}
+
+#[entry]
+fn main() -> ! {
+    let Some(mut core) = cortex_m::Peripherals::take() else { exit(debug::EXIT_FAILURE) };
+    fpgaio::motion_off();
+    let fw = &raw mut FIRMWARE;
+    // SAFETY: the one reference to `FIRMWARE` ever made: `main` runs once and never
+    // returns, and no interrupt handler touches it.
+    let fw: &'static mut Board = unsafe { &mut *fw };
+    fw.clock_mut().start(&mut core.SYST);
+    uart::init();
     let key = key_page::read();
     if key.is_none() {
         defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
     }
-    // In a static, not in main's frame: the stack measures what the control loop uses.
-    let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(SerialLink::new(stream), clock, lines, key)) else {
-        exit(debug::EXIT_FAILURE)
-    };
+    fw.start(key);
     if tip_record::tip_was_inside() {
         defmt::warn!("reset with the tip past the incision point: no new approach until power is cycled");
         fw.assume_tip_inside();
@@ -258,26 +295,7 @@ fn main() -> ! {
         }
 
         if fw.app().shutdown_requested() {
-            let report = DeviceMessage::Report(BoardReport {
-                stack_used_bytes: stack_used(),
-                stack_size_bytes: (stack_top() - RAM_START) as u32,
-                rx_overruns: uart::RX_OVERRUNS.load(Ordering::Relaxed),
-                tx_frames_dropped: fw.link_mut().io_mut().dropped(),
-                control_overruns,
-                auth_refused: fw.auth_refused(),
-                period: fw.period_stats().stats(),
-                pose_to_twist: latency.stats(),
-            });
-            let _ = fw.send(&report);
-            // Until the last byte has left the UART, for at most ~100 ms of instructions.
-            for _ in 0..100_000_000u32 {
-                if uart::tx_done() {
-                    break;
-                }
-                watchdog::feed();
-            }
-            defmt::info!("shutdown: stack used {} bytes", stack_used());
-            exit(debug::EXIT_SUCCESS);
+            shutdown(fw, control_overruns, &latency);
         }
 
         // Sleep until an interrupt, unless one has left work: checked with interrupts

@@ -43,11 +43,29 @@ pub const TX_CAPACITY: usize = 1024;
 
 static mut RX_QUEUE: Queue<u8, RX_CAPACITY> = Queue::new();
 static mut TX_QUEUE: Queue<u8, TX_CAPACITY> = Queue::new();
+
+/// Both queues split: `(RX producer, RX consumer), (TX producer, TX consumer)`.
+///
+/// # Safety
+/// Only in a static initialiser (evaluated at compile time), keeping one end: [`RX_IN`]
+/// keeps the RX producer, [`TX_OUT`] the TX consumer, [`stream`] (the board's firmware
+/// static) the other two. So one producer and one consumer of each queue exist at run
+/// time.
+#[allow(clippy::type_complexity)]
+const unsafe fn split_queues()
+-> ((Producer<'static, u8>, Consumer<'static, u8>), (Producer<'static, u8>, Consumer<'static, u8>)) {
+    let (rx, tx) = (&raw mut RX_QUEUE, &raw mut TX_QUEUE);
+    // SAFETY: the caller's (see above): at compile time, nothing else uses the queues.
+    unsafe { ((*rx).split_const(), (*tx).split_const()) }
+}
+
 /// The RX queue's producer, used by the RX interrupt only.
-static RX_IN: Mutex<RefCell<Option<Producer<'static, u8>>>> = Mutex::new(RefCell::new(None));
+// SAFETY: a static initialiser keeping one end (see `split_queues`).
+static RX_IN: Mutex<RefCell<Producer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
 /// The TX queue's consumer, used by the TX interrupt and the main context's kick, each
 /// inside a critical section.
-static TX_OUT: Mutex<RefCell<Option<Consumer<'static, u8>>>> = Mutex::new(RefCell::new(None));
+// SAFETY: as for `RX_IN`.
+static TX_OUT: Mutex<RefCell<Consumer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.1.1));
 
 /// Bytes lost on reception: the RX queue was full, or the UART overran.
 pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
@@ -90,20 +108,20 @@ fn now_raw() -> u32 {
 /// The main context's byte stream over the queues.
 pub type Stream = firmware::QueuedSerial<'static, fn()>;
 
-/// Sets UART0 up with its queues and interrupts, once (`main` calls it before it unmasks
-/// the interrupts); returns the main context's end.
-pub fn init() -> Stream {
-    // SAFETY: called once, before the interrupts that use the other ends are enabled;
-    // afterwards only the returned ends and the two statics above touch the queues.
-    #[allow(static_mut_refs)]
-    let ((rx_in, rx_out), (tx_in, tx_out)) = unsafe { (RX_QUEUE.split(), TX_QUEUE.split()) };
-    interrupt::free(|cs| {
-        RX_IN.borrow(cs).replace(Some(rx_in));
-        TX_OUT.borrow(cs).replace(Some(tx_out));
-    });
+/// The main context's ends of the queues (RX consumer, TX producer).
+///
+/// # Safety
+/// Only in the initialiser of the board's firmware static, once (see `split_queues`).
+pub const unsafe fn stream() -> Stream {
+    // SAFETY: the caller's.
+    let ((_, rx_out), (tx_in, _)) = unsafe { split_queues() };
+    firmware::QueuedSerial::new(rx_out, tx_in, kick as fn())
+}
+
+/// Sets UART0 up, once (`main` calls it before it unmasks the interrupts).
+pub fn init() {
     write_reg(BAUDDIV, 16);
     write_reg(CTRL, CTRL_ON);
-    firmware::QueuedSerial::new(rx_out, tx_in, kick as fn())
 }
 
 /// Writes the next queued byte if the transmitter has room; inside a critical section.
@@ -130,9 +148,7 @@ fn kick() {
     RX_AT_LAST_QUEUED.store(RX_LAST_BYTE_RAW.load(Ordering::Relaxed), Ordering::Relaxed);
     TX_FRAMES_QUEUED.store(TX_FRAMES_QUEUED.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
     interrupt::free(|cs| {
-        if let Some(tx) = TX_OUT.borrow(cs).borrow_mut().as_mut() {
-            send_next(tx);
-        }
+        send_next(&mut TX_OUT.borrow(cs).borrow_mut());
     });
 }
 
@@ -143,7 +159,7 @@ pub fn tx_done() -> bool {
 
 /// Whether every queued byte has gone to the transmitter.
 pub fn tx_idle() -> bool {
-    interrupt::free(|cs| TX_OUT.borrow(cs).borrow().as_ref().is_none_or(|tx| !tx.ready()))
+    interrupt::free(|cs| !TX_OUT.borrow(cs).borrow().ready())
 }
 
 /// UART0 RX interrupt: every received byte into the RX queue.
@@ -155,7 +171,7 @@ pub extern "C" fn on_rx() {
         while read_reg(STATE) & RX_FULL != 0 {
             let b = (read_reg(DATA) & 0xFF) as u8;
             RX_LAST_BYTE_RAW.store(now_raw(), Ordering::Relaxed);
-            if rx_in.as_mut().is_none_or(|q| q.enqueue(b).is_err()) {
+            if rx_in.enqueue(b).is_err() {
                 RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -170,8 +186,6 @@ pub extern "C" fn on_rx() {
 pub extern "C" fn on_tx() {
     write_reg(INTCLEAR, INT_TX);
     interrupt::free(|cs| {
-        if let Some(tx) = TX_OUT.borrow(cs).borrow_mut().as_mut() {
-            send_next(tx);
-        }
+        send_next(&mut TX_OUT.borrow(cs).borrow_mut());
     });
 }

@@ -17,8 +17,26 @@ type Can = bxcan::Can<stm32f4xx_hal::can::Can<pac::CAN1>>;
 
 static mut RX_QUEUE: Queue<Frame, 64> = Queue::new();
 static mut TX_QUEUE: Queue<Frame, 64> = Queue::new();
-static RX_IN: Mutex<RefCell<Option<Producer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
-static TX_OUT: Mutex<RefCell<Option<Consumer<'static, Frame>>>> = Mutex::new(RefCell::new(None));
+
+/// Both queues split: `(RX producer, RX consumer), (TX producer, TX consumer)`.
+///
+/// # Safety
+/// Only in a static initialiser (evaluated at compile time), keeping one end: [`RX_IN`]
+/// keeps the RX producer, [`TX_OUT`] the TX consumer, [`stream`] (the board's firmware
+/// static) the other two. So one producer and one consumer of each queue exist at run
+/// time.
+#[allow(clippy::type_complexity)]
+const unsafe fn split_queues()
+-> ((Producer<'static, Frame>, Consumer<'static, Frame>), (Producer<'static, Frame>, Consumer<'static, Frame>)) {
+    let (rx, tx) = (&raw mut RX_QUEUE, &raw mut TX_QUEUE);
+    // SAFETY: the caller's (see above): at compile time, nothing else uses the queues.
+    unsafe { ((*rx).split_const(), (*tx).split_const()) }
+}
+
+// SAFETY: a static initialiser keeping one end (see `split_queues`).
+static RX_IN: Mutex<RefCell<Producer<'static, Frame>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
+// SAFETY: as for `RX_IN`.
+static TX_OUT: Mutex<RefCell<Consumer<'static, Frame>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.1.1));
 static CAN: Mutex<RefCell<Option<Can>>> = Mutex::new(RefCell::new(None));
 /// A frame to send before the queue's next: one a mailbox handed back (displaced by a
 /// higher-priority frame), or one that found every mailbox busy.
@@ -30,8 +48,18 @@ pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
 /// The main context's CAN controller.
 pub type Stream = firmware::QueuedCan<'static, Frame, fn()>;
 
+/// The main context's ends of the queues (RX consumer, TX producer).
+///
+/// # Safety
+/// Only in the initialiser of the board's firmware static, once (see `split_queues`).
+pub const unsafe fn stream() -> Stream {
+    // SAFETY: the caller's.
+    let ((_, rx_out), (tx_in, _)) = unsafe { split_queues() };
+    firmware::QueuedCan::new(rx_out, tx_in, kick as fn())
+}
+
 /// Configures bxCAN1 at 500 kbit/s with its interrupts, once.
-pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) -> Stream {
+pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) {
     use stm32f4xx_hal::can::CanExt;
     let can = can1.can((tx, rx), rcc);
     // APB1 = 42 MHz: prescaler 6 → 7 MHz, 14 quanta (1 + 11 + 2): 500 kbit/s, 85.7 %.
@@ -46,15 +74,9 @@ pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) -> Stream {
     can.modify_filters().enable_bank(0, bxcan::Fifo::Fifo0, [entry(0), entry(1), entry(2), entry(3)]);
     can.enable_interrupt(Interrupt::Fifo0MessagePending);
     can.enable_interrupt(Interrupt::TransmitMailboxEmpty);
-    // SAFETY: called once, before the interrupts are unmasked.
-    #[allow(static_mut_refs)]
-    let ((rx_in, rx_out), (tx_in, tx_out)) = unsafe { (RX_QUEUE.split(), TX_QUEUE.split()) };
     cs::free(|c| {
-        RX_IN.borrow(c).replace(Some(rx_in));
-        TX_OUT.borrow(c).replace(Some(tx_out));
         CAN.borrow(c).replace(Some(can));
     });
-    firmware::QueuedCan::new(rx_out, tx_in, kick as fn())
 }
 
 /// Unmasks the FIFO 0 and TX interrupts.
@@ -73,7 +95,7 @@ fn send_queued(c: &cs::CriticalSection) {
     let mut can = CAN.borrow(c).borrow_mut();
     let mut tx = TX_OUT.borrow(c).borrow_mut();
     let mut pending = PENDING.borrow(c).borrow_mut();
-    let (Some(can), Some(tx)) = (can.as_mut(), tx.as_mut()) else { return };
+    let Some(can) = can.as_mut() else { return };
     while let Some(frame) = pending.take().or_else(|| tx.dequeue()) {
         match can.transmit(&frame) {
             Ok(status) => {
@@ -100,7 +122,7 @@ fn CAN1_RX0() {
     cs::free(|c| {
         let mut can = CAN.borrow(c).borrow_mut();
         let mut rx = RX_IN.borrow(c).borrow_mut();
-        let (Some(can), Some(rx)) = (can.as_mut(), rx.as_mut()) else { return };
+        let Some(can) = can.as_mut() else { return };
         loop {
             match can.receive() {
                 Ok(frame) => {

@@ -29,6 +29,7 @@
 #[cfg(feature = "stm32f4-can")]
 mod can;
 mod key_page;
+mod pins;
 #[cfg(not(feature = "stm32f4-can"))]
 mod serial;
 mod timer;
@@ -42,7 +43,6 @@ use defmt_rtt as _;
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines};
 use panic_probe as _;
 use protocol::{BoardReport, DeviceMessage};
-use stm32f4xx_hal::gpio::{Input, Output, PA5, PA8, PB0};
 use stm32f4xx_hal::pac;
 use stm32f4xx_hal::prelude::*;
 use stm32f4xx_hal::rcc::Config;
@@ -57,6 +57,10 @@ struct DwtClock {
 }
 
 impl DwtClock {
+    const fn new() -> Self {
+        Self { last: 0, high: 0 }
+    }
+
     fn cycles64(&mut self) -> u64 {
         let now = cortex_m::peripheral::DWT::cycle_count();
         if now < self.last {
@@ -97,9 +101,35 @@ type Board = Firmware<firmware::SerialLink<serial::Stream>, DwtClock, Estop, Ena
 #[cfg(feature = "stm32f4-can")]
 type Board = Firmware<firmware::CanLink<can::Stream>, DwtClock, Estop, Enable, Led>;
 
-type Estop = PB0<Input>;
-type Enable = PA8<Output>;
-type Led = PA5<Output>;
+/// PB0, the E-stop input.
+type Estop = pins::GpiobIn<0>;
+/// PA8, the motion-enable output.
+type Enable = pins::GpioaOut<8>;
+/// PA5, the status LED (LD2).
+type Led = pins::GpioaOut<5>;
+
+/// The link, built at compile time with the firmware.
+#[cfg(not(feature = "stm32f4-can"))]
+const fn link() -> firmware::SerialLink<serial::Stream> {
+    // SAFETY: the main context's ends of the USART queues, for the firmware static only.
+    firmware::SerialLink::new(unsafe { serial::stream() })
+}
+
+/// The link, built at compile time with the firmware.
+#[cfg(feature = "stm32f4-can")]
+const fn link() -> firmware::CanLink<can::Stream> {
+    // SAFETY: the main context's ends of the CAN queues, for the firmware static only.
+    firmware::CanLink::classic(unsafe { can::stream() })
+}
+
+/// The firmware, built where it stays: `Firmware::unstarted` is `const`, so this is the
+/// static's initial value and the firmware is never on the stack, at any optimisation
+/// level; `main` starts it in place.
+static mut FIRMWARE: Board = Firmware::unstarted(
+    link(),
+    DwtClock::new(),
+    SafetyLines::undriven(pins::GpiobIn, EStopPolarity::ActiveHigh, pins::GpioaOut, pins::GpioaOut),
+);
 
 /// The control loop. A link error is logged and the loop goes on (the protocol detects
 /// what was lost).
@@ -186,44 +216,32 @@ fn main() -> ! {
     cp.DWT.enable_cycle_counter();
     let gpioa = dp.GPIOA.split(&mut rcc);
     let gpiob = dp.GPIOB.split(&mut rcc);
-    // Motion enable first, and low: nothing may move before the firmware says so.
+    // Motion enable first, and low: nothing may move before the firmware says so. The
+    // HAL sets the pins' modes; the firmware's pins (`pins.rs`) use them from then on.
     let mut enable = gpioa.pa8.into_push_pull_output();
     enable.set_low();
-    let lines = SafetyLines::new(
-        gpiob.pb0.into_pull_up_input(),
-        EStopPolarity::ActiveHigh,
-        enable,
-        gpioa.pa5.into_push_pull_output(),
-    );
+    let _ = gpiob.pb0.into_pull_up_input();
+    let _ = gpioa.pa5.into_push_pull_output();
     let tim2_hz = timer::init(dp.TIM2, &mut rcc);
     let mut watchdog = IndependentWatchdog::new(dp.IWDG);
     watchdog.start(500.millis());
-    let clock = DwtClock { last: 0, high: 0 };
+    #[cfg(not(feature = "stm32f4-can"))]
+    serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
+    #[cfg(feature = "stm32f4-can")]
+    can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
     let key = key_page::read();
     if key.is_none() {
         defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
     }
-
+    let fw = &raw mut FIRMWARE;
+    // SAFETY: the one reference to `FIRMWARE` ever made: `main` runs once and never
+    // returns, and no interrupt handler touches it.
+    let fw: &'static mut Board = unsafe { &mut *fw };
+    fw.start(key);
     #[cfg(not(feature = "stm32f4-can"))]
-    {
-        let stream = serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
-        let link = firmware::SerialLink::new(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
-            panic!("firmware made twice");
-        };
-        serial::unmask();
-        timer::unmask();
-        run(fw, &mut watchdog, tim2_hz)
-    }
+    serial::unmask();
     #[cfg(feature = "stm32f4-can")]
-    {
-        let stream = can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
-        let link = firmware::CanLink::classic(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
-            panic!("firmware made twice");
-        };
-        can::unmask();
-        timer::unmask();
-        run(fw, &mut watchdog, tim2_hz)
-    }
+    can::unmask();
+    timer::unmask();
+    run(fw, &mut watchdog, tim2_hz)
 }

@@ -18,8 +18,26 @@ const TX_CAPACITY: usize = 1024;
 
 static mut RX_QUEUE: Queue<u8, RX_CAPACITY> = Queue::new();
 static mut TX_QUEUE: Queue<u8, TX_CAPACITY> = Queue::new();
-static RX_IN: Mutex<RefCell<Option<Producer<'static, u8>>>> = Mutex::new(RefCell::new(None));
-static TX_OUT: Mutex<RefCell<Option<Consumer<'static, u8>>>> = Mutex::new(RefCell::new(None));
+
+/// Both queues split: `(RX producer, RX consumer), (TX producer, TX consumer)`.
+///
+/// # Safety
+/// Only in a static initialiser (evaluated at compile time), keeping one end: [`RX_IN`]
+/// keeps the RX producer, [`TX_OUT`] the TX consumer, [`stream`] (the board's firmware
+/// static) the other two. So one producer and one consumer of each queue exist at run
+/// time.
+#[allow(clippy::type_complexity)]
+const unsafe fn split_queues()
+-> ((Producer<'static, u8>, Consumer<'static, u8>), (Producer<'static, u8>, Consumer<'static, u8>)) {
+    let (rx, tx) = (&raw mut RX_QUEUE, &raw mut TX_QUEUE);
+    // SAFETY: the caller's (see above): at compile time, nothing else uses the queues.
+    unsafe { ((*rx).split_const(), (*tx).split_const()) }
+}
+
+// SAFETY: a static initialiser keeping one end (see `split_queues`).
+static RX_IN: Mutex<RefCell<Producer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
+// SAFETY: as for `RX_IN`.
+static TX_OUT: Mutex<RefCell<Consumer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.1.1));
 
 /// Bytes lost on reception: the queue was full, or the USART overran.
 pub static RX_OVERRUNS: AtomicU32 = AtomicU32::new(0);
@@ -35,8 +53,18 @@ fn usart() -> &'static pac::usart1::RegisterBlock {
     unsafe { &*pac::USART2::ptr() }
 }
 
+/// The main context's ends of the queues (RX consumer, TX producer).
+///
+/// # Safety
+/// Only in the initialiser of the board's firmware static, once (see `split_queues`).
+pub const unsafe fn stream() -> Stream {
+    // SAFETY: the caller's.
+    let ((_, rx_out), (tx_in, _)) = unsafe { split_queues() };
+    firmware::QueuedSerial::new(rx_out, tx_in, kick as fn())
+}
+
 /// Configures USART2 at 115200 8N1 with its RX interrupt, once.
-pub fn init(usart2: pac::USART2, tx: PA2, rx: PA3, rcc: &mut Rcc) -> Stream {
+pub fn init(usart2: pac::USART2, tx: PA2, rx: PA3, rcc: &mut Rcc) {
     // The HAL sets the pins, the clock and the baud rate; the registers are ours after.
     // (`Serial` has no `Drop`: letting it go keeps the USART configured.)
     let Ok(_serial): Result<stm32f4xx_hal::serial::Serial<pac::USART2, u8>, _> =
@@ -44,15 +72,7 @@ pub fn init(usart2: pac::USART2, tx: PA2, rx: PA3, rcc: &mut Rcc) -> Stream {
     else {
         panic!("USART2 configuration");
     };
-    // SAFETY: called once, before the interrupt is unmasked.
-    #[allow(static_mut_refs)]
-    let ((rx_in, rx_out), (tx_in, tx_out)) = unsafe { (RX_QUEUE.split(), TX_QUEUE.split()) };
-    cs::free(|c| {
-        RX_IN.borrow(c).replace(Some(rx_in));
-        TX_OUT.borrow(c).replace(Some(tx_out));
-    });
     usart().cr1().modify(|_, w| w.rxneie().set_bit());
-    firmware::QueuedSerial::new(rx_out, tx_in, kick as fn())
 }
 
 /// Unmasks USART2's interrupt.
@@ -77,12 +97,12 @@ fn USART2() {
         if sr.rxne().bit_is_set() || sr.ore().bit_is_set() {
             // Reading DR clears RXNE (and ORE after the SR read).
             let b = (u.dr().read().dr().bits() & 0xFF) as u8;
-            if RX_IN.borrow(c).borrow_mut().as_mut().is_none_or(|q| q.enqueue(b).is_err()) {
+            if RX_IN.borrow(c).borrow_mut().enqueue(b).is_err() {
                 RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
             }
         }
         if sr.txe().bit_is_set() && u.cr1().read().txeie().bit_is_set() {
-            match TX_OUT.borrow(c).borrow_mut().as_mut().and_then(Consumer::dequeue) {
+            match TX_OUT.borrow(c).borrow_mut().dequeue() {
                 Some(b) => {
                     u.dr().write(|w| w.dr().set(u16::from(b)));
                 }
