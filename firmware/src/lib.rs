@@ -16,7 +16,7 @@
 //! | [`lines`] | the hardware safety lines (E-stop in, motion enable out, status LED) via embedded-hal |
 //! | [`timing`] | the control period and pose → twist latency, measured on the device clock |
 //! | [`wire`] | wire ↔ controller types, with the `Nack` reasons |
-//! | [`clock`] | the [`Clock`] trait |
+//! | [`clock`] | the [`Clock`] trait; [`clock::Timebase`], a 32-bit hardware counter as 64-bit µs without a 64-bit division |
 //!
 //! Memory: an `App<N>` holds one path of `N` points (32 bytes a point) and an upload
 //! buffer of `N` points (12 bytes a point): about 22 KiB for `N = 512`. Keep it in static

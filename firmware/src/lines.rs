@@ -107,7 +107,14 @@ impl<E: InputPin, M: OutputPin, S: OutputPin> SafetyLines<E, M, S> {
 /// | EStop | 10 Hz, 20 % on (short flicker) |
 #[must_use]
 pub fn led_on(state: State, now_us: u64) -> bool {
-    let phase = |period_us: u64| now_us % period_us;
+    // Every period divides 2 s, so the phase in each is the phase in 2 s, reduced: one
+    // 64-bit remainder, with 32-bit divisions only (a `u64 %` is a call to
+    // `__aeabi_uldivmod` on a Cortex-M4, and this runs on every poll).
+    let in_2s = rem_u64(now_us, 2_000_000);
+    let phase = |period_us: u32| {
+        debug_assert!(2_000_000 % period_us == 0);
+        in_2s % period_us
+    };
     match state {
         State::Idle => phase(2_000_000) < 50_000,
         State::Configured | State::Armed => phase(1_000_000) < 500_000,
@@ -120,6 +127,19 @@ pub fn led_on(state: State, now_us: u64) -> bool {
         State::Fault => phase(100_000) < 50_000,
         State::EStop => phase(100_000) < 20_000,
     }
+}
+
+/// `x % m`, exactly, for `m` in `1..2^21`, with 32-bit divisions only (the Cortex-M4's
+/// `UDIV`): `x` is folded in from the top, 32 bits then 11, 11 and 10, each step's
+/// partial remainder (below `m`) shifted left by at most 11 bits, so below 2^32.
+#[must_use]
+fn rem_u64(x: u64, m: u32) -> u32 {
+    debug_assert!(m > 0 && m < 1 << 21);
+    let (hi, lo) = ((x >> 32) as u32, x as u32);
+    let mut r = hi % m;
+    r = ((r << 11) | (lo >> 21)) % m;
+    r = ((r << 11) | ((lo >> 10) & 0x7FF)) % m;
+    ((r << 10) | (lo & 0x3FF)) % m
 }
 
 /// Pins for a firmware without real lines (host simulation): an input at a fixed level
@@ -190,6 +210,76 @@ mod tests {
         }
         assert_eq!(led_on(State::Armed, 123_456), led_on(State::Configured, 123_456));
         assert!(codes[2].iter().all(|on| *on), "Running is steady on");
+    }
+
+    #[test]
+    fn the_64_bit_remainder_is_exact() {
+        let exact = |x: u64, m: u32| (x % u64::from(m)) as u32;
+        let moduli = [1, 2, 3, 7, 100_000, 250_000, 1_000_000, 2_000_000, (1 << 21) - 1];
+        let mut xs: Vec<u64> = vec![0, 1, u64::MAX, u64::MAX - 1, 1 << 32, (1 << 32) - 1, 1 << 63];
+        // Every bit and its neighbours, and a pseudo-random walk over the whole range.
+        for b in 0..64 {
+            xs.extend([1u64 << b, (1u64 << b).wrapping_sub(1), (1u64 << b) + 1]);
+        }
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            xs.push(x);
+            xs.push(x >> (x % 64));
+        }
+        for &x in &xs {
+            for &m in &moduli {
+                assert_eq!(rem_u64(x, m), exact(x, m), "{x} % {m}");
+            }
+        }
+        // Around every multiple of 2 s in the first 10^4 of them, every µs near it.
+        for k in 0..10_000u64 {
+            for d in 0..3 {
+                let x = (k * 2_000_000).wrapping_sub(1).wrapping_add(d);
+                assert_eq!(rem_u64(x, 2_000_000), exact(x, 2_000_000));
+            }
+        }
+    }
+
+    #[test]
+    fn the_blink_codes_are_the_plain_remainders() {
+        // `led_on` as it was written with a 64-bit `%`, over 10 s in 1 ms steps and
+        // at times near 2^32 and 2^64 µs.
+        let reference = |state: State, now_us: u64| {
+            let phase = |period_us: u64| now_us % period_us;
+            match state {
+                State::Idle => phase(2_000_000) < 50_000,
+                State::Configured | State::Armed => phase(1_000_000) < 500_000,
+                State::Running => true,
+                State::Hold => phase(250_000) < 125_000,
+                State::Done => {
+                    let p = phase(2_000_000);
+                    p < 100_000 || (200_000..300_000).contains(&p)
+                }
+                State::Fault => phase(100_000) < 50_000,
+                State::EStop => phase(100_000) < 20_000,
+            }
+        };
+        let states = [
+            State::Idle,
+            State::Configured,
+            State::Armed,
+            State::Running,
+            State::Hold,
+            State::Done,
+            State::Fault,
+            State::EStop,
+        ];
+        for base in [0u64, (1 << 32) - 5_000_000, u64::MAX - 10_000_000] {
+            for k in 0..10_000u64 {
+                let t = base + k * 1_000 + k % 7;
+                for s in states {
+                    assert_eq!(led_on(s, t), reference(s, t), "{s:?} at {t} us");
+                }
+            }
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
 use firmware::Clock;
+use firmware::clock::{Direction, Timebase};
 
 /// Input clock of SysTick and the APB timers, Hz.
 pub const CLOCK_HZ: u32 = 25_000_000;
@@ -60,16 +61,17 @@ pub fn ticks_ns(ticks: u32) -> u64 {
     u64::from(ticks) * NS_PER_TICK
 }
 
-/// The board's clock.
-pub struct BoardClock {
-    last: u32,
-    ticks: u64,
-}
+/// Ticks of the clock timer a microsecond.
+const TICKS_PER_US: u32 = CLOCK_HZ / 1_000_000;
+
+/// The board's clock: timer 1, extended and converted to µs by a [`Timebase`] (no
+/// 64-bit division per read).
+pub struct BoardClock(Timebase<TICKS_PER_US>);
 
 impl BoardClock {
     /// The clock before [`BoardClock::start`] (`const`, for the firmware's static).
     pub const fn new() -> Self {
-        Self { last: 0, ticks: 0 }
+        Self(Timebase::new(Direction::Down))
     }
 
     /// Starts the clock timer, and SysTick as the loop's wake-up; the clock counts from 0.
@@ -83,28 +85,29 @@ impl BoardClock {
         syst.clear_current();
         syst.enable_counter();
         syst.enable_interrupt();
-        *self = Self { last: raw(), ticks: 0 };
+        self.0.restart(raw());
     }
 
-    fn ticks(&mut self) -> u64 {
-        let current = raw();
-        self.ticks += u64::from(elapsed(self.last, current));
-        self.last = current;
-        self.ticks
+    /// Reads the timer.
+    fn update(&mut self) -> &Timebase<TICKS_PER_US> {
+        self.0.update(raw());
+        &self.0
     }
 }
 
 impl Clock for BoardClock {
     fn now_us(&mut self) -> u64 {
-        self.ticks() / u64::from(CLOCK_HZ / 1_000_000)
+        self.update().us()
     }
 
     fn now_ns(&mut self) -> u64 {
-        self.ticks() * NS_PER_TICK
+        self.update().ticks() * NS_PER_TICK
     }
 
+    /// Straight from the timer (counting down, so negated), with no conversion: a
+    /// difference of two is the instructions between them, modulo 2^32.
     fn cycles(&mut self) -> u32 {
-        (self.ticks() as u32).wrapping_mul(INSTRUCTIONS_PER_TICK)
+        0u32.wrapping_sub(raw()).wrapping_mul(INSTRUCTIONS_PER_TICK)
     }
 }
 
@@ -118,7 +121,7 @@ pub fn set_control_period(period_us: u64) {
     if period_us == 0 {
         return;
     }
-    let ticks = u32::try_from(period_us.saturating_mul(u64::from(CLOCK_HZ / 1_000_000))).unwrap_or(u32::MAX);
+    let ticks = u32::try_from(period_us.saturating_mul(u64::from(TICKS_PER_US))).unwrap_or(u32::MAX);
     // The counter runs RELOAD, RELOAD − 1, …, 0 and interrupts on the way to the next
     // reload: RELOAD + 1 ticks a period.
     timer_write(TIMER0, TIMER_RELOAD, ticks.saturating_sub(1));

@@ -40,6 +40,7 @@ use core::sync::atomic::Ordering;
 
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use defmt_rtt as _;
+use firmware::clock::{Direction, Timebase};
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines};
 use panic_probe as _;
 use protocol::{BoardReport, DeviceMessage};
@@ -50,34 +51,32 @@ use stm32f4xx_hal::watchdog::IndependentWatchdog;
 
 const SYSCLK_HZ: u32 = 168_000_000;
 
-/// DWT cycles, extended past the 32-bit wrap (25 s at 168 MHz) by polling often.
-struct DwtClock {
-    last: u32,
-    high: u64,
-}
+/// CPU cycles a microsecond.
+const CYCLES_PER_US: u32 = SYSCLK_HZ / 1_000_000;
+
+/// DWT cycles, extended past the 32-bit wrap (25 s at 168 MHz) by polling often, and
+/// converted to µs and ns by a [`Timebase`] (no 64-bit division per read).
+struct DwtClock(Timebase<CYCLES_PER_US>);
 
 impl DwtClock {
     const fn new() -> Self {
-        Self { last: 0, high: 0 }
+        Self(Timebase::new(Direction::Up))
     }
 
-    fn cycles64(&mut self) -> u64 {
-        let now = cortex_m::peripheral::DWT::cycle_count();
-        if now < self.last {
-            self.high += 1 << 32;
-        }
-        self.last = now;
-        self.high | u64::from(now)
+    /// Reads the cycle counter.
+    fn update(&mut self) -> &Timebase<CYCLES_PER_US> {
+        self.0.update(cortex_m::peripheral::DWT::cycle_count());
+        &self.0
     }
 }
 
 impl Clock for DwtClock {
     fn now_us(&mut self) -> u64 {
-        self.cycles64() / u64::from(SYSCLK_HZ / 1_000_000)
+        self.update().us()
     }
 
     fn now_ns(&mut self) -> u64 {
-        self.cycles64() * 1000 / u64::from(SYSCLK_HZ / 1_000_000)
+        self.update().ns()
     }
 
     fn cycles(&mut self) -> u32 {
