@@ -40,11 +40,15 @@ pub mod wire;
 pub use app::{App, Outbox};
 pub use clock::Clock;
 pub use lines::{EStopPolarity, SafetyLines};
-pub use link::{CanLink, Link, SerialLink};
+pub use link::{CanLink, Envelope, Link, SerialLink};
 pub use queued::{QueuedCan, QueuedSerial};
 
 use embedded_hal::digital::{InputPin, OutputPin};
-use protocol::{AuthError, Authenticator, DeviceMessage, HostFrame, HostMessage, LinkKey, Mode, NackReason, State};
+use protocol::can::CanMessage;
+use protocol::{
+    AuthError, Authenticator, DEVICE_ENVELOPE_MAX, DeviceMessage, HostFrame, HostMessage, LinkKey, Mode, NackReason,
+    State,
+};
 use timing::PeriodStats;
 
 /// Path capacity of the firmware build, points.
@@ -77,8 +81,10 @@ fn open_host(auth: &mut Authenticator, frame: &HostFrame) -> Result<(), AuthErro
 /// envelope and the frame's buffer are on the stack only while it runs.
 #[inline(never)]
 fn seal_and_send<L: Link>(auth: &mut Authenticator, link: &mut L, message: &DeviceMessage) -> Result<(), L::Error> {
-    let frame = auth.seal_device(*message);
-    link.send(&frame)
+    let mut buf = [0u8; DEVICE_ENVELOPE_MAX];
+    // Cannot fail: the buffer is sized from MaxSize.
+    let Some(bytes) = auth.seal_device_into(message, &mut buf) else { return Ok(()) };
+    link.send(Envelope { bytes, can_id: message.can_id() })
 }
 
 /// The application on a link, with a clock and the safety lines.

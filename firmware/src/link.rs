@@ -5,12 +5,25 @@
 //! - [`CanLink`]: any `embedded-can` `nb::Can` controller, classic (8-byte frames) or
 //!   FD (64-byte frames), with the protocol's segmentation.
 
-use protocol::can::{Reassembler, segment};
-use protocol::{DEVICE_FRAME_MAX, DeviceFrame, FrameDecoder, HOST_FRAME_MAX, HostFrame};
+use protocol::can::{Reassembler, segment_serialized};
+use protocol::{DEVICE_FRAME_MAX, FrameDecoder, HOST_FRAME_MAX, HostFrame};
+
+/// One device → host envelope, serialised: the postcard encoding of a
+/// [`protocol::DeviceFrame`] (as [`protocol::Authenticator::seal_device_into`] writes
+/// it), and the CAN identifier of the message in it. The firmware serialises each
+/// message once, for its tag and its frame both; a link only frames the bytes (and so
+/// the firmware carries one serialiser of the messages, not one per framing).
+#[derive(Debug, Clone, Copy)]
+pub struct Envelope<'a> {
+    /// The envelope's postcard bytes.
+    pub bytes: &'a [u8],
+    /// [`protocol::can::CanMessage::can_id`] of the message in it.
+    pub can_id: u16,
+}
 
 /// A message link, polled: never blocks waiting for input. It carries the wire's
-/// envelopes ([`HostFrame`] in, [`DeviceFrame`] out); authenticating them is the
-/// [`crate::Firmware`]'s job, not the link's.
+/// envelopes ([`HostFrame`] in, [`Envelope`]s of `DeviceFrame`s out); authenticating
+/// them is the [`crate::Firmware`]'s job, not the link's.
 pub trait Link {
     /// The transport's error.
     type Error;
@@ -20,11 +33,11 @@ pub trait Link {
     /// # Errors
     /// The transport's error.
     fn receive(&mut self, now_us: u64) -> Result<Option<HostFrame>, Self::Error>;
-    /// Sends one message.
+    /// Sends one envelope.
     ///
     /// # Errors
     /// The transport's error.
-    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error>;
+    fn send(&mut self, envelope: Envelope<'_>) -> Result<(), Self::Error>;
 }
 
 /// A link over a byte stream.
@@ -77,10 +90,10 @@ impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link fo
         }
     }
 
-    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error> {
+    fn send(&mut self, envelope: Envelope<'_>) -> Result<(), Self::Error> {
         let mut buf = [0u8; DEVICE_FRAME_MAX];
         // Cannot fail: the buffer is sized from MaxSize.
-        if let Ok(n) = protocol::encode(message, &mut buf) {
+        if let Ok(n) = protocol::encode_serialized(envelope.bytes, &mut buf) {
             self.io.write_all(buf.get(..n).unwrap_or(&[]))?;
         }
         Ok(())
@@ -134,8 +147,8 @@ impl<T: embedded_can::nb::Can> Link for CanLink<T> {
         }
     }
 
-    fn send(&mut self, message: &DeviceFrame) -> Result<(), Self::Error> {
-        let Ok(frames) = segment::<DeviceFrame, T::Frame>(message, self.capacity) else {
+    fn send(&mut self, envelope: Envelope<'_>) -> Result<(), Self::Error> {
+        let Ok(frames) = segment_serialized::<T::Frame>(envelope.can_id, envelope.bytes, self.capacity) else {
             return Ok(());
         };
         for frame in &frames {

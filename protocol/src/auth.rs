@@ -313,6 +313,35 @@ impl Authenticator {
         }
     }
 
+    /// [`Authenticator::seal_device`], serialised: writes into `buf` the postcard
+    /// encoding of the [`DeviceFrame`] that `seal_device(*message)` returns (the counter
+    /// advances the same way) and returns it. The message is serialised once, in place,
+    /// and the tag computed over those bytes; a firmware then needs no serialiser of
+    /// the envelope types. `None` if `buf` is too small (size it
+    /// `DeviceFrame::POSTCARD_MAX_SIZE`); nothing changes then.
+    pub fn seal_device_into<'b>(&mut self, message: &DeviceMessage, buf: &'b mut [u8]) -> Option<&'b [u8]> {
+        // `DeviceFrame`'s variant (its index, a one-byte varint), then for `Sealed` the
+        // fields of `SealedDevice` in order: the counter (varint), the message, the tag
+        // (an array: its bytes as they are).
+        let (variant, rest) = buf.split_first_mut()?;
+        let Some(key) = &self.key else {
+            *variant = 0; // Plain
+            let n = postcard::to_slice(message, rest).ok()?.len();
+            return buf.get(..1 + n);
+        };
+        *variant = 1; // Sealed
+        let counter = self.next_counter;
+        let c = postcard::to_slice(&counter, rest).ok()?.len();
+        let rest = rest.get_mut(c..)?;
+        let m = postcard::to_slice(message, rest).ok()?.len();
+        let (body, tail) = rest.split_at_mut(m);
+        let session = if matches!(message, DeviceMessage::Ready(_)) { 0 } else { self.session };
+        let tag = key.tag(DEVICE_TO_HOST, Some(session), counter, body);
+        tail.get_mut(..TAG_LEN)?.copy_from_slice(&tag);
+        self.next();
+        buf.get(..1 + c + m + TAG_LEN)
+    }
+
     fn accept(
         &mut self,
         counter: u64,

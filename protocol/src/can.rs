@@ -231,10 +231,31 @@ pub fn segment<M: CanMessage, F: Frame>(
     if !FD_LENGTHS.contains(&capacity) || capacity < 8 {
         return Err(CanError::BadCapacity);
     }
-    let fd = capacity > 8;
-    let id = StandardId::new(message.can_id()).ok_or(CanError::Malformed)?;
     let mut buf = [0u8; MESSAGE_BUF];
     let n = postcard::to_slice(message, &mut buf).map_err(|_| CanError::Encode)?.len();
+    segment_serialized(message.can_id(), buf.get(..n).ok_or(CanError::Encode)?, capacity)
+}
+
+/// [`segment`] of a message already serialised: `bytes` is its postcard encoding and
+/// `id` its identifier ([`CanMessage::can_id`]); the frames are the same. (A firmware
+/// serialises each message once, for its tag and its frames both.)
+///
+/// # Errors
+/// [`CanError`]: `bytes` longer than a message can be, or `F` cannot hold `capacity`
+/// bytes.
+pub fn segment_serialized<F: Frame>(
+    id: u16,
+    bytes: &[u8],
+    capacity: usize,
+) -> Result<heapless::Vec<F, MAX_SEGMENTS>, CanError> {
+    if !FD_LENGTHS.contains(&capacity) || capacity < 8 {
+        return Err(CanError::BadCapacity);
+    }
+    let fd = capacity > 8;
+    let id = StandardId::new(id).ok_or(CanError::Malformed)?;
+    let n = bytes.len();
+    let mut buf = [0u8; MESSAGE_BUF];
+    buf.get_mut(..n).ok_or(CanError::Encode)?.copy_from_slice(bytes);
     let mut frames = heapless::Vec::new();
     let mut chunk = [0u8; 64];
     let push = |frames: &mut heapless::Vec<F, MAX_SEGMENTS>, data: &[u8]| -> Result<(), CanError> {

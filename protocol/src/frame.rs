@@ -75,6 +75,39 @@ pub fn encode<T: Serialize + ?Sized>(message: &T, buf: &mut [u8]) -> Result<usiz
     Ok(body.len() + 1)
 }
 
+/// [`encode`] of a message already serialised: `body` is its postcard encoding; the
+/// frame is the same, `0x00 ‖ COBS(body ‖ CRC-32(body)) ‖ 0x00`. Returns the frame's
+/// length at the start of `buf`. (A firmware serialises each message once, for its tag
+/// and its frame both, and needs no serialiser for the COBS and CRC flavours.)
+///
+/// # Errors
+/// `postcard::Error::SerializeBufferFull` when `buf` is too small, or when `body` is
+/// longer than 249 bytes (every frame of the protocol is under 254: one COBS block).
+pub fn encode_serialized(body: &[u8], buf: &mut [u8]) -> Result<usize, postcard::Error> {
+    const FULL: postcard::Error = postcard::Error::SerializeBufferFull;
+    // One COBS block holds up to 254 bytes: body and CRC in one, so no 0xFF code.
+    if body.len() + 4 > 253 {
+        return Err(FULL);
+    }
+    let crc = CRC32.checksum(body).to_le_bytes();
+    *buf.first_mut().ok_or(FULL)? = 0;
+    // The code byte of the block being written, and where the next byte goes.
+    let mut code_at = 1;
+    let mut at = 2;
+    for &b in body.iter().chain(crc.iter()) {
+        if b == 0 {
+            *buf.get_mut(code_at).ok_or(FULL)? = u8::try_from(at - code_at).map_err(|_| FULL)?;
+            code_at = at;
+        } else {
+            *buf.get_mut(at).ok_or(FULL)? = b;
+        }
+        at += 1;
+    }
+    *buf.get_mut(code_at).ok_or(FULL)? = u8::try_from(at - code_at).map_err(|_| FULL)?;
+    *buf.get_mut(at).ok_or(FULL)? = 0;
+    Ok(at + 1)
+}
+
 /// Streaming decoder of frames carrying `T`, with a `B`-byte buffer.
 #[derive(Debug)]
 pub struct FrameDecoder<T, const B: usize> {
@@ -144,7 +177,7 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
 
     fn decode(&mut self, len: usize) -> Result<T, FrameError> {
         let frame = self.buf.get_mut(..len).ok_or(FrameError::Oversize)?;
-        let n = cobs::decode_in_place(frame).map_err(|_| FrameError::Cobs)?;
+        let n = cobs_decode_in_place(frame).ok_or(FrameError::Cobs)?;
         // Canonical COBS only: for frames under 254 bytes the encoding is exactly one
         // byte longer than the data, so a damaged code byte cannot slip through.
         if n + 1 != len {
@@ -162,6 +195,35 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         }
         decode_canonical(body).ok_or(FrameError::Decode)
     }
+}
+
+/// `cobs::decode_in_place` of a frame with no zero byte (the decoder's buffer never
+/// holds one), without its indexing (and so without a panic path): the same result on
+/// every input, `None` where it returns an error (tested against it).
+fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
+    let end = buf.len();
+    if end == 0 {
+        return None;
+    }
+    let (mut src, mut dst) = (0, 0);
+    while src < end {
+        let code = usize::from(*buf.get(src)?);
+        if src + code > end && code != 1 {
+            return None;
+        }
+        src += 1;
+        for _ in 1..code {
+            // `dst <= src` always: the copy moves bytes towards the start.
+            *buf.get_mut(dst)? = *buf.get(src)?;
+            src += 1;
+            dst += 1;
+        }
+        if code != 0xFF && src < end {
+            *buf.get_mut(dst)? = 0;
+            dst += 1;
+        }
+    }
+    Some(dst)
 }
 
 /// A message from exactly `bytes` in its canonical encoding: every byte used, and
@@ -186,4 +248,54 @@ pub fn path_crc(points: impl IntoIterator<Item = [f32; 3]>) -> u32 {
         }
     }
     digest.finalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same as the `cobs` crate's decoder on every zero-free input: all of them up
+    /// to 3 bytes, and pseudo-random ones up to 300 bytes (codes mostly small, so that
+    /// valid frames are common).
+    #[test]
+    fn cobs_decoding_is_the_cobs_crate() {
+        let check = |input: &[u8]| {
+            let (mut a, mut b) = (input.to_vec(), input.to_vec());
+            let ours = cobs_decode_in_place(&mut a);
+            let theirs = cobs::decode_in_place(&mut b).ok();
+            assert_eq!(ours, theirs, "{input:?}");
+            if let Some(n) = ours {
+                assert_eq!(a[..n], b[..n], "{input:?}");
+            }
+        };
+        check(&[]);
+        for x in 1..=255u8 {
+            check(&[x]);
+            for y in 1..=255u8 {
+                check(&[x, y]);
+                for z in [1, 2, 3, 254, 255] {
+                    check(&[x, y, z]);
+                }
+            }
+        }
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        for _ in 0..20_000 {
+            let len = (next() % 300) as usize;
+            let small = next() % 2 == 0;
+            let input: Vec<u8> = (0..len)
+                .map(|_| {
+                    let r = next();
+                    let b = if small { (r % 12) as u8 } else { r as u8 };
+                    b.max(1)
+                })
+                .collect();
+            check(&input);
+        }
+    }
 }

@@ -28,7 +28,7 @@ pub mod frame;
 pub mod messages;
 
 pub use auth::{AuthError, Authenticator, DeviceFrame, HostFrame, KeyError, LinkKey};
-pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, path_crc};
+pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, encode_serialized, path_crc};
 pub use messages::*;
 
 use postcard::experimental::max_size::MaxSize;
@@ -54,6 +54,10 @@ pub const SCHEMA_HASH: u64 = {
 
 /// This build's `Hello`.
 pub const HELLO: Hello = Hello { protocol_version: PROTOCOL_VERSION, schema_hash: SCHEMA_HASH };
+
+/// Largest postcard encoding of a [`DeviceFrame`] (an envelope, before it is framed):
+/// the buffer [`Authenticator::seal_device_into`] needs.
+pub const DEVICE_ENVELOPE_MAX: usize = DeviceFrame::POSTCARD_MAX_SIZE;
 
 /// Largest serial frame carrying a [`HostFrame`], delimiters included.
 pub const HOST_FRAME_MAX: usize = frame::max_frame_len(HostFrame::POSTCARD_MAX_SIZE);

@@ -636,3 +636,83 @@ fn a_single_frame_message_in_two_frames_is_refused() {
         Some(Ok(HostMessage::PathBegin { points: 300 }))
     );
 }
+
+/// The firmware's path (`seal_device_into`, then `encode_serialized` or
+/// `segment_serialized` of those bytes) gives the very bytes of the generic one
+/// (`seal_device`, then `encode` or `segment` of the envelope): with and without a key,
+/// every message, counters across every varint length, sessions 0 and not.
+#[test]
+fn serialised_envelopes_are_the_envelopes_serialised() {
+    let key = LinkKey::from_bytes([0x5a; 32]).unwrap();
+    let counters = [1, 127, 128, 16_383, 16_384, 1 << 35, u64::MAX - 1, u64::MAX];
+    for key in [None, Some(key.clone())] {
+        for first in counters {
+            for hello_counter in [None, Some(1u64), Some(1 << 40)] {
+                let mut generic = Authenticator::new(key.clone(), first);
+                if let Some(c) = hello_counter {
+                    // The device's session is the counter of the last Hello it took.
+                    let mut host = Authenticator::new(key.clone(), c);
+                    let _ = generic.open_host(&host.seal_host(HostMessage::Hello(HELLO)));
+                }
+                let mut serialised = generic.clone();
+                for m in device_messages() {
+                    let frame = generic.seal_device(m);
+                    let mut expected = [0u8; 256];
+                    let expected = postcard::to_slice(&frame, &mut expected).unwrap();
+                    let mut buf = [0u8; DEVICE_ENVELOPE_MAX];
+                    let bytes = serialised.seal_device_into(&m, &mut buf).unwrap();
+                    assert_eq!(bytes, &*expected, "{m:?} from counter {first}");
+
+                    let mut framed = [0u8; DEVICE_FRAME_MAX];
+                    let n = encode_serialized(bytes, &mut framed).unwrap();
+                    assert_eq!(&framed[..n], &frame_of(&frame)[..], "{m:?}");
+
+                    let id = protocol::can::CanMessage::can_id(&frame);
+                    let classic = protocol::can::segment_serialized::<ClassicFrame>(id, bytes, 8).unwrap();
+                    let classic_generic = segment::<_, ClassicFrame>(&frame, 8).unwrap();
+                    assert_eq!(classic, classic_generic, "{m:?}");
+                    let fd = protocol::can::segment_serialized::<FdFrame>(id, bytes, 64).unwrap();
+                    assert_eq!(fd, segment::<_, FdFrame>(&frame, 64).unwrap(), "{m:?}");
+                }
+            }
+        }
+    }
+    // Too small a buffer: nothing, and the counter does not move.
+    let mut device = Authenticator::new(Some(key), 5);
+    let mut small = [0u8; 4];
+    assert!(device.seal_device_into(&DeviceMessage::Ack { what: What::Hello }, &mut small).is_none());
+    let DeviceFrame::Sealed(s) = device.seal_device(DeviceMessage::Ack { what: What::Hello }) else { panic!("sealed") };
+    assert_eq!(s.counter, 5);
+}
+
+/// `encode_serialized` is COBS: every body with zeros anywhere, up to the longest it
+/// takes, frames as `encode` frames the same bytes (a byte array serialises as itself).
+#[test]
+fn encode_serialized_is_the_cobs_flavour() {
+    let mut rng = Rng(0x1234_5678);
+    for len in 0..=249usize {
+        for _ in 0..20 {
+            let body: Vec<u8> = (0..len).map(|_| if rng.below(4) == 0 { 0 } else { rng.byte() }).collect();
+            let mut framed = [0u8; 300];
+            let n = encode_serialized(&body, &mut framed).unwrap();
+            // The generic path over a type that serialises as exactly these bytes.
+            struct Raw<'a>(&'a [u8]);
+            impl serde::Serialize for Raw<'_> {
+                fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                    use serde::ser::SerializeTuple;
+                    let mut t = s.serialize_tuple(self.0.len())?;
+                    for b in self.0 {
+                        t.serialize_element(b)?;
+                    }
+                    t.end()
+                }
+            }
+            let mut expected = [0u8; 300];
+            let m = encode(&Raw(&body), &mut expected).unwrap();
+            assert_eq!(&framed[..n], &expected[..m], "{body:?}");
+            // Too small a buffer by one byte: refused.
+            assert!(encode_serialized(&body, &mut framed[..n - 1]).is_err());
+        }
+    }
+    assert!(encode_serialized(&[1; 250], &mut [0u8; 300]).is_err(), "one COBS block at most");
+}

@@ -79,10 +79,14 @@ unsafe fn NonMaskableInt() {
 #[exception]
 fn SysTick() {}
 
+/// Logs where, and the message when it is a plain string: formatting it (`Display` of
+/// the `PanicInfo`) pulled in `core::fmt`'s machinery, ~3 KB of flash.
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
     fpgaio::motion_off();
-    defmt::error!("panic: {}", defmt::Display2Format(info));
+    let (file, line) = info.location().map_or(("?", 0), |l| (l.file(), l.line()));
+    let message = info.message().as_str().unwrap_or("(a formatted message)");
+    defmt::error!("panic at {=str}:{=u32}: {=str}", file, line, message);
     exit(debug::EXIT_FAILURE)
 }
 

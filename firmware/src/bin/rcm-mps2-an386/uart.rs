@@ -59,6 +59,9 @@ const unsafe fn split_queues()
     unsafe { ((*rx).split_const(), (*tx).split_const()) }
 }
 
+// The `RefCell`s are only borrowed inside critical sections, which never nest here, so
+// a borrow never fails; `try_borrow*` all the same, so that no panic path (and no
+// `core::fmt` code to format its message) is linked in.
 /// The RX queue's producer, used by the RX interrupt only.
 // SAFETY: a static initialiser keeping one end (see `split_queues`).
 static RX_IN: Mutex<RefCell<Producer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
@@ -148,7 +151,9 @@ fn kick() {
     RX_AT_LAST_QUEUED.store(RX_LAST_BYTE_RAW.load(Ordering::Relaxed), Ordering::Relaxed);
     TX_FRAMES_QUEUED.store(TX_FRAMES_QUEUED.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
     interrupt::free(|cs| {
-        send_next(&mut TX_OUT.borrow(cs).borrow_mut());
+        if let Ok(mut tx) = TX_OUT.borrow(cs).try_borrow_mut() {
+            send_next(&mut tx);
+        }
     });
 }
 
@@ -159,7 +164,7 @@ pub fn tx_done() -> bool {
 
 /// Whether every queued byte has gone to the transmitter.
 pub fn tx_idle() -> bool {
-    interrupt::free(|cs| !TX_OUT.borrow(cs).borrow().ready())
+    interrupt::free(|cs| TX_OUT.borrow(cs).try_borrow().is_ok_and(|tx| !tx.ready()))
 }
 
 /// UART0 RX interrupt: every received byte into the RX queue.
@@ -167,7 +172,7 @@ pub extern "C" fn on_rx() {
     // Clear first, then drain: a byte that arrives while draining raises it again.
     write_reg(INTCLEAR, INT_RX);
     interrupt::free(|cs| {
-        let mut rx_in = RX_IN.borrow(cs).borrow_mut();
+        let Ok(mut rx_in) = RX_IN.borrow(cs).try_borrow_mut() else { return };
         while read_reg(STATE) & RX_FULL != 0 {
             let b = (read_reg(DATA) & 0xFF) as u8;
             RX_LAST_BYTE_RAW.store(now_raw(), Ordering::Relaxed);
@@ -186,6 +191,8 @@ pub extern "C" fn on_rx() {
 pub extern "C" fn on_tx() {
     write_reg(INTCLEAR, INT_TX);
     interrupt::free(|cs| {
-        send_next(&mut TX_OUT.borrow(cs).borrow_mut());
+        if let Ok(mut tx) = TX_OUT.borrow(cs).try_borrow_mut() {
+            send_next(&mut tx);
+        }
     });
 }

@@ -33,6 +33,9 @@ const unsafe fn split_queues()
     unsafe { ((*rx).split_const(), (*tx).split_const()) }
 }
 
+// The `RefCell`s are only borrowed inside critical sections, which never nest here, so
+// a borrow never fails; `try_borrow*` all the same, so that no panic path (and no
+// `core::fmt` code to format its message) is linked in.
 // SAFETY: a static initialiser keeping one end (see `split_queues`).
 static RX_IN: Mutex<RefCell<Producer<'static, Frame>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
 // SAFETY: as for `RX_IN`.
@@ -92,9 +95,11 @@ pub fn unmask() {
 /// controller displaces (a lower-priority one, for ours) waits in `PENDING` and goes
 /// next; a frame that finds every mailbox busy waits there too.
 fn send_queued(c: &cs::CriticalSection) {
-    let mut can = CAN.borrow(c).borrow_mut();
-    let mut tx = TX_OUT.borrow(c).borrow_mut();
-    let mut pending = PENDING.borrow(c).borrow_mut();
+    let (Ok(mut can), Ok(mut tx), Ok(mut pending)) =
+        (CAN.borrow(c).try_borrow_mut(), TX_OUT.borrow(c).try_borrow_mut(), PENDING.borrow(c).try_borrow_mut())
+    else {
+        return;
+    };
     let Some(can) = can.as_mut() else { return };
     while let Some(frame) = pending.take().or_else(|| tx.dequeue()) {
         match can.transmit(&frame) {
@@ -120,8 +125,9 @@ fn kick() {
 #[interrupt]
 fn CAN1_RX0() {
     cs::free(|c| {
-        let mut can = CAN.borrow(c).borrow_mut();
-        let mut rx = RX_IN.borrow(c).borrow_mut();
+        let (Ok(mut can), Ok(mut rx)) = (CAN.borrow(c).try_borrow_mut(), RX_IN.borrow(c).try_borrow_mut()) else {
+            return;
+        };
         let Some(can) = can.as_mut() else { return };
         loop {
             match can.receive() {
@@ -142,7 +148,9 @@ fn CAN1_RX0() {
 #[interrupt]
 fn CAN1_TX() {
     cs::free(|c| {
-        if let Some(can) = CAN.borrow(c).borrow_mut().as_mut() {
+        if let Ok(mut can) = CAN.borrow(c).try_borrow_mut()
+            && let Some(can) = can.as_mut()
+        {
             can.clear_tx_interrupt();
         }
         send_queued(c);

@@ -34,6 +34,9 @@ const unsafe fn split_queues()
     unsafe { ((*rx).split_const(), (*tx).split_const()) }
 }
 
+// The `RefCell`s are only borrowed inside critical sections, which never nest here, so
+// a borrow never fails; `try_borrow*` all the same, so that no panic path (and no
+// `core::fmt` code to format its message) is linked in.
 // SAFETY: a static initialiser keeping one end (see `split_queues`).
 static RX_IN: Mutex<RefCell<Producer<'static, u8>>> = Mutex::new(RefCell::new(unsafe { split_queues() }.0.0));
 // SAFETY: as for `RX_IN`.
@@ -97,12 +100,12 @@ fn USART2() {
         if sr.rxne().bit_is_set() || sr.ore().bit_is_set() {
             // Reading DR clears RXNE (and ORE after the SR read).
             let b = (u.dr().read().dr().bits() & 0xFF) as u8;
-            if RX_IN.borrow(c).borrow_mut().enqueue(b).is_err() {
+            if RX_IN.borrow(c).try_borrow_mut().map_or(true, |mut q| q.enqueue(b).is_err()) {
                 RX_OVERRUNS.fetch_add(1, Ordering::Relaxed);
             }
         }
         if sr.txe().bit_is_set() && u.cr1().read().txeie().bit_is_set() {
-            match TX_OUT.borrow(c).borrow_mut().dequeue() {
+            match TX_OUT.borrow(c).try_borrow_mut().ok().and_then(|mut q| q.dequeue()) {
                 Some(b) => {
                     u.dr().write(|w| w.dr().set(u16::from(b)));
                 }
