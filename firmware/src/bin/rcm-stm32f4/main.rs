@@ -29,6 +29,7 @@
 #[cfg(feature = "stm32f4-can")]
 mod can;
 mod key_page;
+mod pins;
 #[cfg(not(feature = "stm32f4-can"))]
 mod serial;
 mod timer;
@@ -39,10 +40,10 @@ use core::sync::atomic::Ordering;
 
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use defmt_rtt as _;
+use firmware::clock::{Direction, Timebase};
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines};
 use panic_probe as _;
 use protocol::{BoardReport, DeviceMessage};
-use stm32f4xx_hal::gpio::{Input, Output, PA5, PA8, PB0};
 use stm32f4xx_hal::pac;
 use stm32f4xx_hal::prelude::*;
 use stm32f4xx_hal::rcc::Config;
@@ -50,30 +51,32 @@ use stm32f4xx_hal::watchdog::IndependentWatchdog;
 
 const SYSCLK_HZ: u32 = 168_000_000;
 
-/// DWT cycles, extended past the 32-bit wrap (25 s at 168 MHz) by polling often.
-struct DwtClock {
-    last: u32,
-    high: u64,
-}
+/// CPU cycles a microsecond.
+const CYCLES_PER_US: u32 = SYSCLK_HZ / 1_000_000;
+
+/// DWT cycles, extended past the 32-bit wrap (25 s at 168 MHz) by polling often, and
+/// converted to µs and ns by a [`Timebase`] (no 64-bit division per read).
+struct DwtClock(Timebase<CYCLES_PER_US>);
 
 impl DwtClock {
-    fn cycles64(&mut self) -> u64 {
-        let now = cortex_m::peripheral::DWT::cycle_count();
-        if now < self.last {
-            self.high += 1 << 32;
-        }
-        self.last = now;
-        self.high | u64::from(now)
+    const fn new() -> Self {
+        Self(Timebase::new(Direction::Up))
+    }
+
+    /// Reads the cycle counter.
+    fn update(&mut self) -> &Timebase<CYCLES_PER_US> {
+        self.0.update(cortex_m::peripheral::DWT::cycle_count());
+        &self.0
     }
 }
 
 impl Clock for DwtClock {
     fn now_us(&mut self) -> u64 {
-        self.cycles64() / u64::from(SYSCLK_HZ / 1_000_000)
+        self.update().us()
     }
 
     fn now_ns(&mut self) -> u64 {
-        self.cycles64() * 1000 / u64::from(SYSCLK_HZ / 1_000_000)
+        self.update().ns()
     }
 
     fn cycles(&mut self) -> u32 {
@@ -97,9 +100,35 @@ type Board = Firmware<firmware::SerialLink<serial::Stream>, DwtClock, Estop, Ena
 #[cfg(feature = "stm32f4-can")]
 type Board = Firmware<firmware::CanLink<can::Stream>, DwtClock, Estop, Enable, Led>;
 
-type Estop = PB0<Input>;
-type Enable = PA8<Output>;
-type Led = PA5<Output>;
+/// PB0, the E-stop input.
+type Estop = pins::GpiobIn<0>;
+/// PA8, the motion-enable output.
+type Enable = pins::GpioaOut<8>;
+/// PA5, the status LED (LD2).
+type Led = pins::GpioaOut<5>;
+
+/// The link, built at compile time with the firmware.
+#[cfg(not(feature = "stm32f4-can"))]
+const fn link() -> firmware::SerialLink<serial::Stream> {
+    // SAFETY: the main context's ends of the USART queues, for the firmware static only.
+    firmware::SerialLink::new(unsafe { serial::stream() })
+}
+
+/// The link, built at compile time with the firmware.
+#[cfg(feature = "stm32f4-can")]
+const fn link() -> firmware::CanLink<can::Stream> {
+    // SAFETY: the main context's ends of the CAN queues, for the firmware static only.
+    firmware::CanLink::classic(unsafe { can::stream() })
+}
+
+/// The firmware, built where it stays: `Firmware::unstarted` is `const`, so this is the
+/// static's initial value and the firmware is never on the stack, at any optimisation
+/// level; `main` starts it in place.
+static mut FIRMWARE: Board = Firmware::unstarted(
+    link(),
+    DwtClock::new(),
+    SafetyLines::undriven(pins::GpiobIn, EStopPolarity::ActiveHigh, pins::GpioaOut, pins::GpioaOut),
+);
 
 /// The control loop. A link error is logged and the loop goes on (the protocol detects
 /// what was lost).
@@ -186,44 +215,32 @@ fn main() -> ! {
     cp.DWT.enable_cycle_counter();
     let gpioa = dp.GPIOA.split(&mut rcc);
     let gpiob = dp.GPIOB.split(&mut rcc);
-    // Motion enable first, and low: nothing may move before the firmware says so.
+    // Motion enable first, and low: nothing may move before the firmware says so. The
+    // HAL sets the pins' modes; the firmware's pins (`pins.rs`) use them from then on.
     let mut enable = gpioa.pa8.into_push_pull_output();
     enable.set_low();
-    let lines = SafetyLines::new(
-        gpiob.pb0.into_pull_up_input(),
-        EStopPolarity::ActiveHigh,
-        enable,
-        gpioa.pa5.into_push_pull_output(),
-    );
+    let _ = gpiob.pb0.into_pull_up_input();
+    let _ = gpioa.pa5.into_push_pull_output();
     let tim2_hz = timer::init(dp.TIM2, &mut rcc);
     let mut watchdog = IndependentWatchdog::new(dp.IWDG);
     watchdog.start(500.millis());
-    let clock = DwtClock { last: 0, high: 0 };
+    #[cfg(not(feature = "stm32f4-can"))]
+    serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
+    #[cfg(feature = "stm32f4-can")]
+    can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
     let key = key_page::read();
     if key.is_none() {
         defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
     }
-
+    let fw = &raw mut FIRMWARE;
+    // SAFETY: the one reference to `FIRMWARE` ever made: `main` runs once and never
+    // returns, and no interrupt handler touches it.
+    let fw: &'static mut Board = unsafe { &mut *fw };
+    fw.start(key);
     #[cfg(not(feature = "stm32f4-can"))]
-    {
-        let stream = serial::init(dp.USART2, gpioa.pa2, gpioa.pa3, &mut rcc);
-        let link = firmware::SerialLink::new(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
-            panic!("firmware made twice");
-        };
-        serial::unmask();
-        timer::unmask();
-        run(fw, &mut watchdog, tim2_hz)
-    }
+    serial::unmask();
     #[cfg(feature = "stm32f4-can")]
-    {
-        let stream = can::init(dp.CAN1, gpiob.pb9, gpiob.pb8, &mut rcc);
-        let link = firmware::CanLink::classic(stream);
-        let Some(fw) = cortex_m::singleton!(: Board = Firmware::new(link, clock, lines, key)) else {
-            panic!("firmware made twice");
-        };
-        can::unmask();
-        timer::unmask();
-        run(fw, &mut watchdog, tim2_hz)
-    }
+    can::unmask();
+    timer::unmask();
+    run(fw, &mut watchdog, tim2_hz)
 }
