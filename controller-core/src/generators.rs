@@ -1,6 +1,9 @@
-//! Path generators: a straight line, a helix, and the paper's line-then-helix, each
-//! sampled every `sample_step_m` of arc length (the last segment of a piece may be
-//! shorter). Points are in the insertion frame (origin R, axes x_r, y_r, z_r).
+//! Path generators: a straight line, a helix, and the paper's line-then-helix. Each
+//! piece is sampled evenly: `n = ⌈length/Δs⌉` segments of `length/n` each, so no
+//! segment is longer than `sample_step_m` and there is no short last one (a short last
+//! segment made the projection window's speed check depend on a rounding, and gave the
+//! curve an uneven knot). Points are in the insertion frame (origin R, axes x_r, y_r,
+//! z_r).
 //!
 //! These run once, when a path is made, never in the control step: they use libm's
 //! `sinf`/`cosf`, which are exact to the bit on every target but slow on a
@@ -12,7 +15,8 @@ use nalgebra::Vector3;
 
 use crate::path::{Path, PathError};
 
-/// Appends points from `from` (excluded when `skip_first`) to `to`, every `step_m`.
+/// Appends points from `from` (excluded when `skip_first`) to `to`, evenly, at most
+/// `step_m` apart.
 ///
 /// # Errors
 /// [`PathError::CapacityExceeded`] when `out` is full.
@@ -28,7 +32,7 @@ pub fn line_points<const N: usize>(
     let count = pieces(length, step_m);
     let first = usize::from(skip_first);
     for k in first..count {
-        push(out, from + delta * (k as f32 * step_m / length))?;
+        push(out, from + delta * (k as f32 / count as f32))?;
     }
     push(out, to)
 }
@@ -77,7 +81,7 @@ impl Helix {
         self.speed_m_per_rad() * self.turns * 2.0 * core::f32::consts::PI
     }
 
-    /// Appends the helix points every `step_m` of arc length.
+    /// Appends the helix points evenly in arc length, at most `step_m` apart.
     ///
     /// # Errors
     /// [`PathError::CapacityExceeded`] when `out` is full.
@@ -87,11 +91,10 @@ impl Helix {
         step_m: f32,
         skip_first: bool,
     ) -> Result<(), PathError> {
-        let speed = self.speed_m_per_rad();
         let phi_end = self.turns * 2.0 * core::f32::consts::PI;
         let count = pieces(self.length_m(), step_m);
         for k in usize::from(skip_first)..count {
-            push(out, self.point(k as f32 * step_m / speed))?;
+            push(out, self.point(phi_end * (k as f32 / count as f32)))?;
         }
         push(out, self.point(phi_end))
     }
@@ -160,6 +163,8 @@ fn pieces(length: f32, step: f32) -> usize {
     if !(length > 0.0 && step > 0.0) {
         return 1;
     }
+    // A length within 1e-3 of a step above a whole number of steps is that number:
+    // its rounding, not a piece.
     let n = libm::ceilf(length / step - 1e-3);
     if n.is_finite() && n >= 1.0 { n as usize } else { 1 }
 }
@@ -176,7 +181,7 @@ mod tests {
     fn paper_path_shape() {
         let spec = PaperPath::default();
         let path = spec.build::<512>().unwrap();
-        // 30 line segments + 189 helix segments (94.4 mm / 0.5 mm, the last shorter).
+        // 30 line segments + 189 helix segments (⌈94.4 mm / 0.5 mm⌉, all 0.4995 mm).
         assert_eq!(path.len(), 31 + 189);
         // Chords are shorter than the arc by l³κ²/24 each (κ ≈ 199 /m on the helix).
         let chord_loss = 189.0 * 0.0005f32.powi(3) * 199.2f32.powi(2) / 24.0;
@@ -195,6 +200,22 @@ mod tests {
         for p in &pts[31..] {
             let r = ((p.x - 0.005).powi(2) + p.z * p.z).sqrt();
             assert!((r - 0.005).abs() < 1e-7);
+        }
+    }
+
+    /// Even sampling: within each piece every segment has the same length, at most the
+    /// step, whatever the step (0.4995 mm used to leave a 0.05 µm last segment).
+    #[test]
+    fn sampling_is_even_within_each_piece() {
+        for step in [0.0005_f32, 0.0004995, 0.0007, 0.00031] {
+            let spec = PaperPath { sample_step_m: step, ..PaperPath::default() };
+            let pts: std::vec::Vec<_> = spec.build::<1024>().unwrap().points().collect();
+            let lines = pieces(spec.line_length_m, step);
+            let lengths: std::vec::Vec<f32> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+            for piece in [&lengths[..lines], &lengths[lines..]] {
+                let (lo, hi) = piece.iter().fold((f32::INFINITY, 0.0_f32), |(lo, hi), &l| (lo.min(l), hi.max(l)));
+                assert!(hi <= step * (1.0 + 1e-5) && lo >= hi * (1.0 - 1e-3), "step {step}: {lo} .. {hi}");
+            }
         }
     }
 
