@@ -175,6 +175,8 @@ pub struct Controller<const N: usize> {
     /// world ← insertion frame, fixed when insertion begins.
     insertion_frame: Matrix3<f32>,
     segment_hint: usize,
+    /// Segments the projection looks ahead each period (see [`window_ahead`]).
+    window_ahead: usize,
     last_t_us: Option<u64>,
     estimator: PoseEstimator,
 }
@@ -188,12 +190,14 @@ impl<const N: usize> Controller<N> {
     pub fn new(config: Config, mut path: Path<N>) -> Result<Self, ControllerError> {
         Self::check(&config, &path)?;
         path.reshape(followed_shape(&config));
+        let ahead = window_ahead(&config, path.shortest_inner_segment_m());
         Ok(Self {
             config,
             path,
             phase: Phase::Approach,
             insertion_frame: Matrix3::identity(),
             segment_hint: 0,
+            window_ahead: ahead,
             last_t_us: None,
             estimator: PoseEstimator::new(),
         })
@@ -228,6 +232,7 @@ impl<const N: usize> Controller<N> {
             phase: Phase::Approach,
             insertion_frame: Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
             segment_hint: 0,
+            window_ahead: WINDOW_AHEAD,
             last_t_us: None,
             estimator: PoseEstimator::new(),
         }
@@ -245,6 +250,7 @@ impl<const N: usize> Controller<N> {
         Self::check_window(&config, shortest)?;
         self.path.rebuild(points).map_err(ControllerError::Path)?;
         self.path.reshape(followed_shape(&config));
+        self.window_ahead = window_ahead(&config, shortest);
         self.config = config;
         self.restart();
         Ok(())
@@ -260,6 +266,7 @@ impl<const N: usize> Controller<N> {
         if followed_shape(&config) != self.path.shape() {
             self.path.reshape(followed_shape(&config));
         }
+        self.window_ahead = window_ahead(&config, self.path.shortest_inner_segment_m());
         self.config = config;
         self.restart();
         Ok(())
@@ -405,7 +412,7 @@ impl<const N: usize> Controller<N> {
                 let proj = if self.phase == Phase::Approach {
                     self.path.project_from_origin(&tip)
                 } else {
-                    self.path.project_near(&tip, hint)
+                    self.path.project_near_within(&tip, hint, WINDOW_BEHIND_ADAPTIVE, self.window_ahead)
                 };
                 hint = proj.segment;
                 telemetry.e2_m = proj.offset;
@@ -457,6 +464,23 @@ impl<const N: usize> Controller<N> {
         }
         Ok(Output { twist_ee: twist, phase, telemetry })
     }
+}
+
+/// Segments the windowed projection looks behind the previous one each period.
+const WINDOW_BEHIND_ADAPTIVE: usize = 2;
+
+/// Segments the projection looks ahead each period: `⌈v·Ts / shortest segment⌉ + 1`
+/// (how far the tip can get along the path in one period, plus one), at least 2 and at
+/// most [`WINDOW_AHEAD`]. On the default path (0.1 mm per period, 0.5 mm segments) it is
+/// 2, so an insertion step measures 5 segments instead of 13: a smaller window is also
+/// less likely to jump to a nearby branch of the path (erratum 17).
+#[must_use]
+pub fn window_ahead(config: &Config, shortest_inner_segment_m: f32) -> usize {
+    let per_period = config.v_tissue_m_s * config.period_s / shortest_inner_segment_m;
+    if !(per_period.is_finite() && per_period >= 0.0) {
+        return WINDOW_AHEAD;
+    }
+    (libm::ceilf(per_period) as usize + 1).clamp(2, WINDOW_AHEAD)
 }
 
 /// The shape the controller follows: the configured one for the precise method, the

@@ -400,6 +400,25 @@ impl<const N: usize> Path<N> {
         self.project_range(x, lo, hi)
     }
 
+    /// Projection searched in `hint − behind ..= hint + ahead` (clipped to the path, and
+    /// to the default window: at most [`WINDOW_BEHIND`] and [`WINDOW_AHEAD`]).
+    #[must_use]
+    pub fn project_near_within(&self, x: &Vector3<f32>, hint: usize, behind: usize, ahead: usize) -> Projection {
+        let hint = if hint > self.last_index() { self.last_index() } else { hint };
+        if self.shape == PathShape::Smooth
+            && let Some(seg) = self.segments.get(hint)
+        {
+            // On the curve: Newton from the previous segment, hopping to the next ones
+            // as the root passes their ends. A local descent from where the tip was:
+            // it keeps the branch (erratum 17) and costs one segment, not a window.
+            let (_, along) = segment_distance2(x, seg);
+            return self.projection_at(x, hint, along);
+        }
+        let behind = if behind < WINDOW_BEHIND { behind } else { WINDOW_BEHIND };
+        let ahead = if ahead < WINDOW_AHEAD { ahead } else { WINDOW_AHEAD };
+        self.project_range(x, hint.saturating_sub(behind), hint.saturating_add(ahead))
+    }
+
     /// The projection of a point near R (the tip when insertion begins): the window
     /// around the segment nearest R, certified equal to [`Path::project_global`].
     /// Constant cost unless another part of the path comes near R.
@@ -451,16 +470,19 @@ impl<const N: usize> Path<N> {
 
     /// The nearest point of the curve to `x`, from the nearest chord's segment `k` and
     /// the distance `along` it: Newton on `(c(u) − x)·c'(u) = 0`, moving to the
-    /// neighbouring segment when the root is past an end (at most twice). The tip is
+    /// neighbouring segment when the root is past an end (at most [`WINDOW_AHEAD`]
+    /// times). The tip is
     /// within micrometres of the curve and the chord within `Δs²/(8ρ)` of it, so two
-    /// or three iterations reach f32 precision.
+    /// iterations reach f32 precision.
     fn refine(&self, x: &Vector3<f32>, mut k: usize, along: f32) -> (usize, f32) {
         let Some(first) = self.segments.get(k) else { return (k, 0.0) };
         let mut u = along / first.length_m;
-        for _hop in 0..3 {
+        for _hop in 0..=WINDOW_AHEAD {
             let Some(seg) = self.segments.get(k) else { break };
             let rel = x - seg.start;
-            for _ in 0..4 {
+            // Two iterations: Newton doubles the digits, and the first guess (the
+            // chord's) is within the chord error (~1e-2 of the segment) of the root.
+            for _ in 0..2 {
                 let (c, c1, c2) = seg.eval(u);
                 let diff = c - rel;
                 let g = diff.dot(&c1);
@@ -468,12 +490,7 @@ impl<const N: usize> Path<N> {
                 if !(gp > 0.0) {
                     break;
                 }
-                let next = clamp(u - g / gp, -0.5, 1.5);
-                let done = (next - u).abs() < 1e-7;
-                u = next;
-                if done {
-                    break;
-                }
+                u = clamp(u - g / gp, -0.5, 1.5);
             }
             if u < 0.0 && k > 0 {
                 k -= 1;
@@ -518,7 +535,10 @@ impl<const N: usize> Path<N> {
             if let Some(seg) = self.segments.get(k) {
                 let (c, c1, c2) = seg.eval(u);
                 let speed = c1.hw_norm();
-                let on_curve = arc_length(&seg.a, &seg.b, &seg.d, 0.0, u);
+                // Arc length on the segment by the midpoint rule (its error, u³ times the
+                // curvature of ‖c'‖, is far below f32 on a segment a tenth of a radius):
+                // it places the tip along the path for the end test and the telemetry.
+                let on_curve = u * seg.eval(0.5 * u).1.hw_norm();
                 return Projection {
                     segment: k,
                     point: seg.start + c,
@@ -591,15 +611,21 @@ impl<const N: usize> Path<N> {
         let mut left = max(distance_m, 0.0);
         let mut u = from.segment_offset_m;
         let mut total = Vector3::zeros();
+        // Arc lengths on a segment by the midpoint rule on ‖c'‖, whose error grows as
+        // the cube of the interval: exact enough on the short intervals where it
+        // matters (the step, and what is left of a segment when the step crosses its
+        // end). Over a whole segment it is not: taking the segment's arc minus the
+        // projection's made the speed jump at every segment crossing (2e-4 rad/s in ω
+        // at Ts = 1 ms).
+        let mut first = true;
         for seg in self.segments.iter().skip(from.segment).take(WINDOW_AHEAD) {
-            let room = arc_length(&seg.a, &seg.b, &seg.d, u, 1.0);
+            let room = if first { (1.0 - u) * seg.eval(0.5 * (1.0 + u)).1.hw_norm() } else { seg.arc_m };
+            first = false;
             if left <= room {
-                let mut v = u + left / max(seg.eval(u).1.hw_norm(), 1e-12);
-                // One Newton step on the arc length: the first guess is already
-                // within δ²·(variation of ‖c'‖) of the root.
-                let v0 = clamp(v, u, 1.0);
-                let err = arc_length(&seg.a, &seg.b, &seg.d, u, v0) - left;
-                v = clamp(v0 - err / max(seg.eval(v0).1.hw_norm(), 1e-12), u, 1.0);
+                // v with (v − u)·‖c'((u + v)/2)‖ = δ: a guess at the start's speed, then
+                // at the midpoint's.
+                let v0 = clamp(u + left / max(seg.eval(u).1.hw_norm(), 1e-12), u, 1.0);
+                let v = clamp(u + left / max(seg.eval(0.5 * (u + v0)).1.hw_norm(), 1e-12), u, 1.0);
                 return total + seg.delta(u, v);
             }
             total += seg.delta(u, 1.0);

@@ -516,7 +516,7 @@ fn readme_enum_indices() {
 /// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (116, 87));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (124, 87));
 }
 
 /// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.
