@@ -50,18 +50,18 @@ fn precise_method_on_the_polyline_has_the_chord_error() {
     assert!(r.path_error_true_mm.max > 0.9 * chord_mm, "{:?}", r.path_error_true_mm);
 }
 
-/// Smooth commands: the largest change of the commanded twist between consecutive
-/// insertion periods, away from the path's one corner (the paper's line meets the helix
-/// at 86°, so there the tip's velocity must turn), is below 1e-3 rad/s and 1e-4 m/s at
-/// Ts = 1 ms, with the accuracy kept. Before, the precise method re-aimed the f32
-/// rounding of every pose and ω jumped by up to 0.48 rad/s from one period to the next.
-#[test]
-fn precise_commands_are_smooth_at_1_khz() {
-    let s = host_sim::scenario::Scenario::paper().with(Some(Method::Precise), Some(0.001), Some(0.001));
+/// The largest change of the commanded twist between consecutive insertion periods
+/// away from the path's one corner (the paper's line meets the helix at 86°, so there
+/// the tip's velocity must turn), m/s and rad/s, and the same at the corner (rad/s).
+fn twist_change_away_from_the_corner(ts: f32, v: f32) -> (f64, f64, f64) {
+    let s = host_sim::scenario::Scenario::paper().with(Some(Method::Precise), Some(ts), Some(v));
     let out = host_sim::sim::simulate(&s, host_sim::session::LinkKind::Direct, true).unwrap();
     let r = &out.report;
     assert!(r.reached_end && r.fault.is_none());
-    assert!(r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4 && r.path_error_true_mm.rms <= 1e-4, "{r:?}");
+    assert!(
+        r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4 && r.path_error_true_mm.rms <= 1e-4,
+        "Ts {ts} v {v}: {r:?}"
+    );
     let (mut linear, mut angular, mut at_corner) = (0.0_f64, 0.0_f64, 0.0_f64);
     let mut previous: Option<[f64; 6]> = None;
     for row in &out.rows {
@@ -81,13 +81,35 @@ fn precise_commands_are_smooth_at_1_khz() {
         }
         previous = Some(row.twist_ee);
     }
-    assert!(angular <= 1e-3 && linear <= 1e-4, "angular {angular} rad/s, linear {linear} m/s");
-    // The corner is where the report's maximum is.
-    assert!(
-        (r.twist_change_max.angular_rad_s - at_corner).abs() < 1e-9,
-        "{} vs {at_corner}",
-        r.twist_change_max.angular_rad_s
-    );
+    // The report's maximum is the corner's.
+    assert!((r.twist_change_max.angular_rad_s - at_corner.max(angular)).abs() < 1e-9);
+    (linear, angular, at_corner)
+}
+
+/// Smooth commands at 1 and 10 ms: away from the corner the twist changes by at most
+/// 1e-3 rad/s and 1e-4 m/s from one period to the next, with the accuracy kept. Before,
+/// the precise method re-aimed the f32 rounding of every pose and ω jumped by up to
+/// 0.48 rad/s between periods at Ts = 1 ms.
+#[test]
+fn precise_commands_are_smooth_at_1_khz() {
+    for ts in [0.001, 0.01] {
+        let (linear, angular, _) = twist_change_away_from_the_corner(ts, 0.001);
+        assert!(angular <= 1e-3 && linear <= 1e-4, "Ts {ts}: angular {angular} rad/s, linear {linear} m/s");
+    }
+}
+
+/// Where the per-period change is larger (Ts = 0.1 s, or 10 mm/s), it is the twist's own
+/// rate of change on the helix times Ts, not chatter: per second it is what it is at
+/// 1 ms (1.25e-2 rad/s² at 1 mm/s, and ×100 at ×10 the speed, as v²).
+#[test]
+fn larger_changes_are_the_helix_not_chatter() {
+    let (_, fine, _) = twist_change_away_from_the_corner(0.001, 0.001);
+    let (_, coarse, _) = twist_change_away_from_the_corner(0.1, 0.001);
+    let (fine_rate, coarse_rate) = (fine / 0.001, coarse / 0.1);
+    assert!((coarse_rate / fine_rate - 1.0).abs() < 0.1, "{coarse_rate} vs {fine_rate} rad/s²");
+    let (_, fast, _) = twist_change_away_from_the_corner(0.001, 0.01);
+    let ratio = (fast / 0.001) / fine_rate;
+    assert!(ratio > 80.0 && ratio < 120.0, "×{ratio} at ×10 the speed");
 }
 
 /// The same bounds hold for every period and tissue speed of the README grid.

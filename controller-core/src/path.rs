@@ -502,7 +502,13 @@ impl<const N: usize> Path<N> {
                 break;
             }
         }
-        (k, clamp(u, 0.0, 1.0))
+        // Before the start, the first segment's curve continues (up to half a segment):
+        // the tip that ends the approach up to the switch tolerance short of R then
+        // has a lateral offset only and goes on at the tissue speed. Clamped at u = 0,
+        // the offset pointed along the path and β·d sped the first periods of
+        // insertion up (a jump of 3e-4 m/s in v at Ts = 10 ms).
+        let lo = if k == 0 { -0.5 } else { 0.0 };
+        (k, clamp(u, lo, 1.0))
     }
 
     /// The nearest segment of `lo..=hi` (the first of equal ones): squared distance,

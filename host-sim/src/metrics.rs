@@ -727,7 +727,12 @@ mod tests {
         let rho = (0.005f64.powi(2) + (0.002 / std::f64::consts::TAU).powi(2)) / 0.005;
         let chord = (pts[101] - pts[100]).cast::<f64>().norm();
         // Within the f32 rounding of the two points (~2e-9 m at 20 mm).
-        assert!((truth.distance_continuous(&mid) - chord * chord / (8.0 * rho)).abs() < 5e-9, "{} vs {}", truth.distance_continuous(&mid), chord * chord / (8.0 * rho));
+        assert!(
+            (truth.distance_continuous(&mid) - chord * chord / (8.0 * rho)).abs() < 5e-9,
+            "{} vs {}",
+            truth.distance_continuous(&mid),
+            chord * chord / (8.0 * rho)
+        );
         assert!(truth.distance_sampled(&mid) < 1e-9);
     }
 }
