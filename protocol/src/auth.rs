@@ -226,7 +226,23 @@ const MESSAGE_MAX: usize = {
 
 fn with_bytes<M: Serialize, R>(message: &M, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
     let mut buf = [0u8; MESSAGE_MAX];
-    postcard::to_slice(message, &mut buf).ok().map(|bytes| f(bytes))
+    let n = crate::to_slice_len(message, &mut buf)?;
+    buf.get(..n).map(f)
+}
+
+/// `postcard(message)` of a sealed host frame, taken out of `postcard(frame)`: after the
+/// variant (one byte) and the counter's varint, before the tag. The same bytes as
+/// [`with_bytes`] of the message; this way a device serialises host messages only
+/// through `HostFrame`'s serialiser, which its frame decoder needs anyway (to check that
+/// a frame is in its canonical encoding), and carries one copy of it, not two.
+fn with_sealed_message_bytes<R>(frame: &HostFrame, counter: u64, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
+    let mut buf = [0u8; HostFrame::POSTCARD_MAX_SIZE];
+    let n = crate::to_slice_len(frame, &mut buf)?;
+    let bytes = buf.get(..n)?;
+    // A u64 varint: 7 bits a byte, at least one byte.
+    let counter_len = (u64::BITS - (counter | 1).leading_zeros()).div_ceil(7) as usize;
+    let end = bytes.len().checked_sub(TAG_LEN)?;
+    bytes.get(1 + counter_len..end).map(f)
 }
 
 /// One side's end of an authenticated link: the key (if any), the counter of the next
@@ -326,14 +342,14 @@ impl Authenticator {
         let (variant, rest) = buf.split_first_mut()?;
         let Some(key) = &self.key else {
             *variant = 0; // Plain
-            let n = postcard::to_slice(message, rest).ok()?.len();
+            let n = crate::to_slice_len(message, rest)?;
             return buf.get(..1 + n);
         };
         *variant = 1; // Sealed
         let counter = self.next_counter;
-        let c = postcard::to_slice(&counter, rest).ok()?.len();
+        let c = crate::to_slice_len(&counter, rest)?;
         let rest = rest.get_mut(c..)?;
-        let m = postcard::to_slice(message, rest).ok()?.len();
+        let m = crate::to_slice_len(message, rest)?;
         let (body, tail) = rest.split_at_mut(m);
         let session = if matches!(message, DeviceMessage::Ready(_)) { 0 } else { self.session };
         let tag = key.tag(DEVICE_TO_HOST, Some(session), counter, body);
@@ -374,7 +390,9 @@ impl Authenticator {
             HostFrame::Plain(_) => Err(AuthError::Unauthenticated),
             HostFrame::Sealed(s) => {
                 let accepted = self.accept(s.counter, false, |key| {
-                    with_bytes(&s.message, |b| key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag))
+                    with_sealed_message_bytes(frame, s.counter, |b| {
+                        key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag)
+                    })
                 });
                 match (accepted, s.message) {
                     // Anyone may stop the robot, whatever the envelope says.

@@ -232,7 +232,7 @@ pub fn segment<M: CanMessage, F: Frame>(
         return Err(CanError::BadCapacity);
     }
     let mut buf = [0u8; MESSAGE_BUF];
-    let n = postcard::to_slice(message, &mut buf).map_err(|_| CanError::Encode)?.len();
+    let n = crate::to_slice_len(message, &mut buf).ok_or(CanError::Encode)?;
     segment_serialized(message.can_id(), buf.get(..n).ok_or(CanError::Encode)?, capacity)
 }
 

@@ -234,8 +234,8 @@ pub fn decode_canonical<T: DeserializeOwned + Serialize>(bytes: &[u8]) -> Option
         return None;
     };
     let mut again = [0u8; crate::can::MESSAGE_BUF];
-    let encoded = postcard::to_slice(&message, &mut again).ok()?;
-    (*encoded == *bytes).then_some(message)
+    let n = crate::to_slice_len(&message, &mut again)?;
+    (again.get(..n)? == bytes).then_some(message)
 }
 
 /// CRC-32 of path points, each coordinate as its little-endian f32 bytes, in order:

@@ -44,6 +44,14 @@ pub const MAX_SEQ_STEP: u32 = 1_000;
 /// otherwise make every later one "not after" it.
 pub const MAX_FIRST_T_US: u64 = 1 << 53;
 
+/// `postcard::to_slice`, returning the length; never inlined, so that each message
+/// type's serialiser is in a firmware once, however many places serialise it (inlined,
+/// each of them carried a copy of the whole serialiser: kilobytes).
+#[inline(never)]
+pub(crate) fn to_slice_len<T: serde::Serialize + ?Sized>(value: &T, buf: &mut [u8]) -> Option<usize> {
+    postcard::to_slice(value, buf).ok().map(|bytes| bytes.len())
+}
+
 /// Hash of the wire's definitions (both directions, envelopes and messages), computed
 /// at compile time.
 pub const SCHEMA_HASH: u64 = {

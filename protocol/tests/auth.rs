@@ -241,3 +241,21 @@ fn a_sealed_pose_on_classic_can() {
     let fd = protocol::can::segment::<HostFrame, protocol::can::FdFrame>(&host.seal_host(pose), 64).unwrap();
     assert_eq!(fd.len(), 1);
 }
+
+/// The device checks a host tag over the message's bytes taken out of the whole frame's
+/// encoding: right for a counter of every varint length, and a changed message or
+/// counter still never opens.
+#[test]
+fn host_frames_open_at_counters_of_every_varint_length() {
+    let counters = [1, 127, 128, 16_383, 16_384, 1 << 21, 1 << 35, 1 << 56, 1 << 63, u64::MAX - 1];
+    for c in counters {
+        let mut host = Authenticator::new(Some(key(7)), c);
+        let mut device = Authenticator::new(Some(key(7)), 1);
+        let HostFrame::Sealed(s) = host.seal_host(HostMessage::Heartbeat) else { panic!("sealed") };
+        let changed = SealedHost { message: HostMessage::Stop, ..s };
+        assert_eq!(device.open_host(&HostFrame::Sealed(changed)), Err(AuthError::Unauthenticated), "{c}");
+        let moved = SealedHost { counter: c + 1, ..s };
+        assert_eq!(device.open_host(&HostFrame::Sealed(moved)), Err(AuthError::Unauthenticated), "{c}");
+        assert_eq!(device.open_host(&HostFrame::Sealed(s)), Ok(HostMessage::Heartbeat), "{c}");
+    }
+}
