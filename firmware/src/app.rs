@@ -85,6 +85,9 @@ pub struct App<const N: usize> {
     state: State,
     helloed: bool,
     settings: Option<(Config, Supervision)>,
+    /// [`App::period_us`], computed when `settings` is set (it is read on every pass of a
+    /// board's main loop, and the conversion is soft-float `f64` on a Cortex-M4).
+    period_us: Option<u64>,
     upload: Option<Upload<N>>,
     /// Always here, never moved (a firmware keeps the App in static memory); it holds a
     /// committed path once `armed`.
@@ -157,6 +160,7 @@ impl<const N: usize> App<N> {
             state: State::Idle,
             helloed: false,
             settings: None,
+            period_us: None,
             upload: None,
             controller: Controller::unarmed(),
             armed: false,
@@ -191,9 +195,7 @@ impl<const N: usize> App<N> {
     /// The configured control period, µs: the board's tick period in free-running mode.
     #[must_use]
     pub fn period_us(&self) -> Option<u64> {
-        // Rounded: 0.01 s is 9,999.9998 µs in f32, and truncating it ran the control
-        // timer 100 ppm fast.
-        self.settings.map(|(c, _)| (f64::from(c.period_s) * 1e6 + 0.5) as u64)
+        self.period_us
     }
 
     /// Whether the tip has been past the incision point since this application started
@@ -490,6 +492,9 @@ impl<const N: usize> App<N> {
             self.controller.set_config(config).map_err(|e| wire::controller_error(e, points))?;
         }
         self.settings = Some((config, supervision));
+        // Rounded: 0.01 s is 9,999.9998 µs in f32, and truncating it ran the control
+        // timer 100 ppm fast.
+        self.period_us = Some((f64::from(config.period_s) * 1e6 + 0.5) as u64);
         self.last_configure = Some(*c);
         self.state = self.at_rest_state();
         Ok(())

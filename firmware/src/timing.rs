@@ -35,10 +35,54 @@ impl Durations {
     /// As sent in `Report` (saturated to `u32` ns, 4.29 s).
     #[must_use]
     pub fn stats(&self) -> TimingStats {
-        let mean = if self.count == 0 { 0 } else { self.sum_ns / u64::from(self.count) };
+        let mean = if self.count == 0 { 0 } else { div_u64_u32(self.sum_ns, self.count) };
         let sat = |v: u64| u32::try_from(v).unwrap_or(u32::MAX);
         TimingStats { count: self.count, mean_ns: sat(mean), max_ns: sat(self.max_ns) }
     }
+}
+
+/// `n / d` (`d > 0`; 0 gives `n`) with 32-bit divisions only: a `u64 /` is a call to
+/// `__aeabi_uldivmod` on a Cortex-M4, whose code (~1 KB) this was the last user of.
+/// The high word by `UDIV`; then the 64-by-32 division of the remainder and the low
+/// word as two 32-by-16-bit digit steps, normalised (Knuth's algorithm D; Warren,
+/// Hacker's Delight, `divlu`), each digit estimate corrected at most twice.
+fn div_u64_u32(n: u64, d: u32) -> u64 {
+    let d = d.max(1);
+    let (hi, lo) = ((n >> 32) as u32, n as u32);
+    let (q_hi, r) = (hi / d, hi % d);
+    (u64::from(q_hi) << 32) | u64::from(div_64_32(r, lo, d))
+}
+
+/// `(u1 · 2^32 + u0) / v` for `u1 < v` (so the quotient fits a `u32`).
+fn div_64_32(u1: u32, u0: u32, v: u32) -> u32 {
+    const B: u64 = 1 << 16;
+    let s = v.leading_zeros();
+    let v = v << s;
+    let (vn1, vn0) = (u64::from(v >> 16), u64::from(v & 0xFFFF));
+    // The dividend shifted by `s` too: `un32` its top 32 bits, `un1`, `un0` the next
+    // two 16-bit digits (`u1 < v` keeps the shifted top within 32 bits).
+    let un32 = u64::from(if s == 0 { u1 } else { (u1 << s) | (u0 >> (32 - s)) });
+    let un10 = u0 << s;
+    let (un1, un0) = (u64::from(un10 >> 16), u64::from(un10 & 0xFFFF));
+    // One digit of the quotient from a partial remainder `top` and the next digit.
+    let digit = |top: u64, next: u64| -> u64 {
+        // A 32-by-16-bit estimate (`top` is below 2^32: a UDIV), at most 2 too big.
+        let mut q = u64::from(top as u32 / vn1 as u32);
+        let mut rhat = top - q * vn1;
+        while q >= B || q * vn0 > (rhat << 16) + next {
+            q -= 1;
+            rhat += vn1;
+            if rhat >= B {
+                break;
+            }
+        }
+        q
+    };
+    let q1 = digit(un32, un1);
+    // The partial remainder (below `v`, so below 2^32), then the second digit.
+    let un21 = ((un32 << 16) + un1).wrapping_sub(q1 * u64::from(v)) & 0xFFFF_FFFF;
+    let q0 = digit(un21, un0);
+    ((q1 << 16) | q0) as u32
 }
 
 /// The intervals between control-step starts: their mean and their largest deviation
@@ -97,6 +141,42 @@ mod tests {
         p.break_series();
         p.step_started(9_000_000, 1_000_000);
         assert_eq!(p.stats().count, 4, "a break starts a new series, no interval across it");
+    }
+
+    #[test]
+    fn the_division_is_exact() {
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let ds = [1, 2, 3, 7, 1_000, 1 << 16, (1 << 16) + 1, 1 << 31, u32::MAX - 1, u32::MAX];
+        let ns = [0, 1, u64::MAX, u64::MAX - 1, 1 << 32, (1 << 32) - 1, 1 << 63];
+        for &d in &ds {
+            for &n in &ns {
+                assert_eq!(div_u64_u32(n, d), n / u64::from(d), "{n} / {d}");
+            }
+        }
+        // Quotients and remainders at their edges, for divisors around every shift.
+        for shift in 0..32 {
+            for d in [1u32 << shift, (1u32 << shift).wrapping_sub(1), (1u32 << shift) + 1, (1 << shift) | 0x8000] {
+                let d = d.max(1);
+                for q in [0u64, 1, 0xFFFF, 0x1_0000, 0xFFFF_FFFF, 0x1_0000_0000, u64::MAX / u64::from(d)] {
+                    for r in [0, 1, u64::from(d) - 1] {
+                        if let Some(n) = q.checked_mul(u64::from(d)).and_then(|n| n.checked_add(r)) {
+                            assert_eq!(div_u64_u32(n, d), n / u64::from(d), "{n} / {d}");
+                        }
+                    }
+                }
+            }
+        }
+        for _ in 0..1_000_000 {
+            let (n, d) = (next() >> (next() % 64), (next() >> (next() % 32)) as u32);
+            let d = d.max(1);
+            assert_eq!(div_u64_u32(n, d), n / u64::from(d), "{n} / {d}");
+        }
     }
 
     #[test]

@@ -129,6 +129,9 @@ impl LinkKey {
         mac
     }
 
+    // Not inlined: sealing and checking share it (inlined, the MAC's code was in a
+    // firmware twice).
+    #[inline(never)]
     fn tag(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
         let full = self.mac(direction, session, counter, message).finalize().into_bytes();
         let mut tag = [0u8; TAG_LEN];
@@ -138,8 +141,12 @@ impl LinkKey {
         tag
     }
 
+    /// Whether `tag` is the tag, compared in constant time (as `digest`'s
+    /// `verify_truncated_left` compares: every byte, whatever the first difference).
     fn verify(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8], tag: &[u8; TAG_LEN]) -> bool {
-        self.mac(direction, session, counter, message).verify_truncated_left(tag).is_ok()
+        let expected = self.tag(direction, session, counter, message);
+        let diff = expected.iter().zip(tag).fold(0u8, |acc, (a, b)| acc | (a ^ b));
+        core::hint::black_box(diff) == 0
     }
 }
 

@@ -40,7 +40,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::auth::{DeviceFrame, HostFrame};
-use crate::frame::CRC32;
+
 use crate::messages::{DeviceMessage, HostMessage};
 
 /// `EStop`.
@@ -272,7 +272,7 @@ pub fn segment_serialized<F: Frame>(
         push(&mut frames, out)?;
         return Ok(frames);
     }
-    let crc = CRC32.checksum(buf.get(..n).ok_or(CanError::Encode)?);
+    let crc = crate::frame::crc32(buf.get(..n).ok_or(CanError::Encode)?);
     buf.get_mut(n..n + 4).ok_or(CanError::Encode)?.copy_from_slice(&crc.to_le_bytes());
     let total = n + 4;
     let total16 = u16::try_from(total).map_err(|_| CanError::Encode)?.to_le_bytes();
@@ -444,7 +444,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 }
                 let (body, crc) = slot.buf.get(..slot.total)?.split_at(slot.total - 4);
                 let crc = u32::from_le_bytes([*crc.first()?, *crc.get(1)?, *crc.get(2)?, *crc.get(3)?]);
-                if CRC32.checksum(body) != crc {
+                if crate::frame::crc32(body) != crc {
                     return Some(Err(CanError::Crc));
                 }
                 Some(decode_checked(body, id))

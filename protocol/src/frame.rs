@@ -24,6 +24,14 @@ use serde::de::DeserializeOwned;
 /// The CRC used in frames and for the path upload.
 pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
+/// `CRC32.checksum(bytes)`, not inlined: one copy of the CRC's loop in a firmware, not
+/// one per place a frame is checked or made.
+#[must_use]
+#[inline(never)]
+pub fn crc32(bytes: &[u8]) -> u32 {
+    CRC32.checksum(bytes)
+}
+
 /// Bytes of a frame (both delimiters included) for a message of at most `max_message` bytes.
 #[must_use]
 pub const fn max_frame_len(max_message: usize) -> usize {
@@ -89,7 +97,7 @@ pub fn encode_serialized(body: &[u8], buf: &mut [u8]) -> Result<usize, postcard:
     if body.len() + 4 > 253 {
         return Err(FULL);
     }
-    let crc = CRC32.checksum(body).to_le_bytes();
+    let crc = crc32(body).to_le_bytes();
     *buf.first_mut().ok_or(FULL)? = 0;
     // The code byte of the block being written, and where the next byte goes.
     let mut code_at = 1;
@@ -190,7 +198,7 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         let (body, crc) = raw.split_at(body_len);
         let mut crc_bytes = [0u8; 4];
         crc_bytes.copy_from_slice(crc);
-        if CRC32.checksum(body) != u32::from_le_bytes(crc_bytes) {
+        if crc32(body) != u32::from_le_bytes(crc_bytes) {
             return Err(FrameError::Crc);
         }
         decode_canonical(body).ok_or(FrameError::Decode)
@@ -243,9 +251,11 @@ pub fn decode_canonical<T: DeserializeOwned + Serialize>(bytes: &[u8]) -> Option
 pub fn path_crc(points: impl IntoIterator<Item = [f32; 3]>) -> u32 {
     let mut digest = CRC32.digest();
     for p in points {
-        for c in p {
-            digest.update(&c.to_le_bytes());
+        let mut bytes = [0u8; 12];
+        for (b, c) in bytes.chunks_exact_mut(4).zip(p) {
+            b.copy_from_slice(&c.to_le_bytes());
         }
+        digest.update(&bytes);
     }
     digest.finalize()
 }
