@@ -138,13 +138,42 @@ impl<const N: usize> Default for App<N> {
     }
 }
 
+/// Adds `m` to the replies; a full outbox drops it (it holds the most any message makes:
+/// a zero twist, a `Nack` or a fault, telemetry). Not inlined, nor `reply_zero_twist`:
+/// inlined, each of the score of places that reply carried its own copy of the push.
+#[inline(never)]
+fn reply(out: &mut Outbox, m: DeviceMessage) {
+    let _ = out.push(m);
+}
+
+/// Adds a zero twist for pose `seq` at `t_us` to the replies.
+#[inline(never)]
+fn reply_zero_twist(out: &mut Outbox, seq: u32, t_us: u64) {
+    reply(out, twist_msg(seq, t_us, &Twist::ZERO));
+}
+
+/// `to` becomes a copy of `from`, message by message (`extend_from_slice` is a
+/// `memmove`, the firmware's only other one).
+#[inline(never)]
+fn copy_replies(to: &mut Outbox, from: &Outbox) {
+    to.clear();
+    for m in from {
+        let _ = to.push(*m);
+    }
+}
+
 /// The final reply comes last: a host reading replies to a `Pose` stops at its `Twist`.
+/// (The twist moves back by swaps, the others keeping their order: `Vec::remove` was the
+/// firmware's only `memmove`, whose code is 1.6 KB.)
 fn twist_last(out: &mut Outbox) {
-    if let Some(i) = out.iter().position(|m| matches!(m, DeviceMessage::Twist(_)))
-        && i + 1 < out.len()
-    {
-        let twist = out.remove(i);
-        let _ = out.push(twist);
+    if let Some(i) = out.iter().position(|m| matches!(m, DeviceMessage::Twist(_))) {
+        for j in i + 1..out.len() {
+            // Two distinct elements (`slice::swap` may alias: a `memmove`).
+            let (before, from) = out.split_at_mut(j);
+            if let (Some(a), Some(b)) = (before.last_mut(), from.first_mut()) {
+                core::mem::swap(a, b);
+            }
+        }
     }
 }
 
@@ -255,11 +284,11 @@ impl<const N: usize> App<N> {
     pub fn estop_input(&mut self, asserted: bool, now_us: u64, out: &mut Outbox) {
         if asserted && self.state != State::EStop {
             self.state = State::EStop;
-            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+            reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
         }
         if asserted != self.estop_input {
             self.estop_input = asserted;
-            let _ = out.push(DeviceMessage::EStopInput { asserted });
+            reply(out, DeviceMessage::EStopInput { asserted });
         }
     }
 
@@ -297,22 +326,21 @@ impl<const N: usize> App<N> {
             && self.helloed
             && fresh(c)
         {
-            out.clear();
-            let _ = out.extend_from_slice(&c.replies);
+            copy_replies(out, &c.replies);
             return;
         }
         self.last_reply = None;
         let w = message.what();
         let nack = |out: &mut Outbox, reason| {
-            let _ = out.push(DeviceMessage::Nack { what: w, reason });
+            reply(out, DeviceMessage::Nack { what: w, reason });
         };
         let ack = |out: &mut Outbox| {
-            let _ = out.push(DeviceMessage::Ack { what: w });
+            reply(out, DeviceMessage::Ack { what: w });
         };
         match message {
             HostMessage::EStop => {
                 self.state = State::EStop;
-                let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                 ack(out);
                 return;
             }
@@ -332,13 +360,13 @@ impl<const N: usize> App<N> {
                         self.helloed = false;
                         if matches!(self.state, State::Running | State::Hold | State::Done) {
                             self.state = State::Armed;
-                            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                            reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                         }
                         nack(out, reason);
                     }
                     None => {
                         self.helloed = true;
-                        let _ = out.push(DeviceMessage::HelloAck(HELLO));
+                        reply(out, DeviceMessage::HelloAck(HELLO));
                     }
                 }
                 return;
@@ -351,7 +379,7 @@ impl<const N: usize> App<N> {
             // gets its `Nack` alone.
             let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
             if let (HostMessage::Pose(p), true) = (message, lockstep) {
-                let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
+                reply_zero_twist(out, p.seq, p.t_us);
             }
             return;
         }
@@ -376,7 +404,7 @@ impl<const N: usize> App<N> {
             HostMessage::Stop => {
                 if matches!(self.state, State::Running | State::Hold | State::Done) {
                     self.state = State::Armed;
-                    let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
+                    reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                 }
                 ack(out);
             }
@@ -389,7 +417,7 @@ impl<const N: usize> App<N> {
                     state: self.state,
                     at_us: now_us,
                 });
-                let _ = cached.replies.extend_from_slice(out);
+                copy_replies(&mut cached.replies, out);
             }
             _ if self.latched() => nack(out, NackReason::Latched),
             // A repeated `Start` in the state it led to (its `Ack` was lost).
@@ -557,11 +585,11 @@ impl<const N: usize> App<N> {
         let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
         let reply_zero = |out: &mut Outbox| {
             if lockstep {
-                let _ = out.push(twist_msg(p.seq, p.t_us, &Twist::ZERO));
+                reply_zero_twist(out, p.seq, p.t_us);
             }
         };
         let nack = |out: &mut Outbox, reason| {
-            let _ = out.push(DeviceMessage::Nack { what: What::Pose, reason });
+            reply(out, DeviceMessage::Nack { what: What::Pose, reason });
         };
         if self.latched() {
             reply_zero(out);
@@ -641,14 +669,17 @@ impl<const N: usize> App<N> {
             Ok(o) => o,
             Err(_) => {
                 self.state = State::Hold;
-                let _ = out.push(twist_msg(seq, t_us, &Twist::ZERO));
+                reply_zero_twist(out, seq, t_us);
                 // Lockstep: the reply to that pose. Free-running: the tick's own report,
                 // never mistaken for the reply to a request.
-                let _ = out.push(if sup.mode == Mode::Lockstep {
-                    DeviceMessage::Nack { what: What::Pose, reason: NackReason::PoseRefused }
-                } else {
-                    DeviceMessage::Held { reason: NackReason::PoseRefused }
-                });
+                reply(
+                    out,
+                    if sup.mode == Mode::Lockstep {
+                        DeviceMessage::Nack { what: What::Pose, reason: NackReason::PoseRefused }
+                    } else {
+                        DeviceMessage::Held { reason: NackReason::PoseRefused }
+                    },
+                );
                 return;
             }
         };
@@ -660,8 +691,8 @@ impl<const N: usize> App<N> {
             && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m)
         {
             self.state = State::Fault;
-            let _ = out.push(twist_msg(seq, t_us, &Twist::ZERO));
-            let _ = out.push(DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
+            reply_zero_twist(out, seq, t_us);
+            reply(out, DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
             return;
         }
         self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
@@ -670,22 +701,25 @@ impl<const N: usize> App<N> {
         }
         // The controller saturates already; this is the firmware's own guarantee.
         let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
-        let _ = out.push(twist_msg(seq, t_us, &twist));
+        reply(out, twist_msg(seq, t_us, &twist));
         self.steps = self.steps.wrapping_add(1);
         if sup.telemetry_every > 0 && self.steps.is_multiple_of(u32::from(sup.telemetry_every)) {
             let t = &out_step.telemetry;
-            let _ = out.push(DeviceMessage::Telemetry(TelemetryMsg {
-                seq,
-                phase: wire::phase(out_step.phase),
-                state: self.state,
-                e1: t.e1.into(),
-                e2: t.e2_m.into(),
-                rcm_error: t.rcm_error_m,
-                path_error: t.path_error_m,
-                s: t.arc_length_m,
-                saturated: t.saturated,
-                step_cycles,
-            }));
+            reply(
+                out,
+                DeviceMessage::Telemetry(TelemetryMsg {
+                    seq,
+                    phase: wire::phase(out_step.phase),
+                    state: self.state,
+                    e1: t.e1.into(),
+                    e2: t.e2_m.into(),
+                    rcm_error: t.rcm_error_m,
+                    path_error: t.path_error_m,
+                    s: t.arc_length_m,
+                    saturated: t.saturated,
+                    step_cycles,
+                }),
+            );
         }
     }
 
@@ -702,8 +736,8 @@ impl<const N: usize> App<N> {
             && now_us.saturating_sub(rx) > u64::from(sup.link_timeout_us)
         {
             self.state = State::Fault;
-            let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
-            let _ = out.push(DeviceMessage::Fault { code: FaultCode::LinkSilent });
+            reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
+            reply(out, DeviceMessage::Fault { code: FaultCode::LinkSilent });
             return;
         }
         if sup.mode != Mode::FreeRunning {
@@ -716,8 +750,8 @@ impl<const N: usize> App<N> {
             }
             _ => {
                 self.state = State::Hold;
-                let _ = out.push(twist_msg(self.last_seq.unwrap_or(0), now_us, &Twist::ZERO));
-                let _ = out.push(DeviceMessage::Held { reason: NackReason::StalePose });
+                reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
+                reply(out, DeviceMessage::Held { reason: NackReason::StalePose });
             }
         }
     }
