@@ -23,8 +23,7 @@
 //! BLAKE2s compression per 64 bytes of input (every message here takes one or two).
 //! The tag is compared in constant time.
 
-use blake2::Blake2sMac256;
-use blake2::digest::{KeyInit, Mac};
+use crate::blake2s::Blake2sMac;
 use postcard::experimental::max_size::MaxSize;
 use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
@@ -117,9 +116,8 @@ impl LinkKey {
 
     /// `session`: only in device frames (host frames need no binding; leaving it out
     /// keeps a `Pose` in one data block of BLAKE2s).
-    fn mac(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> Blake2sMac256 {
-        // A 32-byte key is always a valid BLAKE2s key.
-        let mut mac = <Blake2sMac256 as KeyInit>::new(&self.0.into());
+    fn mac(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> Blake2sMac {
+        let mut mac = Blake2sMac::new(&self.0);
         mac.update(&[direction]);
         if let Some(session) = session {
             mac.update(&session.to_le_bytes());
@@ -133,7 +131,7 @@ impl LinkKey {
     // firmware twice).
     #[inline(never)]
     fn tag(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
-        let full = self.mac(direction, session, counter, message).finalize().into_bytes();
+        let full = self.mac(direction, session, counter, message).finalize();
         let mut tag = [0u8; TAG_LEN];
         for (t, f) in tag.iter_mut().zip(full.iter()) {
             *t = *f;
