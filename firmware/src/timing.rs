@@ -67,7 +67,8 @@ fn div_64_32(u1: u32, u0: u32, v: u32) -> u32 {
     // One digit of the quotient from a partial remainder `top` and the next digit.
     let digit = |top: u64, next: u64| -> u64 {
         // A 32-by-16-bit estimate (`top` is below 2^32: a UDIV), at most 2 too big.
-        let mut q = u64::from(top as u32 / vn1 as u32);
+        // (`vn1` is at least 2^15, `v` being normalised: the check never fails.)
+        let mut q = u64::from((top as u32).checked_div(vn1 as u32).unwrap_or(u32::MAX));
         let mut rhat = top - q * vn1;
         while q >= B || q * vn0 > (rhat << 16) + next {
             q -= 1;

@@ -355,7 +355,7 @@ impl Authenticator {
         let c = crate::to_slice_len(&counter, rest)?;
         let rest = rest.get_mut(c..)?;
         let m = crate::to_slice_len(message, rest)?;
-        let (body, tail) = rest.split_at_mut(m);
+        let (body, tail) = rest.split_at_mut_checked(m)?;
         let session = if matches!(message, DeviceMessage::Ready(_)) { 0 } else { self.session };
         let tag = key.tag(DEVICE_TO_HOST, Some(session), counter, body);
         tail.get_mut(..TAG_LEN)?.copy_from_slice(&tag);

@@ -77,7 +77,7 @@ impl Blake2sMac {
                 self.len = 0;
             }
             let take = (BLOCK - self.len).min(data.len());
-            let (now, rest) = data.split_at(take);
+            let Some((now, rest)) = data.split_at_checked(take) else { return };
             for (b, d) in self.buf.iter_mut().skip(self.len).zip(now) {
                 *b = *d;
             }

@@ -442,7 +442,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                     let _ = self.slots.push(slot);
                     return None;
                 }
-                let (body, crc) = slot.buf.get(..slot.total)?.split_at(slot.total - 4);
+                let (body, crc) = slot.buf.get(..slot.total)?.split_at_checked(slot.total.checked_sub(4)?)?;
                 let crc = u32::from_le_bytes([*crc.first()?, *crc.get(1)?, *crc.get(2)?, *crc.get(3)?]);
                 if crate::frame::crc32(body) != crc {
                     return Some(Err(CanError::Crc));

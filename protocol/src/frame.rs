@@ -195,7 +195,7 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         let Some(body_len) = n.checked_sub(4).filter(|&b| b > 0) else {
             return Err(FrameError::Crc);
         };
-        let (body, crc) = raw.split_at(body_len);
+        let (body, crc) = raw.split_at_checked(body_len).ok_or(FrameError::Crc)?;
         let mut crc_bytes = [0u8; 4];
         crc_bytes.copy_from_slice(crc);
         if crc32(body) != u32::from_le_bytes(crc_bytes) {

@@ -78,7 +78,9 @@ pub fn init(can1: pac::CAN1, tx: PB9, rx: PB8, rcc: &mut Rcc) {
     can.enable_interrupt(Interrupt::Fifo0MessagePending);
     can.enable_interrupt(Interrupt::TransmitMailboxEmpty);
     cs::free(|c| {
-        CAN.borrow(c).replace(Some(can));
+        if let Ok(mut slot) = CAN.borrow(c).try_borrow_mut() {
+            *slot = Some(can);
+        }
     });
 }
 

@@ -16,8 +16,9 @@
 //! - Clock: the DWT cycle counter (168 cycles per µs), extended to 64 bits by polling;
 //!   `Telemetry.step_cycles` is in CPU cycles.
 //! - The independent watchdog (500 ms) is fed only while `Firmware::watchdog_may_feed`.
-//! - Logs: defmt over RTT (probe-rs prints them). Panics: panic-probe, whose `udf` lands
-//!   in the HardFault handler, which drives motion-enable low.
+//! - Logs: defmt over RTT (probe-rs prints them). Panics: the handler below drives
+//!   motion-enable low and logs where, then its `udf` lands in the HardFault handler,
+//!   which waits for the watchdog's reset.
 //!
 //! Flash and run: `cargo run --release -p firmware --features board-stm32f4 --bin
 //! rcm-stm32f4 --target thumbv7em-none-eabihf` (the runner in `.cargo/config.toml` is
@@ -42,7 +43,6 @@ use cortex_m_rt::{ExceptionFrame, entry, exception};
 use defmt_rtt as _;
 use firmware::clock::{Direction, Timebase};
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines};
-use panic_probe as _;
 use protocol::{BoardReport, DeviceMessage};
 use stm32f4xx_hal::pac;
 use stm32f4xx_hal::prelude::*;
@@ -93,6 +93,19 @@ unsafe fn HardFault(_frame: &ExceptionFrame) -> ! {
     loop {
         cortex_m::asm::nop();
     }
+}
+
+/// A panic: motion-enable low, the place (and a plain message) logged, then `udf`, which
+/// lands in the HardFault handler, as panic-probe's does. (panic-probe formatted the
+/// `PanicInfo` with `core::fmt`: ~3 KB of flash.)
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    // SAFETY: as in `HardFault`.
+    unsafe { (*pac::GPIOA::ptr()).bsrr().write(|w| w.br8().set_bit()) };
+    let (file, line) = info.location().map_or(("?", 0), |l| (l.file(), l.line()));
+    let message = info.message().as_str().unwrap_or("(a formatted message)");
+    defmt::error!("panic at {=str}:{=u32}: {=str}", file, line, message);
+    cortex_m::asm::udf()
 }
 
 #[cfg(not(feature = "stm32f4-can"))]
