@@ -358,9 +358,18 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
         Some(result)
     }
 
+    /// `swap_remove` of the slot for `id`, by a swap of two distinct slots and a pop
+    /// (heapless's `swap_remove` moves with `ptr::copy`: a `memmove`, 1.6 KB of a
+    /// firmware that has no other).
     fn take_slot(&mut self, id: u16) -> Option<Slot> {
         let i = self.slots.iter().position(|s| s.id == id)?;
-        Some(self.slots.swap_remove(i))
+        let last = self.slots.len().checked_sub(1)?;
+        if let Some((before, from)) = self.slots.split_at_mut_checked(last)
+            && let (Some(a), Some(b)) = (before.get_mut(i), from.first_mut())
+        {
+            core::mem::swap(a, b);
+        }
+        self.slots.pop()
     }
 
     fn push_inner<F: Frame>(&mut self, frame: &F, now_us: u64) -> Option<Result<M, CanError>> {
