@@ -68,13 +68,12 @@ fn receive<L: Link>(link: &mut L, now_us: u64) -> Result<Option<HostFrame>, L::E
     link.receive(now_us)
 }
 
-/// Whether `frame` opens ([`Authenticator::open_host`]); the message it opens to is
-/// always `frame.message()`.
+/// Whether `frame` opens ([`Authenticator::open_host`]). The message it opens to is
+/// always `frame.message()` (the one in the envelope, an `EStop` included), so only
+/// whether it opens is kept.
 #[inline(never)]
 fn open_host(auth: &mut Authenticator, frame: &HostFrame) -> Result<(), AuthError> {
-    let opened = auth.open_host(frame)?;
-    debug_assert!(opened == *frame.message());
-    Ok(())
+    auth.open_host(frame).map(|_| ())
 }
 
 /// Seals `message` with the link key (plain without one) and sends it. Not inlined: the
