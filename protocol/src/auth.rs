@@ -23,8 +23,7 @@
 //! BLAKE2s compression per 64 bytes of input (every message here takes one or two).
 //! The tag is compared in constant time.
 
-use blake2::Blake2sMac256;
-use blake2::digest::{KeyInit, Mac};
+use crate::blake2s::Blake2sMac;
 use postcard::experimental::max_size::MaxSize;
 use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
@@ -117,9 +116,8 @@ impl LinkKey {
 
     /// `session`: only in device frames (host frames need no binding; leaving it out
     /// keeps a `Pose` in one data block of BLAKE2s).
-    fn mac(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> Blake2sMac256 {
-        // A 32-byte key is always a valid BLAKE2s key.
-        let mut mac = <Blake2sMac256 as KeyInit>::new(&self.0.into());
+    fn mac(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> Blake2sMac {
+        let mut mac = Blake2sMac::new(&self.0);
         mac.update(&[direction]);
         if let Some(session) = session {
             mac.update(&session.to_le_bytes());
@@ -129,8 +127,11 @@ impl LinkKey {
         mac
     }
 
+    // Not inlined: sealing and checking share it (inlined, the MAC's code was in a
+    // firmware twice).
+    #[inline(never)]
     fn tag(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8]) -> [u8; TAG_LEN] {
-        let full = self.mac(direction, session, counter, message).finalize().into_bytes();
+        let full = self.mac(direction, session, counter, message).finalize();
         let mut tag = [0u8; TAG_LEN];
         for (t, f) in tag.iter_mut().zip(full.iter()) {
             *t = *f;
@@ -138,8 +139,12 @@ impl LinkKey {
         tag
     }
 
+    /// Whether `tag` is the tag, compared in constant time (as `digest`'s
+    /// `verify_truncated_left` compares: every byte, whatever the first difference).
     fn verify(&self, direction: u8, session: Option<u64>, counter: u64, message: &[u8], tag: &[u8; TAG_LEN]) -> bool {
-        self.mac(direction, session, counter, message).verify_truncated_left(tag).is_ok()
+        let expected = self.tag(direction, session, counter, message);
+        let diff = expected.iter().zip(tag).fold(0u8, |acc, (a, b)| acc | (a ^ b));
+        core::hint::black_box(diff) == 0
     }
 }
 
@@ -226,7 +231,23 @@ const MESSAGE_MAX: usize = {
 
 fn with_bytes<M: Serialize, R>(message: &M, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
     let mut buf = [0u8; MESSAGE_MAX];
-    postcard::to_slice(message, &mut buf).ok().map(|bytes| f(bytes))
+    let n = crate::to_slice_len(message, &mut buf)?;
+    buf.get(..n).map(f)
+}
+
+/// `postcard(message)` of a sealed host frame, taken out of `postcard(frame)`: after the
+/// variant (one byte) and the counter's varint, before the tag. The same bytes as
+/// [`with_bytes`] of the message; this way a device serialises host messages only
+/// through `HostFrame`'s serialiser, which its frame decoder needs anyway (to check that
+/// a frame is in its canonical encoding), and carries one copy of it, not two.
+fn with_sealed_message_bytes<R>(frame: &HostFrame, counter: u64, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
+    let mut buf = [0u8; HostFrame::POSTCARD_MAX_SIZE];
+    let n = crate::to_slice_len(frame, &mut buf)?;
+    let bytes = buf.get(..n)?;
+    // A u64 varint: 7 bits a byte, at least one byte.
+    let counter_len = (u64::BITS - (counter | 1).leading_zeros()).div_ceil(7) as usize;
+    let end = bytes.len().checked_sub(TAG_LEN)?;
+    bytes.get(1 + counter_len..end).map(f)
 }
 
 /// One side's end of an authenticated link: the key (if any), the counter of the next
@@ -326,15 +347,15 @@ impl Authenticator {
         let (variant, rest) = buf.split_first_mut()?;
         let Some(key) = &self.key else {
             *variant = 0; // Plain
-            let n = postcard::to_slice(message, rest).ok()?.len();
+            let n = crate::to_slice_len(message, rest)?;
             return buf.get(..1 + n);
         };
         *variant = 1; // Sealed
         let counter = self.next_counter;
-        let c = postcard::to_slice(&counter, rest).ok()?.len();
+        let c = crate::to_slice_len(&counter, rest)?;
         let rest = rest.get_mut(c..)?;
-        let m = postcard::to_slice(message, rest).ok()?.len();
-        let (body, tail) = rest.split_at_mut(m);
+        let m = crate::to_slice_len(message, rest)?;
+        let (body, tail) = rest.split_at_mut_checked(m)?;
         let session = if matches!(message, DeviceMessage::Ready(_)) { 0 } else { self.session };
         let tag = key.tag(DEVICE_TO_HOST, Some(session), counter, body);
         tail.get_mut(..TAG_LEN)?.copy_from_slice(&tag);
@@ -374,7 +395,9 @@ impl Authenticator {
             HostFrame::Plain(_) => Err(AuthError::Unauthenticated),
             HostFrame::Sealed(s) => {
                 let accepted = self.accept(s.counter, false, |key| {
-                    with_bytes(&s.message, |b| key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag))
+                    with_sealed_message_bytes(frame, s.counter, |b| {
+                        key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag)
+                    })
                 });
                 match (accepted, s.message) {
                     // Anyone may stop the robot, whatever the envelope says.

@@ -40,7 +40,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::auth::{DeviceFrame, HostFrame};
-use crate::frame::CRC32;
+
 use crate::messages::{DeviceMessage, HostMessage};
 
 /// `EStop`.
@@ -232,7 +232,7 @@ pub fn segment<M: CanMessage, F: Frame>(
         return Err(CanError::BadCapacity);
     }
     let mut buf = [0u8; MESSAGE_BUF];
-    let n = postcard::to_slice(message, &mut buf).map_err(|_| CanError::Encode)?.len();
+    let n = crate::to_slice_len(message, &mut buf).ok_or(CanError::Encode)?;
     segment_serialized(message.can_id(), buf.get(..n).ok_or(CanError::Encode)?, capacity)
 }
 
@@ -272,7 +272,7 @@ pub fn segment_serialized<F: Frame>(
         push(&mut frames, out)?;
         return Ok(frames);
     }
-    let crc = CRC32.checksum(buf.get(..n).ok_or(CanError::Encode)?);
+    let crc = crate::frame::crc32(buf.get(..n).ok_or(CanError::Encode)?);
     buf.get_mut(n..n + 4).ok_or(CanError::Encode)?.copy_from_slice(&crc.to_le_bytes());
     let total = n + 4;
     let total16 = u16::try_from(total).map_err(|_| CanError::Encode)?.to_le_bytes();
@@ -358,9 +358,18 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
         Some(result)
     }
 
+    /// `swap_remove` of the slot for `id`, by a swap of two distinct slots and a pop
+    /// (heapless's `swap_remove` moves with `ptr::copy`: a `memmove`, 1.6 KB of a
+    /// firmware that has no other).
     fn take_slot(&mut self, id: u16) -> Option<Slot> {
         let i = self.slots.iter().position(|s| s.id == id)?;
-        Some(self.slots.swap_remove(i))
+        let last = self.slots.len().checked_sub(1)?;
+        if let Some((before, from)) = self.slots.split_at_mut_checked(last)
+            && let (Some(a), Some(b)) = (before.get_mut(i), from.first_mut())
+        {
+            core::mem::swap(a, b);
+        }
+        self.slots.pop()
     }
 
     fn push_inner<F: Frame>(&mut self, frame: &F, now_us: u64) -> Option<Result<M, CanError>> {
@@ -442,9 +451,9 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                     let _ = self.slots.push(slot);
                     return None;
                 }
-                let (body, crc) = slot.buf.get(..slot.total)?.split_at(slot.total - 4);
+                let (body, crc) = slot.buf.get(..slot.total)?.split_at_checked(slot.total.checked_sub(4)?)?;
                 let crc = u32::from_le_bytes([*crc.first()?, *crc.get(1)?, *crc.get(2)?, *crc.get(3)?]);
-                if CRC32.checksum(body) != crc {
+                if crate::frame::crc32(body) != crc {
                     return Some(Err(CanError::Crc));
                 }
                 Some(decode_checked(body, id))

@@ -23,6 +23,7 @@
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
 pub mod auth;
+mod blake2s;
 pub mod can;
 pub mod frame;
 pub mod messages;
@@ -43,6 +44,14 @@ pub const MAX_SEQ_STEP: u32 = 1_000;
 /// years; any real clock's µs since its epoch): a first pose near `u64::MAX` would
 /// otherwise make every later one "not after" it.
 pub const MAX_FIRST_T_US: u64 = 1 << 53;
+
+/// `postcard::to_slice`, returning the length; never inlined, so that each message
+/// type's serialiser is in a firmware once, however many places serialise it (inlined,
+/// each of them carried a copy of the whole serialiser: kilobytes).
+#[inline(never)]
+pub(crate) fn to_slice_len<T: serde::Serialize + ?Sized>(value: &T, buf: &mut [u8]) -> Option<usize> {
+    postcard::to_slice(value, buf).ok().map(|bytes| bytes.len())
+}
 
 /// Hash of the wire's definitions (both directions, envelopes and messages), computed
 /// at compile time.
