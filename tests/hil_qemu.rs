@@ -350,7 +350,13 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     // A fresh host on the rebooted board (what the first host's last poses got back is
     // read and dropped first).
     let mut wire = RemoteWire::new(after_reset, REPLY_TIMEOUT, key);
-    let _ = host_sim::session::Exchange::poll(&mut wire, Duration::from_millis(500));
+    // Until half a second of silence (at most 10 s): under load the last replies come
+    // late, and one arriving during `attach` would read as an unexpected boot message.
+    for _ in 0..20 {
+        if host_sim::session::Exchange::poll(&mut wire, Duration::from_millis(500)).is_empty() {
+            break;
+        }
+    }
     let mut s = Session::attach(Box::new(wire)).unwrap();
     let sup = Supervision { mode: Mode::FreeRunning, ..Supervision::default() };
     let points = scenario.path.points().unwrap();
