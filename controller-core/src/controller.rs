@@ -57,7 +57,7 @@ pub struct Telemetry {
     pub rcm_error_m: f32,
     /// ‖d‖ to the path in insertion, 0 in approach, m.
     pub path_error_m: f32,
-    /// Arc length s of the projection on the path, m.
+    /// Arc length s of the projection on the path, m (0 at or before its start).
     pub arc_length_m: f32,
     /// Whether the twist was scaled down to the velocity limits.
     pub saturated: bool,
@@ -417,7 +417,9 @@ impl<const N: usize> Controller<N> {
                 hint = proj.segment;
                 telemetry.e2_m = proj.offset;
                 telemetry.path_error_m = proj.offset.hw_norm();
-                telemetry.arc_length_m = proj.arc_length_m;
+                // 0 at or before the start (a smooth path's projection may lie up to half
+                // a segment before it, on the first segment's continuation).
+                telemetry.arc_length_m = crate::math::max(proj.arc_length_m, 0.0);
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
                     Twist::ZERO

@@ -544,7 +544,10 @@ impl<const N: usize> Path<N> {
                 // Arc length on the segment by the midpoint rule (its error, u³ times the
                 // curvature of ‖c'‖, is far below f32 on a segment a tenth of a radius):
                 // it places the tip along the path for the end test and the telemetry.
-                let on_curve = u * seg.eval(0.5 * u).1.hw_norm();
+                // Clamped to the segment's arc: where the curve's speed varies strongly
+                // along a segment (points far from even), the rule is off by up to a few
+                // per cent of the segment, and s must stay within the path.
+                let on_curve = min(u * seg.eval(0.5 * u).1.hw_norm(), seg.arc_m);
                 return Projection {
                     segment: k,
                     point: seg.start + c,
