@@ -27,7 +27,7 @@ fn points() -> Vec<Vector3<f32>> {
 fn pose(seq: u32, t_us: u64) -> PoseMsg {
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
-    PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz }
+    PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz, incision: None }
 }
 
 fn moving(m: &DeviceMessage) -> bool {

@@ -16,7 +16,7 @@ const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
 fn pose(seq: u32) -> PoseMsg {
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
-    PoseMsg { seq, t_us: u64::from(seq) * 100_000, age_us: 0, position_m, orientation_wxyz }
+    PoseMsg { seq, t_us: u64::from(seq) * 100_000, age_us: 0, position_m, orientation_wxyz, incision: None }
 }
 
 /// A session with a known key, driven into `state`; the next pose's `seq`.

@@ -23,7 +23,7 @@ fn open(kind: LinkKind, sup: Supervision) -> Session {
 fn approach_pose(seq: u32, t_us: u64) -> PoseMsg {
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
-    PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz }
+    PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz, incision: None }
 }
 
 fn is_zero(t: &protocol::TwistMsg) -> bool {

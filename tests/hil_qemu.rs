@@ -51,6 +51,23 @@ fn firmware(features: &str) -> std::path::PathBuf {
     build_qemu_firmware(features, &workspace_root().join("target/hil-test")).unwrap()
 }
 
+/// A moving incision point on the Cortex-M4F: the R observations in each `Pose`, the
+/// filter and the feed-forward compute the host's bits (70 s: the approach and the
+/// first 7 s of insertion, where the lever is short and the limits bind).
+#[test]
+fn breathing_computes_the_host_bits_on_the_board() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let scenario = Scenario { max_duration_s: 70.0, ..Scenario::built_in("breathing").unwrap() };
+    let elf = firmware("board-mps2-an386");
+    let hil = run_qemu(&scenario, &elf, HilOptions::default()).unwrap();
+    let serial = run_with(&scenario, LinkKind::Serial).unwrap();
+    assert!(hil.run.fault.is_none() && hil.run.insertion_steps > 500, "{:?}", hil.run);
+    assert_eq!(hil.run.twist_digest, serial.twist_digest, "the Cortex-M4F computes the host's bits");
+}
+
 #[test]
 fn lockstep_computes_the_host_bits_even_when_the_host_connects_late_and_a_panic_fails() {
     if !qemu_present() {
@@ -149,7 +166,14 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     let mut pose = |wire: &mut dyn host_sim::session::Exchange| {
         seq += 1;
         let t_us = started.elapsed().as_micros() as u64;
-        assert!(wire.send_only(&HostMessage::Pose(PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz })));
+        assert!(wire.send_only(&HostMessage::Pose(PoseMsg {
+            seq,
+            t_us,
+            age_us: 0,
+            position_m,
+            orientation_wxyz,
+            incision: None
+        })));
     };
     // One second of streaming.
     let (mut twists, mut telemetry) = (0, 0);

@@ -28,7 +28,14 @@ pub fn aligned_pose(seq: u32, t_us: u64, depth: f32, tilt: f32) -> protocol::Pos
     let e = c.incision_point_world_m + (straight * Vector3::y()) * (depth - c.tool_length_m);
     let q = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt) * straight;
     let q = q.quaternion();
-    protocol::PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+    protocol::PoseMsg {
+        seq,
+        t_us,
+        age_us: 0,
+        position_m: e.into(),
+        orientation_wxyz: [q.w, q.i, q.j, q.k],
+        incision: None,
+    }
 }
 
 /// A straight path along the insertion frame's y axis (the tool axis when insertion

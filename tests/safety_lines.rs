@@ -147,7 +147,14 @@ impl Bench {
         let (position_m, orientation_wxyz) =
             paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
         let t_us = self.clock.0.get();
-        self.send(&HostMessage::Pose(PoseMsg { seq: self.seq, t_us, age_us: 0, position_m, orientation_wxyz }))
+        self.send(&HostMessage::Pose(PoseMsg {
+            seq: self.seq,
+            t_us,
+            age_us: 0,
+            position_m,
+            orientation_wxyz,
+            incision: None,
+        }))
     }
 }
 
@@ -220,8 +227,14 @@ fn motion_enable_is_low_in_every_state_but_running_with_a_fresh_command() {
     assert!(b.enable_high());
     // Hold: a bad pose.
     b.seq += 1;
-    let bad =
-        PoseMsg { seq: b.seq, t_us: 0, age_us: 0, position_m: [f32::NAN; 3], orientation_wxyz: [1.0, 0.0, 0.0, 0.0] };
+    let bad = PoseMsg {
+        seq: b.seq,
+        t_us: 0,
+        age_us: 0,
+        position_m: [f32::NAN; 3],
+        orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        incision: None,
+    };
     b.send(&HostMessage::Pose(bad));
     assert_eq!(b.state(), State::Hold);
     assert!(!b.enable_high(), "Hold");
@@ -306,7 +319,7 @@ proptest! {
                 Act::Pose => b.pose(),
                 Act::BadPose => {
                     b.seq += 1;
-                    let p = PoseMsg { seq: b.seq, t_us: 0, age_us: 0, position_m: [0.0; 3], orientation_wxyz: [2.0, 0.0, 0.0, 0.0] };
+                    let p = PoseMsg { seq: b.seq, t_us: 0, age_us: 0, position_m: [0.0; 3], orientation_wxyz: [2.0, 0.0, 0.0, 0.0], incision: None };
                     b.send(&HostMessage::Pose(p))
                 }
                 Act::Pin(level) => {
@@ -361,7 +374,7 @@ fn stale_poses_are_refused_whatever_the_device_clock() {
     let clock = DeviceClock { offset_us: 3_600_000_000, drift_ppm: 200.0 };
     let (position_m, orientation_wxyz) =
         paper_initial_pose(&Config::default().incision_point_world_m.cast()).measured_raw();
-    let pose = |seq, t_us, age_us| PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz };
+    let pose = |seq, t_us, age_us| PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz, incision: None };
     let points: Vec<Vector3<f32>> = (0..40).map(|i| Vector3::new(0.0, i as f32 * 5e-4, 0.0)).collect();
     for kind in [LinkKind::Serial, LinkKind::Can] {
         // Lockstep.

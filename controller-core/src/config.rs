@@ -4,6 +4,7 @@
 use nalgebra::Vector3;
 
 use crate::estimator::EstimatorConfig;
+use crate::incision::IncisionConfig;
 use crate::path::PathShape;
 
 /// Which control laws the controller runs.
@@ -59,6 +60,12 @@ pub enum Field {
     EstimatorRobotLatency,
     /// [`EstimatorConfig::robot_lag_s`].
     EstimatorRobotLag,
+    /// [`IncisionConfig::observation_noise_m`].
+    IncisionNoise,
+    /// [`IncisionConfig::jerk_rms_m_s3`].
+    IncisionJerk,
+    /// [`IncisionConfig::max_prediction_s`].
+    IncisionMaxPrediction,
 }
 
 /// Why a configuration was refused.
@@ -145,6 +152,9 @@ impl Field {
     /// | estimator prediction limit, s | [Ts, 10] |
     /// | estimator robot latency, s | [0, 1] |
     /// | estimator robot lag time constant, s | [0, 1] |
+    /// | incision observation noise, m | [1e-7, 0.01] |
+    /// | incision jerk RMS, m/s³ | [1e-6, 100] |
+    /// | incision prediction limit, s | [Ts, 10] |
     #[must_use]
     pub fn range(self) -> (f32, f32) {
         match self {
@@ -163,6 +173,9 @@ impl Field {
             Self::EstimatorGateRotation => (1e-6, 1.0),
             Self::EstimatorMaxPrediction => (1e-4, 10.0),
             Self::EstimatorRobotLatency | Self::EstimatorRobotLag => (0.0, 1.0),
+            Self::IncisionNoise => (1e-7, 0.01),
+            Self::IncisionJerk => (1e-6, 100.0),
+            Self::IncisionMaxPrediction => (1e-4, 10.0),
         }
     }
 
@@ -193,6 +206,9 @@ impl Field {
             Self::EstimatorMaxPrediction => "estimator.max_prediction_s",
             Self::EstimatorRobotLatency => "estimator.robot_latency_s",
             Self::EstimatorRobotLag => "estimator.robot_lag_s",
+            Self::IncisionNoise => "incision.observation_noise_m",
+            Self::IncisionJerk => "incision.jerk_rms_m_s3",
+            Self::IncisionMaxPrediction => "incision.max_prediction_s",
         }
     }
 }
@@ -254,6 +270,10 @@ pub struct Config {
     /// (default) or straight segments. The paper's method always follows the polyline
     /// (Algorithm 2 as written), so its figures stay comparable with the paper's.
     pub path_shape: PathShape,
+    /// A moving incision point ([`crate::incision`]): R is observed with each pose and
+    /// [`Config::incision_point_world_m`] is only its nominal place. `None` (default):
+    /// R is fixed at [`Config::incision_point_world_m`].
+    pub incision: Option<IncisionConfig>,
 }
 
 impl Default for Config {
@@ -281,6 +301,7 @@ impl Config {
         min_lever_arm_m: 1e-4,
         estimator: None,
         path_shape: PathShape::Smooth,
+        incision: None,
     };
 }
 
@@ -346,6 +367,38 @@ impl Config {
         }
         if let Some(e) = &self.estimator {
             e.validate(self.period_s)?;
+        }
+        if let Some(i) = &self.incision {
+            i.validate(self.period_s)?;
+        }
+        Ok(())
+    }
+}
+
+impl IncisionConfig {
+    /// Checks every field against the control period `period_s`.
+    ///
+    /// # Errors
+    /// The first [`ConfigError`] found, in field order.
+    pub fn validate(&self, period_s: f32) -> Result<(), ConfigError> {
+        let fields = [
+            (Field::IncisionNoise, self.observation_noise_m),
+            (Field::IncisionJerk, self.jerk_rms_m_s3),
+            (Field::IncisionMaxPrediction, self.max_prediction_s),
+        ];
+        for (field, value) in fields {
+            if !value.is_finite() {
+                return Err(ConfigError::NonFinite { field });
+            }
+            if !(value > 0.0) {
+                return Err(ConfigError::NotPositive { field });
+            }
+        }
+        if self.max_prediction_s < period_s {
+            return Err(ConfigError::ShorterThanPeriod { field: Field::IncisionMaxPrediction });
+        }
+        for (field, value) in fields {
+            field.check_range(value)?;
         }
         Ok(())
     }

@@ -14,6 +14,12 @@
 //! With [`Config::estimator`] set, the step works from the pose estimator's belief
 //! ([`crate::estimator`]) instead of the raw measurement.
 //!
+//! With [`Config::incision`] set, R moves: each step takes the tracker's observation of
+//! it ([`Controller::step_observed`]), works relative to R predicted to the instant the
+//! command takes effect ([`crate::incision`]), and adds R's velocity to the twist (E
+//! translates with R, which keeps every relative quantity as if R stood still). The
+//! path translates with R. In `Done` the tool keeps translating with R.
+//!
 //! On an error the controller's state is unchanged (but for the pose estimate, which is
 //! dropped: the robot holds still from then on, which the estimate could not know) and
 //! the caller must command [`Twist::ZERO`]: no error path produces motion.
@@ -25,6 +31,7 @@ use crate::config::{Config, ConfigError, Method};
 use crate::estimator::{Estimate, MeasurementUse, PoseEstimator, PoseRelative};
 use crate::following::{tip_command, tip_increment};
 use crate::geometry::{Pose, TOOL_AXIS_EE, Twist, rotation_vector_between, twist_of_increment};
+use crate::incision::{IncisionEstimator, IncisionObservation};
 use crate::path::{Path, PathError, PathShape, Projection, WINDOW_AHEAD};
 use crate::rcm::{NullSpace, alignment_error, alignment_twist, approach_twist, insertion_twist};
 
@@ -41,7 +48,8 @@ pub enum Phase {
     Approach,
     /// Follow the path while keeping the RCM.
     Insertion,
-    /// End of the path reached: zero twist from now on.
+    /// End of the path reached: zero twist from now on (with a moving incision point,
+    /// the translation that keeps the tool with R).
     Done,
 }
 
@@ -107,6 +115,12 @@ pub enum StepError {
         /// Time since the last accepted measurement, µs.
         since_us: u64,
     },
+    /// With a moving incision point ([`Config::incision`]): no observation of R has
+    /// been accepted yet, or none for longer than its `max_prediction_s`.
+    IncisionLost {
+        /// Time since the last accepted observation of R, µs (`u64::MAX`: none yet).
+        since_us: u64,
+    },
 }
 
 /// Why a controller could not be made.
@@ -148,6 +162,10 @@ impl core::fmt::Display for StepError {
             Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
             Self::NoPath => f.write_str("no path loaded"),
             Self::TrackingLost { since_us } => write!(f, "no tracker measurement accepted for {since_us} us"),
+            Self::IncisionLost { since_us: u64::MAX } => f.write_str("no observation of the incision point yet"),
+            Self::IncisionLost { since_us } => {
+                write!(f, "no observation of the incision point accepted for {since_us} us")
+            }
         }
     }
 }
@@ -179,6 +197,7 @@ pub struct Controller<const N: usize> {
     window_ahead: usize,
     last_t_us: Option<u64>,
     estimator: PoseEstimator,
+    incision: IncisionEstimator,
 }
 
 impl<const N: usize> Controller<N> {
@@ -200,6 +219,7 @@ impl<const N: usize> Controller<N> {
             window_ahead: ahead,
             last_t_us: None,
             estimator: PoseEstimator::new(),
+            incision: IncisionEstimator::new(),
         })
     }
 
@@ -235,6 +255,7 @@ impl<const N: usize> Controller<N> {
             window_ahead: WINDOW_AHEAD,
             last_t_us: None,
             estimator: PoseEstimator::new(),
+            incision: IncisionEstimator::new(),
         }
     }
 
@@ -279,6 +300,7 @@ impl<const N: usize> Controller<N> {
         self.segment_hint = 0;
         self.last_t_us = None;
         self.estimator.reset();
+        self.incision.reset();
     }
 
     /// The robot has held still (stopped, latched) and the run goes on from where it
@@ -287,6 +309,7 @@ impl<const N: usize> Controller<N> {
     /// host's clock may have restarted meanwhile).
     pub fn hold_still(&mut self) {
         self.estimator.reset();
+        self.incision.reset();
         self.last_t_us = None;
     }
 
@@ -330,14 +353,38 @@ impl<const N: usize> Controller<N> {
     /// [`StepError`]; the state is then unchanged (the pose estimate is dropped) and the
     /// caller must hold still.
     pub fn step_measured(&mut self, pose: &Pose, t_us: u64, age_us: u32) -> Result<Output, StepError> {
-        let result = self.step_inner(pose, t_us, age_us);
+        self.step_observed(pose, t_us, age_us, None)
+    }
+
+    /// [`Controller::step_measured`] with the tracker's newest observation of the
+    /// incision point, if it has one. Without [`Config::incision`] the observation is
+    /// not used (R is the configured point).
+    ///
+    /// # Errors
+    /// [`StepError`] ([`StepError::IncisionLost`] when R is not known well enough); the
+    /// state is then unchanged (the pose estimate is dropped) and the caller must hold
+    /// still.
+    pub fn step_observed(
+        &mut self,
+        pose: &Pose,
+        t_us: u64,
+        age_us: u32,
+        incision: Option<&IncisionObservation>,
+    ) -> Result<Output, StepError> {
+        let result = self.step_inner(pose, t_us, age_us, incision);
         if result.is_err() {
             self.estimator.reset();
         }
         result
     }
 
-    fn step_inner(&mut self, pose: &Pose, t_us: u64, age_us: u32) -> Result<Output, StepError> {
+    fn step_inner(
+        &mut self,
+        pose: &Pose,
+        t_us: u64,
+        age_us: u32,
+        observation: Option<&IncisionObservation>,
+    ) -> Result<Output, StepError> {
         if self.path.is_empty() {
             return Err(StepError::NoPath);
         }
@@ -347,7 +394,25 @@ impl<const N: usize> Controller<N> {
             return Err(StepError::TimeNotIncreasing { previous_us, given_us: t_us });
         }
         let c = &self.config;
-        // E relative to R, world frame: small numbers, little round-off.
+        // R at the instant the command takes effect (after the robot's latency), relative
+        // to the configured point, and its velocity; zero for a fixed R. On a copy: the
+        // state changes only if the step succeeds.
+        let mut incision = self.incision;
+        let (r_offset, r_velocity) = match &c.incision {
+            None => (Vector3::zeros(), Vector3::zeros()),
+            Some(ic) => {
+                if let Some(o) = observation {
+                    let acquired_us = t_us.saturating_sub(u64::from(o.age_us));
+                    incision.observe(ic, &(o.position_world_m - c.incision_point_world_m), acquired_us);
+                }
+                let lead_us = c.estimator.as_ref().map_or(0, |e| e.latency_us());
+                let r = incision
+                    .at(ic, t_us.saturating_add(lead_us))
+                    .map_err(|since_us| StepError::IncisionLost { since_us })?;
+                (r.offset_world_m, r.velocity_world_m_s)
+            }
+        };
+        // E relative to the configured R, world frame: small numbers, little round-off.
         let measured = PoseRelative {
             e_rel_world_m: pose.position_world_m - c.incision_point_world_m,
             orientation_world: pose.orientation_world,
@@ -369,8 +434,10 @@ impl<const N: usize> Controller<N> {
         let used = estimate.as_ref().map_or(&measured, |e: &Estimate| &e.lead_pose);
         let rot = used.orientation_world.to_rotation_matrix().into_inner();
         let y_world = rot.column(1).into_owned();
-        let e_rel = used.e_rel_world_m;
+        let e_rel = used.e_rel_world_m - r_offset;
         let er = rot.transpose() * -e_rel;
+        // E translates with R: the feed-forward, E frame, m/s.
+        let carry_ee = rot.transpose() * r_velocity;
         let dist = er.hw_norm();
         if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
             return Err(StepError::EndEffectorAtIncision);
@@ -403,9 +470,9 @@ impl<const N: usize> Controller<N> {
         let twist = match phase {
             Phase::Approach => {
                 let t2 = approach_twist(&er, &tr, c.lambda_per_s, c.gamma);
-                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2))
+                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)).carried(&carry_ee)
             }
-            Phase::Done => Twist::ZERO,
+            Phase::Done => Twist::ZERO.carried(&carry_ee),
             Phase::Insertion => {
                 let tip_rel_world = e_rel + y_world * c.tool_length_m;
                 let tip = frame.transpose() * tip_rel_world;
@@ -422,14 +489,16 @@ impl<const N: usize> Controller<N> {
                 telemetry.arc_length_m = crate::math::max(proj.arc_length_m, 0.0);
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
-                    Twist::ZERO
+                    Twist::ZERO.carried(&carry_ee)
                 } else {
                     let cmd = tip_command(&proj, c.beta_per_s, c.v_tissue_m_s);
                     match c.method {
                         Method::Paper => {
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
                             let t2 = insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
-                            alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2))
+                            alignment_twist(&u, c.lambda_per_s)
+                                .add(&NullSpace::new(&er).project(&t2))
+                                .carried(&carry_ee)
                         }
                         Method::Precise => {
                             // Only what is above the measurement's rounding is corrected,
@@ -444,7 +513,8 @@ impl<const N: usize> Controller<N> {
                                 rot.transpose() * (frame * step)
                             };
                             let tr_aim = aim_point(&tr, floor_m);
-                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, step_ee)?;
+                            let carry_m = carry_ee * c.period_s;
+                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, &carry_m, step_ee)?;
                             telemetry.saturated = slowed;
                             twist
                         }
@@ -461,6 +531,7 @@ impl<const N: usize> Controller<N> {
         self.insertion_frame = frame;
         self.segment_hint = hint;
         self.last_t_us = Some(t_us);
+        self.incision = incision;
         if let Some(e) = &estimate {
             self.estimator.commit(e, t_us, twist);
         }
@@ -560,33 +631,54 @@ fn aim_point(tr: &Vector3<f32>, floor_m: f32) -> Vector3<f32> {
 /// that the axis passes through R, the tip going to depth `p'_y`.
 ///
 /// If the twist would exceed a velocity limit, the step is shortened (the tip slows
-/// down along the path) rather than the twist scaled: a scaled screw leaves the RCM, a
-/// shorter step does not. Returns the twist and whether it was slowed down.
+/// down along the path) and the tip's lateral move taken only in part (as within the
+/// lever ramp), rather than the twist scaled: a scaled screw leaves the RCM, a shorter
+/// or partly lateral step does not. The lateral part matters near the pivot, where a
+/// small lateral offset of the tip from R's line (a moving R, seen with noise) needs a
+/// large rotation: 0.03 mm at 0.3 mm depth is 0.1 rad, 10 rad/s at Ts = 10 ms; before,
+/// that twist was scaled down to the limits and the RCM was lost (1.5 mm on
+/// `breathing`). Returns the twist and whether it was slowed down.
 fn precise_insertion_twist(
     c: &Config,
     tr: &Vector3<f32>,
+    carry_m: &Vector3<f32>,
     step_ee: impl Fn(f32) -> Vector3<f32>,
 ) -> Result<(Twist, bool), StepError> {
-    let mut scale = 1.0_f32;
-    let mut twist = precise_twist_for_step(c, tr, &step_ee(scale))?;
-    for _ in 0..3 {
+    let (mut scale, mut lateral) = (1.0_f32, 1.0_f32);
+    let mut twist = precise_twist_for_step(c, tr, carry_m, &step_ee(scale), lateral)?;
+    // Three tries at a shorter step; if the twist is still over a limit, the lateral
+    // move is what needs it: three tries at a smaller part of that.
+    for attempt in 0..6 {
         let v = twist.v_ee.hw_norm() / c.max_linear_speed_m_s;
         let w = twist.w_ee.hw_norm() / c.max_angular_speed_rad_s;
         let over = crate::math::max(v, w);
         if !(over > 1.0) {
             break;
         }
-        scale *= 0.999 / over;
-        twist = precise_twist_for_step(c, tr, &step_ee(scale))?;
+        if attempt < 3 {
+            scale *= 0.999 / over;
+        } else {
+            lateral *= 0.999 / over;
+        }
+        twist = precise_twist_for_step(c, tr, carry_m, &step_ee(scale), lateral)?;
     }
     Ok((twist, scale < 1.0))
 }
 
-fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>) -> Result<Twist, StepError> {
+/// `carry_m` (E frame, m) is how far R moves during the period: E moves by it on top of
+/// the increment, so the increment relative to R is the one computed. `lateral` (in
+/// (0, 1]) is the part of the tip's lateral move taken, on top of the lever ramp.
+fn precise_twist_for_step(
+    c: &Config,
+    tr: &Vector3<f32>,
+    carry_m: &Vector3<f32>,
+    step_ee: &Vector3<f32>,
+    lateral: f32,
+) -> Result<Twist, StepError> {
     let y = TOOL_AXIS_EE;
     let target = step_ee - tr;
     let reach = target.hw_norm();
-    let k = lever_ramp(reach, c.min_lever_arm_m);
+    let k = lever_ramp(reach, c.min_lever_arm_m) * lateral;
     let (axis_change, translation_ee) = if k > 0.0 && reach > 0.0 {
         // Within the ramp the tip goes to the target's depth but only `k` of its
         // lateral offset, on the axis through R: the RCM stays exact, the path catches
@@ -610,6 +702,8 @@ fn precise_twist_for_step(c: &Config, tr: &Vector3<f32>, step_ee: &Vector3<f32>)
         (Vector3::zeros(), Vector3::new(0.0, target.y, 0.0) + tr)
     };
     let phi = rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
+    // (Unchanged bits for a fixed R: adding +0 would turn a −0 into +0.)
+    let translation_ee = if *carry_m == Vector3::zeros() { translation_ee } else { translation_ee + carry_m };
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
 }
 
@@ -727,6 +821,41 @@ mod tests {
         // 2 for the excess alone; the shifts are themselves rounded at the 0.45 m
         // coordinate (an ulp is 3e-8 m), hence the margin.
         assert!(ratio > 1.5 && ratio < 2.5, "the correction grows with the excess: {ratio}");
+    }
+
+    /// With a moving incision point: no step before R is observed, then the twist of a
+    /// still R plus R's velocity (a pure translation added: every relative quantity as
+    /// if R stood still).
+    #[test]
+    fn a_moving_incision_point_is_observed_and_fed_forward() {
+        use crate::incision::{IncisionConfig, IncisionObservation};
+        let still = Config::default();
+        let moving = Config { incision: Some(IncisionConfig::DEFAULT), ..still };
+        let path = PaperPath::default().build::<512>().unwrap();
+        let mut fixed = Controller::new(still, path.clone()).unwrap();
+        let mut ctl = Controller::new(moving, path).unwrap();
+        let pose = aligned_pose(&still, -0.05);
+        assert_eq!(ctl.step(&pose, 1), Err(StepError::IncisionLost { since_us: u64::MAX }));
+        // R observed where it is configured, moving at 5 mm/s along world x: after a
+        // few observations the filter has the velocity, and the twist is the fixed-R
+        // one plus it.
+        let v = 0.005_f32;
+        let mut out = None;
+        for k in 0..40u64 {
+            let t_us = 1_000 + k * 20_000;
+            let r = still.incision_point_world_m + Vector3::new(v * t_us as f32 * 1e-6, 0.0, 0.0);
+            let shifted = Pose { position_world_m: pose.position_world_m + (r - still.incision_point_world_m), ..pose };
+            let o = IncisionObservation { position_world_m: r, age_us: 0 };
+            out = Some((ctl.step_observed(&shifted, t_us, 0, Some(&o)).unwrap(), fixed.step(&pose, t_us).unwrap()));
+        }
+        let (moving_out, fixed_out) = out.unwrap();
+        let rot = pose.orientation_world.to_rotation_matrix();
+        let carry_ee = rot.inverse() * Vector3::new(v, 0.0, 0.0);
+        assert!((moving_out.twist_ee.w_ee - fixed_out.twist_ee.w_ee).norm() < 1e-5, "{moving_out:?} {fixed_out:?}");
+        let extra = moving_out.twist_ee.v_ee - fixed_out.twist_ee.v_ee;
+        assert!((extra - carry_ee).norm() < 2e-4, "feed-forward {extra:?} against {carry_ee:?}");
+        // Silence longer than max_prediction_s: refused, nothing moves.
+        assert!(matches!(ctl.step(&pose, 2_000_000), Err(StepError::IncisionLost { .. })));
     }
 
     #[test]

@@ -139,6 +139,14 @@ struct RobotModel {
     lag_s: f32,
 }
 
+impl EstimatorConfig {
+    /// [`EstimatorConfig::robot_latency_s`] in whole µs (0 if negative).
+    #[must_use]
+    pub fn latency_us(&self) -> u64 {
+        RobotModel::of(self).latency_us
+    }
+}
+
 impl RobotModel {
     fn of(config: &EstimatorConfig) -> Self {
         // Validated: in [0, 1] s, so the conversion is exact to the µs and cannot wrap.

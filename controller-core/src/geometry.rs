@@ -102,6 +102,14 @@ impl Twist {
     /// The zero twist: what every safe state commands.
     pub const ZERO: Self = Self { v_ee: Vector3::new(0.0, 0.0, 0.0), w_ee: Vector3::new(0.0, 0.0, 0.0) };
 
+    /// The twist with `velocity_ee` (E frame, m/s) added to its linear part: the same
+    /// motion relative to a frame that translates at that velocity. Unchanged, bit for
+    /// bit, when `velocity_ee` is zero.
+    #[must_use]
+    pub fn carried(self, velocity_ee: &Vector3<f32>) -> Self {
+        if *velocity_ee == Vector3::zeros() { self } else { Self { v_ee: self.v_ee + velocity_ee, ..self } }
+    }
+
     /// `[v; ω]` as one 6-vector.
     #[must_use]
     pub fn to_vector6(&self) -> Vector6<f32> {

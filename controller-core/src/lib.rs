@@ -40,6 +40,7 @@ pub mod estimator;
 pub mod following;
 pub mod generators;
 pub mod geometry;
+pub mod incision;
 pub mod math;
 pub mod path;
 pub mod rcm;
@@ -49,6 +50,7 @@ pub use controller::{Controller, ControllerError, Output, Phase, StepError, Tele
 pub use estimator::{EstimatorConfig, MeasurementUse};
 pub use generators::{Helix, PaperPath};
 pub use geometry::{Pose, PoseError, Twist};
+pub use incision::{IncisionConfig, IncisionObservation};
 pub use path::{Path, PathError, PathShape, Projection};
 
 /// A deterministic generator for tests (xorshift32).

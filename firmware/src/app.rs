@@ -32,7 +32,7 @@
 //!   `t_us` is never compared with the device's clock, so a board that booted long before
 //!   the host connected, or whose clock drifts, judges poses the same way.
 
-use controller_core::{Config, Controller, Path, Pose, PoseError, Twist};
+use controller_core::{Config, Controller, IncisionObservation, Path, Pose, PoseError, Twist};
 use heapless::Vec;
 use nalgebra::Vector3;
 use protocol::{
@@ -60,15 +60,19 @@ struct LatestPose {
     rx_us: u64,
     /// Its age on arrival, µs.
     age_us: u32,
+    /// The observation of R that came with it (its age on arrival).
+    incision: Option<IncisionObservation>,
 }
 
-/// A pose to control on: its sequence number, the control instant and its age, µs.
+/// A pose to control on: its sequence number, the control instant and its age, µs, and
+/// the observation of R that came with it.
 #[derive(Debug, Clone, Copy)]
 struct Measurement {
     pose: Pose,
     seq: u32,
     t_us: u64,
     age_us: u32,
+    incision: Option<IncisionObservation>,
 }
 
 impl LatestPose {
@@ -645,11 +649,16 @@ impl<const N: usize> App<N> {
         }
         self.last_seq = Some(p.seq);
         self.seq_jump_allowed = false;
+        let incision = wire::incision_observation(p);
+        if incision.is_some_and(|i| !i.position_world_m.iter().all(|c| c.is_finite())) {
+            return refuse(self, out, NackReason::NonFinitePose);
+        }
         if lockstep {
             self.last_t_us = Some(p.t_us);
-            self.control(&Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us }, sup, clock, out);
+            let m = Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us, incision };
+            self.control(&m, sup, clock, out);
         } else {
-            self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us });
+            self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us, incision });
         }
     }
 
@@ -659,11 +668,11 @@ impl<const N: usize> App<N> {
         if !self.armed {
             return;
         }
-        let Measurement { pose, seq, t_us, age_us } = *m;
+        let Measurement { pose, seq, t_us, age_us, incision } = *m;
         let pose = &pose;
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
-        let result = ctl.step_measured(pose, t_us, age_us);
+        let result = ctl.step_observed(pose, t_us, age_us, incision.as_ref());
         let step_cycles = clock.cycles().wrapping_sub(c0);
         let out_step = match result {
             Ok(o) => o,
@@ -746,7 +755,11 @@ impl<const N: usize> App<N> {
         match self.latest {
             Some(l) if l.age_at(now_us) <= u64::from(sup.pose_timeout_us) => {
                 let age_us = u32::try_from(l.age_at(now_us)).unwrap_or(u32::MAX);
-                self.control(&Measurement { pose: l.pose, seq: l.seq, t_us: now_us, age_us }, sup, clock, out);
+                // R's observation ages with the pose: by the time since it arrived.
+                let waited = u32::try_from(now_us.saturating_sub(l.rx_us)).unwrap_or(u32::MAX);
+                let incision = l.incision.map(|i| IncisionObservation { age_us: i.age_us.saturating_add(waited), ..i });
+                let m = Measurement { pose: l.pose, seq: l.seq, t_us: now_us, age_us, incision };
+                self.control(&m, sup, clock, out);
             }
             _ => {
                 self.state = State::Hold;

@@ -2,7 +2,8 @@
 //! boundary, and names what is wrong in a `Nack` a user can act on.
 
 use controller_core::{
-    Config, ConfigError, ControllerError, EstimatorConfig, Field, Method, PathError, PathShape, Phase,
+    Config, ConfigError, ControllerError, EstimatorConfig, Field, IncisionConfig, IncisionObservation, Method,
+    PathError, PathShape, Phase,
 };
 use nalgebra::Vector3;
 use protocol::{ConfigField, ConfigProblem, Configure, EstimatorMsg, Mode, NackReason, PathProblem};
@@ -59,6 +60,9 @@ fn field(f: Field) -> ConfigField {
         Field::EstimatorMaxPrediction => ConfigField::EstimatorMaxPrediction,
         Field::EstimatorRobotLatency => ConfigField::EstimatorRobotLatency,
         Field::EstimatorRobotLag => ConfigField::EstimatorRobotLag,
+        Field::IncisionNoise => ConfigField::IncisionNoise,
+        Field::IncisionJerk => ConfigField::IncisionJerk,
+        Field::IncisionMaxPrediction => ConfigField::IncisionMaxPrediction,
     }
 }
 
@@ -132,6 +136,12 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
             protocol::PathShape::Polyline => PathShape::Polyline,
             protocol::PathShape::Smooth => PathShape::Smooth,
         },
+        incision: c.incision.map(|i| IncisionConfig {
+            observation_noise_m: i.observation_noise_m,
+            jerk_rms_m_s3: i.jerk_rms_m_s3,
+            max_prediction_s: i.max_prediction_s,
+            predict: i.predict,
+        }),
     };
     config.validate().map_err(config_error)?;
     let bad = |field, problem| NackReason::InvalidConfig { field, problem };
@@ -193,7 +203,19 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
             PathShape::Polyline => protocol::PathShape::Polyline,
             PathShape::Smooth => protocol::PathShape::Smooth,
         },
+        incision: c.incision.map(|i| protocol::IncisionMotionMsg {
+            observation_noise_m: i.observation_noise_m,
+            jerk_rms_m_s3: i.jerk_rms_m_s3,
+            max_prediction_s: i.max_prediction_s,
+            predict: i.predict,
+        }),
     }
+}
+
+/// The incision point observation of a `Pose`, as the controller takes it.
+#[must_use]
+pub fn incision_observation(p: &protocol::PoseMsg) -> Option<IncisionObservation> {
+    p.incision.map(|i| IncisionObservation { position_world_m: Vector3::from(i.position_m), age_us: i.age_us })
 }
 
 /// The estimator settings on the wire → the controller's.
@@ -226,8 +248,12 @@ mod tests {
     /// Both directions of the mapping agree: what a host sends is what the device reads.
     #[test]
     fn configure_round_trips() {
-        for (method, estimator) in [(Method::Paper, None), (Method::Precise, Some(EstimatorConfig::OPTICAL_TRACKER))] {
-            let config = Config { method, beta_per_s: -7.0, v_tissue_m_s: 0.004, estimator, ..Config::default() };
+        for (method, estimator, incision) in [
+            (Method::Paper, None, None),
+            (Method::Precise, Some(EstimatorConfig::OPTICAL_TRACKER), Some(IncisionConfig::DEFAULT)),
+        ] {
+            let config =
+                Config { method, beta_per_s: -7.0, v_tissue_m_s: 0.004, estimator, incision, ..Config::default() };
             let sup = Supervision { mode: Mode::FreeRunning, telemetry_every: 5, ..Supervision::default() };
             assert_eq!(configure(&configure_message(&config, &sup)), Ok((config, sup)));
         }

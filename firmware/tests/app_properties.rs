@@ -38,6 +38,7 @@ fn configure(v_tissue: f32, beta: f32) -> Configure {
         estimator: None,
 
         path_shape: protocol::PathShape::Smooth,
+        incision: None,
     }
 }
 
@@ -72,7 +73,7 @@ fn pose() -> impl Strategy<Value = PoseMsg> {
             if !junk.is_finite() {
                 p[1] = junk;
             }
-            PoseMsg { seq, t_us, age_us: 0, position_m: p, orientation_wxyz: q }
+            PoseMsg { seq, t_us, age_us: 0, position_m: p, orientation_wxyz: q, incision: None }
         })
 }
 
@@ -108,7 +109,7 @@ fn good_pose(seq: u32, t_us: u64, jitter: [f32; 3]) -> PoseMsg {
     let e = r - u * 0.26 + Vector3::from(jitter);
     let q = UnitQuaternion::rotation_between(&Vector3::y(), &u).unwrap_or_else(UnitQuaternion::identity);
     let q = q.quaternion();
-    PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k] }
+    PoseMsg { seq, t_us, age_us: 0, position_m: e.into(), orientation_wxyz: [q.w, q.i, q.j, q.k], incision: None }
 }
 
 fn straight(n: usize) -> Vec<[f32; 3]> {

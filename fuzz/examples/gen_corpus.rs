@@ -64,7 +64,7 @@ fn host_messages() -> Vec<(&'static str, HostMessage)> {
                 orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
             }),
         ),
-        ("pose_initial", HostMessage::Pose(PoseMsg { seq: 7, t_us: 1 << 40, age_us: 0, position_m, orientation_wxyz })),
+        ("pose_initial", HostMessage::Pose(PoseMsg { seq: 7, t_us: 1 << 40, age_us: 0, position_m, orientation_wxyz, incision: None })),
         ("shutdown", HostMessage::Shutdown),
     ]
 }

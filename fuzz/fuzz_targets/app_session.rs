@@ -430,6 +430,7 @@ impl Harness {
             min_lever_arm_m: f[12],
             estimator: c.estimator.then_some(EstimatorConfig::OPTICAL_TRACKER),
             path_shape: Config::default().path_shape,
+            incision: None,
         };
         let s = Supervision::default();
         let sup = Supervision {
@@ -511,6 +512,7 @@ impl Harness {
             age_us: p.age_us.unwrap_or(0),
             position_m: position,
             orientation_wxyz: q,
+            incision: None,
         };
         self.send(HostMessage::Pose(msg));
     }
@@ -560,6 +562,7 @@ impl Harness {
                         age_us: 0,
                         position_m: self.robot_p.into(),
                         orientation_wxyz: [q.w, q.i, q.j, q.k],
+                        incision: None,
                     };
                     self.send(HostMessage::Pose(msg));
                     if !self.lockstep() {

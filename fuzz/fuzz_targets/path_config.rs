@@ -128,6 +128,7 @@ fn build_config(c: &ConfigIn) -> Config {
             ..e
         }),
         path_shape: d.path_shape,
+        incision: None,
     }
 }
 

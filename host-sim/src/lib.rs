@@ -28,6 +28,7 @@
 pub mod campaign;
 pub mod faults;
 pub mod hil;
+pub mod incision_motion;
 pub mod keys;
 pub mod link;
 pub mod metrics;

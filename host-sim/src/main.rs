@@ -252,7 +252,7 @@ struct SweepArgs {
     #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
     scenario: String,
     /// x axis: NAME=START:END:COUNT; NAME is beta, v_tissue, lambda, gamma, ts,
-    /// estimator_gain or position_noise (SI units).
+    /// estimator_gain, position_noise, incision_amplitude or incision_frequency (SI units).
     #[arg(long, allow_hyphen_values = true)]
     x: Axis,
     /// y axis, as --x.

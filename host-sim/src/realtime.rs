@@ -61,7 +61,7 @@ pub fn run_free_running(
 
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
-    tracker.prime(robot.pose());
+    tracker.prime(robot.pose(), |t| scenario.incision_seen(t));
     let mut rec = Recorder::new(scenario, &points, false);
     let pose_period = pose_period_s(scenario);
     let started = Instant::now();
@@ -80,23 +80,28 @@ pub fn run_free_running(
         for t_sample in tracker.due_in(plant_t, now) {
             robot.advance(t_sample - t);
             t = t_sample;
-            tracker.take(t_sample, robot.pose());
+            tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
         }
         robot.advance(now - t);
         plant_t = now;
         if now >= next_pose_t {
-            let Some(sample) = tracker.newest(now, robot.pose()) else {
+            let Some(sample) = tracker.newest(now, robot.pose(), scenario.incision_seen(now)) else {
                 rec.fault = Some("no tracker sample has arrived".into());
                 break;
             };
             let age_s = (now - sample.t_s).max(0.0);
             seq += 1;
+            let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
             let pose = PoseMsg {
                 seq,
                 t_us: (now * 1e6).round() as u64,
-                age_us: u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX),
+                age_us,
                 position_m: sample.position_m,
                 orientation_wxyz: sample.orientation_wxyz,
+                incision: sample.incision_m.map(|position_m| protocol::IncisionMsg {
+                    position_m,
+                    age_us: age_us.saturating_add(scenario.incision_extra_age_us()),
+                }),
             };
             if !session.wire.send_only(&HostMessage::Pose(pose)) {
                 rec.fault = Some("the link to the device failed".into());

@@ -14,14 +14,19 @@
 //!   ([`TrackerModel::OPTICAL`]), with the controller's pose estimator on.
 //! - `fast`: the paper's at 10 mm/s.
 //! - `polyline`: a path with corners, read from the shipped `scenarios/polyline.csv`.
+//! - `breathing`: `noisy-tracker` at Ts = 0.01 s with the incision point moving 10 mm
+//!   peak-to-peak at 0.25 Hz ([`IncisionMotion::breathing`]), seen by the same tracker;
+//!   the controller filters and predicts R and feeds its velocity forward
+//!   ([`controller_core::incision`]).
 //!
 //! Files: see [`crate::scenario_file`].
 
 use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
 
-use controller_core::{Config, EstimatorConfig, Method, PaperPath};
+use controller_core::{Config, EstimatorConfig, IncisionConfig, Method, PaperPath};
 
 use crate::faults::LinkFaults;
+use crate::incision_motion::IncisionMotion;
 use crate::paths::{PathSpec, parse_csv_points};
 use crate::robot::{RobotModel, RobotPose};
 use crate::session::{DeviceClock, LinkKind};
@@ -34,7 +39,7 @@ pub const POLYLINE_CSV: &str = include_str!("../../scenarios/polyline.csv");
 pub const POLYLINE_CSV_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/polyline.csv");
 
 /// The names of the built-in scenarios, the default first.
-pub const BUILT_IN: [&str; 4] = ["paper", "noisy-tracker", "fast", "polyline"];
+pub const BUILT_IN: [&str; 5] = ["paper", "noisy-tracker", "fast", "polyline", "breathing"];
 
 /// Everything a closed-loop run needs.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +70,9 @@ pub struct Scenario {
     /// `Direct`); `None`: a fresh random key for each run. Never read from a scenario
     /// file (`--key-file`, `RCM_LINK_KEY`).
     pub link_key: Option<protocol::LinkKey>,
+    /// How the incision point moves and is seen (`None`: R stands still at
+    /// `config.incision_point_world_m` and is not observed).
+    pub incision_motion: Option<IncisionMotion>,
 }
 
 impl Scenario {
@@ -86,6 +94,7 @@ impl Scenario {
             seed: 1,
             device_clock: DeviceClock::default(),
             link_key: None,
+            incision_motion: None,
         }
     }
 
@@ -105,6 +114,26 @@ impl Scenario {
                 ..paper
             })),
             "fast" => Some(named(paper.with(None, None, Some(0.01)))),
+            "breathing" => {
+                let motion = IncisionMotion::breathing();
+                let incision = IncisionConfig {
+                    observation_noise_m: crate::incision_motion::per_axis_noise_m(motion.observation_noise_rms_m),
+                    ..IncisionConfig::DEFAULT
+                };
+                let config = Config {
+                    estimator: Some(EstimatorConfig::OPTICAL_TRACKER),
+                    incision: Some(incision),
+                    period_s: 0.01,
+                    ..paper.config
+                };
+                Some(named(Self {
+                    config,
+                    tracker: TrackerModel::OPTICAL,
+                    incision_motion: Some(motion),
+                    max_duration_s: 600.0,
+                    ..paper
+                }))
+            }
             "polyline" => {
                 let points_m = parse_csv_points(POLYLINE_CSV).ok()?;
                 Some(named(Self { path: PathSpec::Polyline { source: POLYLINE_CSV_PATH.into(), points_m }, ..paper }))
@@ -128,10 +157,32 @@ impl Scenario {
         self
     }
 
-    /// Incision point R in f64, world, m.
+    /// Incision point R in f64, world, m (its nominal place when it moves).
     #[must_use]
     pub fn incision_point(&self) -> Vector3<f64> {
         self.config.incision_point_world_m.cast()
+    }
+
+    /// The true incision point at `t_s`, world, m.
+    #[must_use]
+    pub fn incision_at(&self, t_s: f64) -> Vector3<f64> {
+        let r = self.incision_point();
+        self.incision_motion.as_ref().map_or(r, |m| r + m.offset_at(t_s))
+    }
+
+    /// What the tracker sees of R in a frame acquired at `t_s` (see
+    /// [`crate::incision_motion`]): nothing when R does not move.
+    #[must_use]
+    pub fn incision_seen(&self, t_s: f64) -> crate::tracker::IncisionSeen {
+        let m = self.incision_motion.as_ref()?;
+        let extra = m.extra_latency_s(self.tracker.latency_s);
+        Some((self.incision_at(t_s - extra), m.observation_noise_rms_m))
+    }
+
+    /// How much older than the pose the R reading of a frame is, µs.
+    #[must_use]
+    pub fn incision_extra_age_us(&self) -> u32 {
+        self.incision_motion.as_ref().map_or(0, |m| (m.extra_latency_s(self.tracker.latency_s) * 1e6).round() as u32)
     }
 }
 

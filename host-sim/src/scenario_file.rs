@@ -11,6 +11,8 @@
 //! | `[path]` | `kind` = `line-helix`, `polyline` (`file`, CSV) or `waypoints` | no |
 //! | `[controller]` | method, gains, period, tissue speed, limits | no |
 //! | `[controller.estimator]` | the pose estimator | yes: none |
+//! | `[controller.incision]` | how the controller follows a moving R (filter, prediction) | yes: defaults when `[incision_motion]` is given |
+//! | `[incision_motion]` | how R moves (sinusoid per axis, a recorded CSV) and how the tracker sees it | yes: R still |
 //! | `[tracker]` | rate, latency, noise, dropouts, outliers | yes: ideal |
 //! | `[robot]` | command latency, lag, speed and acceleration limits | yes: ideal |
 //! | `[link]` | `kind` = `direct`, `serial`, `can` or `canfd`; `retries` | yes: direct |
@@ -63,6 +65,44 @@ struct File {
     robot: Option<Robot>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     link: Option<Link>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    incision_motion: Option<Motion>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Motion {
+    #[serde(default)]
+    amplitude_m: [f64; 3],
+    #[serde(default)]
+    frequency_hz: [f64; 3],
+    #[serde(default)]
+    phase_rad: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    file: Option<PathBuf>,
+    /// Default: the tracker's position noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    observation_noise_rms_m: Option<f64>,
+    /// Default: the tracker's latency.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    latency_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IncisionFollow {
+    #[serde(default = "yes")]
+    predict: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    observation_noise_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    jerk_rms_m_s3: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max_prediction_s: Option<f64>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_seed() -> u64 {
@@ -124,6 +164,8 @@ struct Controller {
     min_lever_arm_m: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     estimator: Option<Estimator>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    incision: Option<IncisionFollow>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -279,6 +321,52 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     };
     path.points().map_err(|e| err("path", e))?;
 
+    let tracker_latency_s = f.tracker.as_ref().map_or(0.0, |t| t.latency_s);
+    let tracker_noise_m = f.tracker.as_ref().map_or(0.0, |t| t.position_noise_rms_m);
+    let incision_motion = match &f.incision_motion {
+        None => None,
+        Some(m) => {
+            let (trajectory, trajectory_source) = match &m.file {
+                None => (Vec::new(), None),
+                Some(file) => {
+                    let full = if file.is_absolute() { file.clone() } else { base.join(file) };
+                    let text = std::fs::read_to_string(&full)
+                        .map_err(|e| err("incision_motion.file", format!("cannot read {}: {e}", full.display())))?;
+                    let tr = crate::incision_motion::parse_trajectory_csv(&text)
+                        .map_err(|e| err("incision_motion.file", format!("{}: {e}", full.display())))?;
+                    (tr, Some(file.display().to_string()))
+                }
+            };
+            let motion = crate::incision_motion::IncisionMotion {
+                amplitude_m: m.amplitude_m,
+                frequency_hz: m.frequency_hz,
+                phase_rad: m.phase_rad,
+                trajectory,
+                trajectory_source,
+                observation_noise_rms_m: m.observation_noise_rms_m.unwrap_or(tracker_noise_m),
+                latency_s: m.latency_s.unwrap_or(tracker_latency_s),
+            };
+            motion
+                .validate(tracker_latency_s)
+                .map_err(|(field, what)| err(&format!("incision_motion.{field}"), what))?;
+            Some(motion)
+        }
+    };
+    if f.controller.incision.is_some() && incision_motion.is_none() {
+        return Err(err("controller.incision", "needs an [incision_motion] section (R must be observed to follow it)"));
+    }
+    let incision = incision_motion.as_ref().map(|m| {
+        let given = f.controller.incision.clone();
+        let d = controller_core::IncisionConfig::DEFAULT;
+        let default_noise = crate::incision_motion::per_axis_noise_m(m.observation_noise_rms_m);
+        controller_core::IncisionConfig {
+            predict: given.as_ref().is_none_or(|g| g.predict),
+            observation_noise_m: given.as_ref().and_then(|g| g.observation_noise_m).map_or(default_noise, |v| v as f32),
+            jerk_rms_m_s3: given.as_ref().and_then(|g| g.jerk_rms_m_s3).map_or(d.jerk_rms_m_s3, |v| v as f32),
+            max_prediction_s: given.as_ref().and_then(|g| g.max_prediction_s).map_or(d.max_prediction_s, |v| v as f32),
+        }
+    });
+
     let c = &f.controller;
     let config = Config {
         method: match c.method {
@@ -310,6 +398,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             robot_lag_s: e.robot_lag_s.unwrap_or_else(|| f.robot.as_ref().map_or(0.0, |r| r.lag_time_constant_s))
                 as f32,
         }),
+        incision,
     };
     config.validate().map_err(|e| {
         let field = match e {
@@ -327,6 +416,11 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             controller_core::Field::ToolLength | controller_core::Field::IncisionPoint => "geometry",
             _ => "controller",
         };
+        let field_name = field.name();
+        let field_name = field_name.strip_prefix("incision.").unwrap_or(field_name);
+        if field_name != field.name() {
+            return err(&format!("controller.incision.{field_name}"), e);
+        }
         let name = match field {
             controller_core::Field::IncisionPoint => "incision_point_m",
             other => other.name(),
@@ -388,6 +482,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         seed: f.seed,
         device_clock: crate::session::DeviceClock::default(),
         link_key: None,
+        incision_motion,
     })
 }
 
@@ -400,6 +495,12 @@ pub fn load(path: &FsPath) -> Result<Scenario, ScenarioError> {
         std::fs::read_to_string(path).map_err(|e| ScenarioError(format!("cannot read {}: {e}", path.display())))?;
     let base = path.parent().unwrap_or(FsPath::new("."));
     parse(&text, base).map_err(|e| ScenarioError(format!("{}: {e}", path.display())))
+}
+
+/// An f32 setting written as the shortest decimal that reads back to it (`0.3`, not
+/// `0.30000001192092896`).
+fn short(x: f32) -> String {
+    format!("{x:?}")
 }
 
 /// The scenario as a TOML file, with a comment on every field. A polyline is written
@@ -525,6 +626,20 @@ pub fn to_toml(s: &Scenario) -> String {
         }
         None => line("# [controller.estimator] (absent: each measured pose is used as it is)".into()),
     }
+    if let Some(i) = &c.incision {
+        line(String::new());
+        line("[controller.incision]   # follow a moving R: filter its observations, predict, feed forward".into());
+        line(format!("predict = {}   # false: the newest observation as it is, no feed-forward", i.predict));
+        line(format!(
+            "observation_noise_m = {}   # RMS of each coordinate of an observation, m",
+            short(i.observation_noise_m)
+        ));
+        line(format!("jerk_rms_m_s3 = {}   # RMS jerk of R the filter allows for, m/s^3", short(i.jerk_rms_m_s3)));
+        line(format!(
+            "max_prediction_s = {}   # longest time without an accepted observation of R, s",
+            short(i.max_prediction_s)
+        ));
+    }
     line(String::new());
     let t = &s.tracker;
     if *t == TrackerModel::IDEAL {
@@ -574,6 +689,26 @@ pub fn to_toml(s: &Scenario) -> String {
         line(opt("max_angular_speed_rad_s", rb.max_angular_speed_rad_s, "rad/s"));
         line(opt("max_linear_accel_m_s2", rb.max_linear_accel_m_s2, "m/s^2"));
         line(opt("max_angular_accel_rad_s2", rb.max_angular_accel_rad_s2, "rad/s^2"));
+    }
+    if let Some(m) = &s.incision_motion {
+        line(String::new());
+        line(
+            "[incision_motion]   # R(t) = R + amplitude * sin(2 pi frequency t + phase) per axis (+ a recorded file)"
+                .into(),
+        );
+        let v3 = |v: [f64; 3]| format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2]);
+        line(format!("amplitude_m = {}   # per world axis, m", v3(m.amplitude_m)));
+        line(format!("frequency_hz = {}   # per world axis, Hz", v3(m.frequency_hz)));
+        line(format!("phase_rad = {}   # per world axis, rad", v3(m.phase_rad)));
+        match &m.trajectory_source {
+            Some(f) => line(format!("file = {f:?}   # CSV t_s,x_m,y_m,z_m of offsets from R; relative to this file")),
+            None => line("# file absent: no recorded trajectory (CSV t_s,x_m,y_m,z_m of offsets from R)".into()),
+        }
+        line(format!(
+            "observation_noise_rms_m = {:?}   # RMS of the 3D error of the tracker's observation of R, m",
+            m.observation_noise_rms_m
+        ));
+        line(format!("latency_s = {:?}   # the observation's latency, s (at least the tracker's)", m.latency_s));
     }
     line(String::new());
     line("[link]".into());

@@ -137,12 +137,26 @@ enum Stepper {
 }
 
 impl Stepper {
-    fn step(&mut self, sample: &Sample, seq: u32, t_us: u64, age_us: u32) -> Result<StepOutcome, String> {
+    /// `incision_age_us`: the age of the sample's R reading, µs.
+    fn step(
+        &mut self,
+        sample: &Sample,
+        seq: u32,
+        t_us: u64,
+        age_us: u32,
+        incision_age_us: u32,
+    ) -> Result<StepOutcome, String> {
         match self {
             Self::Direct(ctl) => {
                 let measured = Pose::from_raw(sample.position_m, sample.orientation_wxyz)
                     .map_err(|e| format!("pose refused: {e}"))?;
-                let out = ctl.step_measured(&measured, t_us, age_us).map_err(|e| format!("step {seq} refused: {e}"))?;
+                let incision = sample.incision_m.map(|r| controller_core::IncisionObservation {
+                    position_world_m: r.into(),
+                    age_us: incision_age_us,
+                });
+                let out = ctl
+                    .step_observed(&measured, t_us, age_us, incision.as_ref())
+                    .map_err(|e| format!("step {seq} refused: {e}"))?;
                 Ok(StepOutcome {
                     twist: out.twist_ee,
                     phase: out.phase,
@@ -152,7 +166,9 @@ impl Stepper {
             }
             Self::Link(session) => {
                 let (position_m, orientation_wxyz) = (sample.position_m, sample.orientation_wxyz);
-                let msg = PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz };
+                let incision =
+                    sample.incision_m.map(|position_m| protocol::IncisionMsg { position_m, age_us: incision_age_us });
+                let msg = PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz, incision };
                 // A pose or a reply lost or damaged on the link: the session sends the
                 // pose again, and the device answers with the replies it already sent.
                 let reply = session.pose_with_telemetry(msg).map_err(|e| format!("step {seq}: {e}"))?;
@@ -351,7 +367,8 @@ fn run_loop(
     let started = std::time::Instant::now();
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
-    tracker.prime(robot.pose());
+    tracker.prime(robot.pose(), |t| scenario.incision_seen(t));
+    let incision_extra_us = scenario.incision_extra_age_us();
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
     let mut rec = Recorder::new(scenario, points, record);
@@ -361,13 +378,13 @@ fn run_loop(
         let t_s = k as f64 * ts;
         let t_us = (t_s * 1e6).round() as u64;
         let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
-        let Some(sample) = tracker.newest(t_s, &pose) else {
+        let Some(sample) = tracker.newest(t_s, &pose, scenario.incision_seen(t_s)) else {
             rec.fault = Some(format!("step {seq}: no tracker sample has arrived"));
             break;
         };
         let age_s = (t_s - sample.t_s).max(0.0);
         let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
-        let out = match stepper.step(&sample, seq, t_us, age_us) {
+        let out = match stepper.step(&sample, seq, t_us, age_us, age_us.saturating_add(incision_extra_us)) {
             Ok(o) => o,
             Err(e) => {
                 rec.fault = Some(e);
@@ -385,7 +402,7 @@ fn run_loop(
             let o = t_sample - t_s;
             robot.advance(o - offset);
             offset = o;
-            tracker.take(t_sample, robot.pose());
+            tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
         }
         robot.advance(ts - offset);
     }
@@ -407,7 +424,12 @@ pub(crate) struct Recorder {
     path_kind: &'static str,
     ts: f64,
     v_tissue: f64,
+    /// The nominal incision point, world, m.
     r: Vector3<f64>,
+    /// How it moves (`None`: it does not).
+    incision_motion: Option<crate::incision_motion::IncisionMotion>,
+    /// R − R₀ when the ground truth's frame was fixed (insertion began), m.
+    truth_offset: Vector3<f64>,
     tool: f64,
     points: Vec<Vector3<f32>>,
     continuous: Continuous,
@@ -446,6 +468,8 @@ impl Recorder {
             ts: f64::from(config.period_s),
             v_tissue: f64::from(config.v_tissue_m_s),
             r: scenario.incision_point(),
+            incision_motion: scenario.incision_motion.clone(),
+            truth_offset: Vector3::zeros(),
             tool: f64::from(config.tool_length_m),
             points: followed_points(&config, points),
             continuous: match scenario.path.line_helix() {
@@ -498,7 +522,10 @@ impl Recorder {
             self.meas_rot.push(orientation.angle_to(&pose.orientation_world));
             (position, [qw, qx, qy, qz], age_s)
         });
-        let r = self.r;
+        // Against the true R at this instant; the path moves with it (a frame that
+        // translates with R), so the tip is measured in that frame.
+        let r_offset = self.incision_motion.as_ref().map_or_else(Vector3::zeros, |m| m.offset_at(t_s));
+        let r = self.r + r_offset;
         let axis = pose.tool_axis_world();
         let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
         let tip = pose.position_world_m + axis * self.tool;
@@ -512,9 +539,14 @@ impl Recorder {
             Phase::Insertion => {
                 self.insertion_steps += 1;
                 let (points, continuous) = (&self.points, &self.continuous);
+                if self.truth.is_none() {
+                    self.truth_offset = r_offset;
+                }
                 let truth = self.truth.get_or_insert_with(|| {
                     PathTruth::new(r, pose.rotation(), points.iter().copied(), continuous.clone())
                 });
+                // The tip where it would be had R not moved since the frame was fixed.
+                let tip = tip - (r_offset - self.truth_offset);
                 let d = truth.distance_sampled(&tip);
                 path_error_m = d;
                 if truth.depth(&tip) > 0.0 {

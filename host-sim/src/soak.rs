@@ -215,7 +215,7 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
         // The period: the pose, the twist, the invariants, the plant.
         seq += 1;
         let (position_m, orientation_wxyz) = robot.pose().measured_raw();
-        let pose = PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz };
+        let pose = PoseMsg { seq, t_us, age_us: 0, position_m, orientation_wxyz, incision: None };
         report.periods += 1;
         let _ = s.wire.tick();
         let twist = match s.pose_with_telemetry(pose) {

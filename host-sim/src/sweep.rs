@@ -37,10 +37,16 @@ pub enum Param {
     EstimatorGain,
     /// The tracker's position noise (RMS), m.
     PositionNoise,
+    /// The incision point's motion amplitude (the length of its amplitude vector, in
+    /// the same direction; peak-to-peak is twice it), m. The scenario must have an
+    /// `[incision_motion]`.
+    IncisionAmplitude,
+    /// The incision point's motion frequency (every axis), Hz.
+    IncisionFrequency,
 }
 
 impl Param {
-    const ALL: [(&'static str, Self); 7] = [
+    const ALL: [(&'static str, Self); 9] = [
         ("beta", Self::Beta),
         ("v_tissue", Self::VTissue),
         ("lambda", Self::Lambda),
@@ -48,6 +54,8 @@ impl Param {
         ("ts", Self::Ts),
         ("estimator_gain", Self::EstimatorGain),
         ("position_noise", Self::PositionNoise),
+        ("incision_amplitude", Self::IncisionAmplitude),
+        ("incision_frequency", Self::IncisionFrequency),
     ];
 
     /// The name used on the command line and in files.
@@ -64,7 +72,8 @@ impl Param {
             Self::VTissue => "m/s",
             Self::Gamma | Self::EstimatorGain => "-",
             Self::Ts => "s",
-            Self::PositionNoise => "m",
+            Self::PositionNoise | Self::IncisionAmplitude => "m",
+            Self::IncisionFrequency => "Hz",
         }
     }
 
@@ -81,6 +90,21 @@ impl Param {
                 None => return Err("the scenario has no [controller.estimator]".into()),
             },
             Self::PositionNoise => s.tracker.position_noise_rms_m = v,
+            Self::IncisionAmplitude | Self::IncisionFrequency => {
+                let Some(m) = &mut s.incision_motion else {
+                    return Err("the scenario has no [incision_motion]".into());
+                };
+                if self == Self::IncisionFrequency {
+                    m.frequency_hz = [v; 3];
+                } else {
+                    let a = nalgebra::Vector3::from(m.amplitude_m);
+                    let dir =
+                        if a.norm() > 0.0 { a / a.norm() } else { nalgebra::Vector3::new(0.0, 1.0, 1.0) / 2f64.sqrt() };
+                    m.amplitude_m = (dir * v).into();
+                }
+                let latency = s.tracker.latency_s;
+                m.validate(latency).map_err(|(field, what)| format!("incision_motion.{field}: {what}"))?;
+            }
         }
         Ok(())
     }

@@ -114,7 +114,14 @@ pub struct Sample {
     pub position_m: [f32; 3],
     /// See `position_m`.
     pub orientation_wxyz: [f32; 4],
+    /// The incision point R seen in the same frame (world, m, rounded to f32), if the
+    /// scenario's R moves ([`crate::incision_motion`]).
+    pub incision_m: Option<[f32; 3]>,
 }
+
+/// What the tracker sees of the incision point in a frame: its true position then
+/// (world, m) and the RMS of the 3D observation error, m.
+pub type IncisionSeen = Option<(Vector3<f64>, f64)>;
 
 /// The running tracker.
 #[derive(Debug, Clone)]
@@ -148,11 +155,11 @@ impl Tracker {
 
     /// Takes the samples of the time before the run (the robot standing at `pose`), so
     /// that samples have arrived by the first control instant.
-    pub fn prime(&mut self, pose: &RobotPose) {
+    pub fn prime(&mut self, pose: &RobotPose, incision: impl Fn(f64) -> IncisionSeen) {
         if let Some(rate) = self.model.rate_hz {
             self.next_index = -((self.model.latency_s * rate).ceil() as i64) - 1;
             for t in self.due_in(f64::NEG_INFINITY, 0.0) {
-                self.take(t, pose);
+                self.take(t, pose, incision(t));
             }
         }
     }
@@ -184,8 +191,9 @@ impl Tracker {
         due
     }
 
-    /// Takes a sample of `pose` at `t_s` (the true pose at that instant).
-    pub fn take(&mut self, t_s: f64, pose: &RobotPose) {
+    /// Takes a sample of `pose` at `t_s` (the true pose at that instant), and of the
+    /// incision point if it is seen.
+    pub fn take(&mut self, t_s: f64, pose: &RobotPose, incision: IncisionSeen) {
         let m = self.model;
         if self.dropout_left > 0 {
             self.dropout_left -= 1;
@@ -213,7 +221,11 @@ impl Tracker {
         }
         let measured = RobotPose { position_world_m: position, orientation_world: orientation };
         let (position_m, orientation_wxyz) = measured.measured_raw();
-        self.delivered.push_back(Sample { t_s, position_m, orientation_wxyz });
+        let incision_m = incision.map(|(r, noise_rms_m)| {
+            let seen = if noise_rms_m > 0.0 { r + self.normal3() * (noise_rms_m / 3f64.sqrt()) } else { r };
+            seen.map(|c| c as f32).into()
+        });
+        self.delivered.push_back(Sample { t_s, position_m, orientation_wxyz, incision_m });
         // `newest` drops every sample superseded by one that has arrived, so this holds
         // only the samples still in flight (latency × rate, at most 10^4); the bound is
         // a backstop.
@@ -224,9 +236,9 @@ impl Tracker {
 
     /// The newest sample that has arrived by `now_s`, and the samples it supersedes are
     /// dropped. With the ideal (synchronous) model: the pose at `now_s` itself.
-    pub fn newest(&mut self, now_s: f64, pose_now: &RobotPose) -> Option<Sample> {
+    pub fn newest(&mut self, now_s: f64, pose_now: &RobotPose, incision_now: IncisionSeen) -> Option<Sample> {
         if self.model.rate_hz.is_none() {
-            self.take(now_s, pose_now);
+            self.take(now_s, pose_now, incision_now);
         }
         let arrived = |s: &Sample| s.t_s + self.model.latency_s <= now_s + 1e-9;
         while self.delivered.len() > 1 && self.delivered.get(1).is_some_and(arrived) {
@@ -252,7 +264,7 @@ mod tests {
     #[test]
     fn ideal_tracker_is_the_pose_rounded() {
         let mut t = Tracker::new(TrackerModel::IDEAL, 1);
-        let s = t.newest(0.3, &still()).unwrap();
+        let s = t.newest(0.3, &still(), None).unwrap();
         assert_eq!((s.position_m, s.orientation_wxyz), still().measured_raw());
         assert_eq!(s.t_s, 0.3);
     }
@@ -266,13 +278,13 @@ mod tests {
             let mut first = None;
             for k in 0..20 {
                 for ts in t.due_in(f64::from(k) * 0.1, f64::from(k + 1) * 0.1) {
-                    t.take(ts, &still());
+                    t.take(ts, &still(), None);
                 }
-                let s = t.newest(f64::from(k + 1) * 0.1, &still()).unwrap();
+                let s = t.newest(f64::from(k + 1) * 0.1, &still(), None).unwrap();
                 first.get_or_insert(s);
             }
             for _ in 0..20_000 {
-                t.take(0.0, &still());
+                t.take(0.0, &still(), None);
                 let s = *t.delivered.back().unwrap();
                 let d = Vector3::from(s.position_m).cast::<f64>() - still().position_world_m;
                 sum2 += d.norm_squared();
@@ -296,20 +308,20 @@ mod tests {
             ..TrackerModel::OPTICAL
         };
         let mut t = Tracker::new(TrackerModel { dropout_probability: 0.0, ..model }, 1);
-        t.prime(&still());
-        assert!(t.newest(0.0, &still()).is_some_and(|s| s.t_s < 0.0), "a sample has arrived at 0");
+        t.prime(&still(), |_| None);
+        assert!(t.newest(0.0, &still(), None).is_some_and(|s| s.t_s < 0.0), "a sample has arrived at 0");
         for ts in t.due_in(0.0, 0.1) {
-            t.take(ts, &still());
+            t.take(ts, &still(), None);
         }
         // At 0.1 s the newest sample that has arrived was taken at 5/60 s (arrived 98.3 ms).
-        let s = t.newest(0.1, &still()).unwrap();
+        let s = t.newest(0.1, &still(), None).unwrap();
         assert!((s.t_s - 5.0 / 60.0).abs() < 1e-12, "{}", s.t_s);
         // Every sample starts a dropout: none is ever delivered.
         let mut t = Tracker::new(model, 1);
         for ts in t.due_in(0.0, 1.0) {
-            t.take(ts, &still());
+            t.take(ts, &still(), None);
         }
-        assert_eq!(t.newest(1.0, &still()), None);
+        assert_eq!(t.newest(1.0, &still(), None), None);
         assert_eq!(t.lost, 60);
     }
 }

@@ -90,6 +90,31 @@ pub struct Configure {
     pub estimator: Option<EstimatorMsg>,
     /// How the precise method joins the path's points.
     pub path_shape: PathShape,
+    /// A moving incision point, observed with each `Pose` ([`PoseMsg::incision`]);
+    /// `None`: R is fixed at `incision_point_world_m`.
+    pub incision: Option<IncisionMotionMsg>,
+}
+
+/// How the device follows a moving incision point (`controller_core::IncisionConfig`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct IncisionMotionMsg {
+    /// RMS error of each coordinate of an observation of R, m.
+    pub observation_noise_m: f32,
+    /// RMS jerk of R the filter allows for, m/s³.
+    pub jerk_rms_m_s3: f32,
+    /// Longest time without an accepted observation of R, s.
+    pub max_prediction_s: f32,
+    /// Filter, predict and feed forward (`true`), or use the newest observation as it is.
+    pub predict: bool,
+}
+
+/// An observation of the incision point R by the tracker, sent with a `Pose`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct IncisionMsg {
+    /// R, world frame, m.
+    pub position_m: [f32; 3],
+    /// How long before the pose's `t_us` it was acquired, µs.
+    pub age_us: u32,
 }
 
 /// The pose estimator's settings (`controller_core::EstimatorConfig`).
@@ -136,6 +161,10 @@ pub struct PoseMsg {
     pub position_m: [f32; 3],
     /// Orientation world ← E, unit quaternion `[w, x, y, z]`.
     pub orientation_wxyz: [f32; 4],
+    /// The tracker's newest observation of the incision point, if it sees one (used
+    /// only when `Configure.incision` is set). The tracker repeats its last one when it
+    /// has no newer: the device ignores an observation not newer than the last.
+    pub incision: Option<IncisionMsg>,
 }
 
 /// Host → device.
@@ -267,6 +296,12 @@ pub enum ConfigField {
     EstimatorRobotLatency,
     /// Estimator's robot lag time constant.
     EstimatorRobotLag,
+    /// Incision point observation noise.
+    IncisionNoise,
+    /// Incision point jerk.
+    IncisionJerk,
+    /// Incision point prediction limit.
+    IncisionMaxPrediction,
 }
 
 /// What is wrong with a configuration field.
@@ -367,7 +402,7 @@ pub enum NackReason {
     /// The pose is older than `pose_timeout_us`.
     StalePose,
     /// The controller refused the pose (tool pointing away from R, E at R, time not
-    /// increasing).
+    /// increasing, tracking of the tool or of R lost).
     PoseRefused,
     /// EStop or Fault is latched: send `Reset`.
     Latched,

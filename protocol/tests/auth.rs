@@ -130,6 +130,7 @@ fn frame_sizes_of_the_link_budget() {
         age_us: 15_000,
         position_m: [0.4, 0.1, 0.35],
         orientation_wxyz: [0.5, 0.5, 0.5, 0.5],
+        incision: None,
     });
     let twist = DeviceMessage::Twist(protocol::TwistMsg {
         seq: 12_345,
@@ -162,10 +163,11 @@ fn frame_sizes_of_the_link_budget() {
         frame_len(&telemetry),
         frame_len(&device.seal_device(telemetry)),
     ];
-    // Serial frames, both delimiters included: Pose 45 plain, 46 as a `Plain` envelope,
-    // 62 sealed (+17: envelope 1, counter 8, tag 8); Twist 39 → 51 and Telemetry
-    // 51 → 63 sealed (+12: envelope 1, counter 3, tag 8).
-    assert_eq!(sizes, [45, 46, 62, 39, 51, 51, 63]);
+    // Serial frames, both delimiters included: Pose 46 plain (with no observation of
+    // the incision point: one byte), 47 as a `Plain` envelope, 63 sealed (+17:
+    // envelope 1, counter 8, tag 8); Twist 39 → 51 and Telemetry 51 → 63 sealed (+12:
+    // envelope 1, counter 3, tag 8).
+    assert_eq!(sizes, [46, 47, 63, 39, 51, 51, 63]);
 }
 
 mod erased {
@@ -235,6 +237,7 @@ fn a_sealed_pose_on_classic_can() {
         age_us: 15_000,
         position_m: [0.4, 0.1, 0.35],
         orientation_wxyz: [0.5, 0.5, 0.5, 0.5],
+        incision: None,
     });
     let frames = protocol::can::segment::<HostFrame, protocol::can::ClassicFrame>(&host.seal_host(pose), 8).unwrap();
     assert_eq!(frames.len(), 9);

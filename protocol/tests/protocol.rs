@@ -52,6 +52,12 @@ fn configure() -> Configure {
         }),
 
         path_shape: protocol::PathShape::Smooth,
+        incision: Some(protocol::IncisionMotionMsg {
+            observation_noise_m: 2.6e-5,
+            jerk_rms_m_s3: 0.05,
+            max_prediction_s: 0.5,
+            predict: true,
+        }),
     }
 }
 
@@ -62,6 +68,7 @@ fn pose(seq: u32) -> PoseMsg {
         age_us: 15_000,
         position_m: [0.377, 0.102, 0.36],
         orientation_wxyz: [0.1, -0.9, 0.3, 0.2],
+        incision: Some(protocol::IncisionMsg { position_m: [0.45, 0.05, 0.1], age_us: 20_000 }),
     }
 }
 
@@ -372,6 +379,7 @@ fn schema_hash_follows_the_definitions() {
         age_us: u32,
         position_m: [f32; 3],
         orientation_wxyz: [f32; 4],
+        incision: Option<protocol::IncisionMsg>,
     }
     #[derive(serde::Serialize, Schema)]
     #[allow(dead_code)]
@@ -436,6 +444,7 @@ fn readme_example_frames() {
         age_us: 15_000,
         position_m: [0.4, 0.1, 0.35],
         orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        incision: None,
     });
     let raw = postcard::to_slice(&pose, &mut buf).unwrap().to_vec();
     #[rustfmt::skip]
@@ -449,10 +458,11 @@ fn readme_example_frames() {
         0x33, 0x33, 0xb3, 0x3e,       // z = 0.35
         0x00, 0x00, 0x80, 0x3f,       // w = 1
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+        0x00,                         // incision = None
     ]);
     let n = encode(&pose, &mut buf).unwrap();
-    assert_eq!(n, 42);
-    assert_eq!(&buf[n - 5..n], &[0x4c, 0xe2, 0x27, 0xfc, 0x00], "CRC-32 0xfc27e24c, then the delimiter");
+    assert_eq!(n, 43);
+    assert_eq!(&buf[n - 5..n], &[0xd4, 0xc5, 0x94, 0xad, 0x00], "CRC-32 0xad94c5d4, then the delimiter");
 }
 
 /// The enum indices docs/PROTOCOL.md lists, checked on the wire.
@@ -516,7 +526,7 @@ fn readme_enum_indices() {
 /// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (124, 87));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (138, 87));
 }
 
 /// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.
@@ -527,6 +537,7 @@ fn pose_message(seq: u32, t_us: u64) -> HostMessage {
         age_us: 3,
         position_m: [0.4, 0.1, 0.35],
         orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+        incision: None,
     })
 }
 
