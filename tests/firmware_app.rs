@@ -399,6 +399,30 @@ fn no_new_approach_once_the_tip_is_inside() {
     }
 }
 
+/// Retraction is the way out: from `Done`, `Retract` withdraws to the clearance, the
+/// device reports `Retracted`, and `Start` then begins a new approach; on every link.
+#[test]
+fn retraction_lets_a_new_approach_begin() {
+    for kind in LINKS {
+        integration_tests::check_retraction_lets_a_new_approach_begin(&mut open(kind, Supervision::default()));
+    }
+}
+
+/// `Retract` is refused where there is nothing to withdraw: stopped with the tip never
+/// inside.
+#[test]
+fn retract_is_refused_with_nothing_to_withdraw() {
+    let mut s = open(LinkKind::Serial, Supervision::default());
+    s.request(&HostMessage::Stop, What::Stop).unwrap();
+    assert_eq!(
+        s.request(&HostMessage::Retract, What::Retract).map(|_| ()),
+        Err(SessionError::Nack {
+            what: What::Retract,
+            reason: NackReason::WrongState { state: protocol::State::Armed }
+        })
+    );
+}
+
 /// Idempotent exchanges, for a host whose reply was lost: the same pose again gets the
 /// very replies it got (not a new step, not a Hold); the same chunk, `PathCommit`,
 /// `Configure` or `Start` again is acknowledged again and changes nothing. Anything else

@@ -55,7 +55,7 @@ fn firmware(features: &str) -> std::path::PathBuf {
 /// filter and the feed-forward compute the host's bits (70 s: the approach and the
 /// first 7 s of insertion, where the lever is short and the limits bind).
 #[test]
-fn breathing_computes_the_host_bits_on_the_board() {
+fn breathing_and_retraction_compute_the_host_bits_on_the_board() {
     if !qemu_present() {
         return;
     }
@@ -66,6 +66,12 @@ fn breathing_computes_the_host_bits_on_the_board() {
     let serial = run_with(&scenario, LinkKind::Serial).unwrap();
     assert!(hil.run.fault.is_none() && hil.run.insertion_steps > 500, "{:?}", hil.run);
     assert_eq!(hil.run.twist_digest, serial.twist_digest, "the Cortex-M4F computes the host's bits");
+    // A retraction run (`--retract-at-s 120` on the default scenario): the same bits.
+    let retract = Scenario { retract_at_s: Some(120.0), ..Scenario::paper() };
+    let hil = run_qemu(&retract, &elf, HilOptions::default()).unwrap();
+    let serial = run_with(&retract, LinkKind::Serial).unwrap();
+    assert!(hil.run.retraction.as_ref().is_some_and(|r| r.retracted), "{:?}", hil.run.retraction);
+    assert_eq!(hil.run.twist_digest, serial.twist_digest, "retraction on the board");
 }
 
 #[test]
@@ -253,13 +259,15 @@ fn no_new_approach_from_inside_on_the_board() {
     let elf = firmware("board-mps2-an386");
     let config = controller_core::Config::default();
     let configure = configure_message(&config, &Supervision::default());
-    for done in [false, true] {
+    for case in ["inside", "done", "retracted"] {
         let key = host_sim::keys::random_key();
         let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
         let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
         session.open(&configure, &integration_tests::straight_path(40)).unwrap();
-        if done {
+        if case == "done" {
             integration_tests::check_no_new_approach_from_done(&mut session);
+        } else if case == "retracted" {
+            integration_tests::check_retraction_lets_a_new_approach_begin(&mut session);
         } else {
             let another = controller_core::Config { lambda_per_s: 2.0, ..config };
             let another = configure_message(&another, &Supervision::default());

@@ -134,3 +134,50 @@ pub fn check_no_new_approach_from_done(session: &mut host_sim::session::Session)
     assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
     assert!(zero(&session.pose(aligned_pose(seq + 1, u64::from(seq + 1) * 100_000, 25e-3, 0.0)).expect("zero").twist));
 }
+
+/// From `Done`, `Retract` withdraws (the twists move the tip back, the telemetry says
+/// `Retraction`) until the tip is the clearance outside R (`Retracted`, zero twists);
+/// then, the tip known to be out, `Start` begins a new approach. `session` as for
+/// [`check_no_new_approach_from_done`], with the default retraction settings.
+///
+/// # Panics
+/// When the device breaks the rule.
+pub fn check_retraction_lets_a_new_approach_begin(session: &mut host_sim::session::Session) {
+    use protocol::{HostMessage, Phase, State, What};
+    let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
+    let mut seq = 0;
+    let mut depth = 0.0f32;
+    // To the end of the path, as in `check_no_new_approach_from_done`.
+    loop {
+        seq += 1;
+        let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, depth, 0.0)).expect("twist");
+        if zero(&r.twist) || seq == 100 {
+            break;
+        }
+        depth += 4e-4;
+    }
+    assert_eq!(session.request(&HostMessage::Retract, What::Retract).map(|_| ()), Ok(()));
+    // Back along the path and out along the axis, in steps the window follows.
+    let mut phases = Vec::new();
+    for _ in 0..200 {
+        seq += 1;
+        depth -= 4e-4;
+        let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, depth, 0.0)).expect("twist");
+        let phase = r.telemetry.map(|t| t.phase);
+        if phase == Some(Phase::Retraction) {
+            assert!(r.twist.v_ee.iter().any(|c| *c != 0.0), "retracting: {r:?}");
+        }
+        phases.push(phase);
+        if phase == Some(Phase::Retracted) {
+            assert!(zero(&r.twist), "{r:?}");
+            break;
+        }
+    }
+    assert_eq!(phases.last(), Some(&Some(Phase::Retracted)), "{phases:?}");
+    assert!(depth < -5e-3 + 4e-4, "outside by the clearance: depth {depth}");
+    assert!(session.wire.state().is_none_or(|s| s == State::Retracted), "state (unknown on a remote device)");
+    session.request(&HostMessage::Start, What::Start).expect("a new approach once retracted");
+    seq += 1;
+    let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, -2e-2, 0.0)).expect("twist");
+    assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Approach), "{r:?}");
+}

@@ -66,6 +66,12 @@ pub enum Field {
     IncisionJerk,
     /// [`IncisionConfig::max_prediction_s`].
     IncisionMaxPrediction,
+    /// [`Config::retract_speed_m_s`].
+    RetractSpeed,
+    /// [`Config::retract_clearance_m`].
+    RetractClearance,
+    /// [`Config::resume_tolerance_m`].
+    ResumeTolerance,
 }
 
 /// Why a configuration was refused.
@@ -155,6 +161,9 @@ impl Field {
     /// | incision observation noise, m | [1e-7, 0.01] |
     /// | incision jerk RMS, m/s³ | [1e-6, 100] |
     /// | incision prediction limit, s | [Ts, 10] |
+    /// | retraction speed, m/s | [1e-6, 0.1] |
+    /// | retraction clearance, m | [0, 0.1] (and below the tool length) |
+    /// | resume tolerance, m | [1e-6, 0.01] |
     #[must_use]
     pub fn range(self) -> (f32, f32) {
         match self {
@@ -176,6 +185,9 @@ impl Field {
             Self::IncisionNoise => (1e-7, 0.01),
             Self::IncisionJerk => (1e-6, 100.0),
             Self::IncisionMaxPrediction => (1e-4, 10.0),
+            Self::RetractSpeed => (1e-6, 0.1),
+            Self::RetractClearance => (0.0, 0.1),
+            Self::ResumeTolerance => (1e-6, 0.01),
         }
     }
 
@@ -209,6 +221,9 @@ impl Field {
             Self::IncisionNoise => "incision.observation_noise_m",
             Self::IncisionJerk => "incision.jerk_rms_m_s3",
             Self::IncisionMaxPrediction => "incision.max_prediction_s",
+            Self::RetractSpeed => "retract_speed_m_s",
+            Self::RetractClearance => "retract_clearance_m",
+            Self::ResumeTolerance => "resume_tolerance_m",
         }
     }
 }
@@ -274,6 +289,14 @@ pub struct Config {
     /// [`Config::incision_point_world_m`] is only its nominal place. `None` (default):
     /// R is fixed at [`Config::incision_point_world_m`].
     pub incision: Option<IncisionConfig>,
+    /// Retraction ([`crate::Controller::retract`]): the tip's speed back along the
+    /// path, and E's along the tool axis after it, m/s.
+    pub retract_speed_m_s: f32,
+    /// Retraction ends with the tip this far outside R along the tool axis, m.
+    pub retract_clearance_m: f32,
+    /// A paused insertion resumes only with the tip within this of the path and the
+    /// tool axis within this of R, m ([`crate::Controller::hold_still`]).
+    pub resume_tolerance_m: f32,
 }
 
 impl Default for Config {
@@ -302,6 +325,9 @@ impl Config {
         estimator: None,
         path_shape: PathShape::Smooth,
         incision: None,
+        retract_speed_m_s: 0.002,
+        retract_clearance_m: 0.005,
+        resume_tolerance_m: 5e-4,
     };
 }
 
@@ -322,6 +348,9 @@ impl Config {
             (Field::MaxLinearSpeed, self.max_linear_speed_m_s),
             (Field::MaxAngularSpeed, self.max_angular_speed_rad_s),
             (Field::MinLeverArm, self.min_lever_arm_m),
+            (Field::RetractSpeed, self.retract_speed_m_s),
+            (Field::RetractClearance, self.retract_clearance_m),
+            (Field::ResumeTolerance, self.resume_tolerance_m),
         ];
         for (field, value) in scalars {
             if !value.is_finite() {
@@ -334,8 +363,10 @@ impl Config {
         for (field, value) in scalars {
             match field {
                 Field::Beta => {}
-                Field::MinLeverArm if value < 0.0 => return Err(ConfigError::Negative { field }),
-                Field::MinLeverArm => {}
+                Field::MinLeverArm | Field::RetractClearance if value < 0.0 => {
+                    return Err(ConfigError::Negative { field });
+                }
+                Field::MinLeverArm | Field::RetractClearance => {}
                 _ if value <= 0.0 => return Err(ConfigError::NotPositive { field }),
                 _ => {}
             }
@@ -359,8 +390,12 @@ impl Config {
         if self.lambda_per_s * self.gamma >= limit {
             return Err(ConfigError::GainTooLarge { field: Field::Gamma, max: limit / self.lambda_per_s });
         }
-        for field in [Field::PhaseSwitchTolerance, Field::MinLeverArm] {
-            let value = if field == Field::MinLeverArm { self.min_lever_arm_m } else { self.phase_switch_tolerance_m };
+        for field in [Field::PhaseSwitchTolerance, Field::MinLeverArm, Field::RetractClearance] {
+            let value = match field {
+                Field::MinLeverArm => self.min_lever_arm_m,
+                Field::RetractClearance => self.retract_clearance_m,
+                _ => self.phase_switch_tolerance_m,
+            };
             if value >= self.tool_length_m {
                 return Err(ConfigError::ToleranceTooLarge { field });
             }

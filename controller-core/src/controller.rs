@@ -1,4 +1,12 @@
-//! Algorithm 1 as a state machine: Approach → Insertion → Done.
+//! Algorithm 1 as a state machine: Approach → Insertion → Done, and the retraction we
+//! add to it: (Insertion | Done | Approach) → Retraction → Retracted.
+//!
+//! Retraction ([`Controller::retract`]). The tip goes back along the path it followed,
+//! at [`Config::retract_speed_m_s`], with the precise method's exact increments (the
+//! axis stays through R), to the path's start at R; then E withdraws along the tool
+//! axis, a pure translation that keeps the axis line where it is (the one motion that
+//! keeps the RCM whatever the lever), until the tip is [`Config::retract_clearance_m`]
+//! outside R. Both methods retract the same way: the paper has no retraction.
 //!
 //! Each call to [`Controller::step`] takes one measured end-effector pose and the time
 //! it was taken, and returns the twist to hold until the next period. The controller
@@ -51,6 +59,11 @@ pub enum Phase {
     /// End of the path reached: zero twist from now on (with a moving incision point,
     /// the translation that keeps the tool with R).
     Done,
+    /// Withdrawing: back along the path to R, then along the tool axis.
+    Retraction,
+    /// The tip is outside R by the clearance: zero twist (with a moving R, the
+    /// translation that keeps the tool with it).
+    Retracted,
 }
 
 /// What the controller saw and did this period.
@@ -115,6 +128,13 @@ pub enum StepError {
         /// Time since the last accepted measurement, µs.
         since_us: u64,
     },
+    /// The first step after a pause ([`Controller::hold_still`]) found the tip farther
+    /// than [`Config::resume_tolerance_m`] from the path, or the tool axis farther from
+    /// R: the insertion does not resume from there (retract along the axis instead).
+    OffPathToResume {
+        /// The larger of the two distances, m.
+        error_m: f32,
+    },
     /// With a moving incision point ([`Config::incision`]): no observation of R has
     /// been accepted yet, or none for longer than its `max_prediction_s`.
     IncisionLost {
@@ -162,6 +182,9 @@ impl core::fmt::Display for StepError {
             Self::TargetUnreachable => f.write_str("target needs a half-turn of the tool axis"),
             Self::NoPath => f.write_str("no path loaded"),
             Self::TrackingLost { since_us } => write!(f, "no tracker measurement accepted for {since_us} us"),
+            Self::OffPathToResume { error_m } => {
+                write!(f, "{error_m} m off the path or the incision point: too far to resume the insertion")
+            }
             Self::IncisionLost { since_us: u64::MAX } => f.write_str("no observation of the incision point yet"),
             Self::IncisionLost { since_us } => {
                 write!(f, "no observation of the incision point accepted for {since_us} us")
@@ -198,6 +221,11 @@ pub struct Controller<const N: usize> {
     last_t_us: Option<u64>,
     estimator: PoseEstimator,
     incision: IncisionEstimator,
+    /// Retraction: past the path's start, withdrawing along the axis.
+    withdrawing: bool,
+    /// The next insertion step is the first after a pause: it checks the resume
+    /// tolerance first.
+    resuming: bool,
 }
 
 impl<const N: usize> Controller<N> {
@@ -220,6 +248,8 @@ impl<const N: usize> Controller<N> {
             last_t_us: None,
             estimator: PoseEstimator::new(),
             incision: IncisionEstimator::new(),
+            withdrawing: false,
+            resuming: false,
         })
     }
 
@@ -256,6 +286,8 @@ impl<const N: usize> Controller<N> {
             last_t_us: None,
             estimator: PoseEstimator::new(),
             incision: IncisionEstimator::new(),
+            withdrawing: false,
+            resuming: false,
         }
     }
 
@@ -293,8 +325,36 @@ impl<const N: usize> Controller<N> {
         Ok(())
     }
 
+    /// [`Controller::retract`] straight along the tool axis, skipping the path: for a
+    /// tool that must not move laterally any more (off the path, or past the RCM error
+    /// limit). Returns `false` (and changes nothing) without a path or when retracted.
+    pub fn retract_along_the_axis(&mut self) -> bool {
+        if self.path.is_empty() || self.phase == Phase::Retracted {
+            return false;
+        }
+        self.withdrawing = true;
+        self.phase = Phase::Retraction;
+        true
+    }
+
+    /// Starts the retraction ([`Phase::Retraction`]) from wherever the run is: along
+    /// the path back to R from insertion or its end, along the tool axis from the
+    /// approach (the tip never went in). Nothing else changes; the next step moves.
+    /// Returns `false` (and changes nothing) without a path, or when already retracting
+    /// or retracted.
+    pub fn retract(&mut self) -> bool {
+        if self.path.is_empty() || matches!(self.phase, Phase::Retraction | Phase::Retracted) {
+            return false;
+        }
+        self.withdrawing = self.phase == Phase::Approach;
+        self.phase = Phase::Retraction;
+        true
+    }
+
     /// Back to the start of the approach, with the same configuration and path.
     pub fn restart(&mut self) {
+        self.withdrawing = false;
+        self.resuming = false;
         self.phase = Phase::Approach;
         self.insertion_frame = Matrix3::identity();
         self.segment_hint = 0;
@@ -304,10 +364,14 @@ impl<const N: usize> Controller<N> {
     }
 
     /// The robot has held still (stopped, latched) and the run goes on from where it
-    /// was: same phase, path and insertion frame. The pose estimate, which assumed the
-    /// last twist kept executing, is dropped, and the time reference starts again (the
-    /// host's clock may have restarted meanwhile).
+    /// was: same phase, path and insertion frame, the arc length reached. The pose
+    /// estimate, which assumed the last twist kept executing, is dropped, and the time
+    /// reference starts again (the host's clock may have restarted meanwhile). The
+    /// first insertion step after it refuses ([`StepError::OffPathToResume`]) if the
+    /// tip is farther than [`Config::resume_tolerance_m`] from the path or the axis
+    /// from R.
     pub fn hold_still(&mut self) {
+        self.resuming = self.phase == Phase::Insertion;
         self.estimator.reset();
         self.incision.reset();
         self.last_t_us = None;
@@ -462,6 +526,7 @@ impl<const N: usize> Controller<N> {
         let mut phase = self.phase;
         let mut frame = self.insertion_frame;
         let mut hint = self.segment_hint;
+        let mut withdrawing = self.withdrawing;
         if phase == Phase::Approach && tr.hw_norm() < c.phase_switch_tolerance_m {
             phase = Phase::Insertion;
             frame = rot;
@@ -472,7 +537,38 @@ impl<const N: usize> Controller<N> {
                 let t2 = approach_twist(&er, &tr, c.lambda_per_s, c.gamma);
                 alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)).carried(&carry_ee)
             }
-            Phase::Done => Twist::ZERO.carried(&carry_ee),
+            Phase::Done | Phase::Retracted => Twist::ZERO.carried(&carry_ee),
+            Phase::Retraction => {
+                if !withdrawing {
+                    // Back along the path: the precise increment towards `s − v·Ts`.
+                    let tip = frame.transpose() * (e_rel + y_world * c.tool_length_m);
+                    let proj = self.path.project_near_within(&tip, hint, self.window_ahead, WINDOW_BEHIND_ADAPTIVE);
+                    hint = proj.segment;
+                    telemetry.e2_m = proj.offset;
+                    telemetry.path_error_m = proj.offset.hw_norm();
+                    telemetry.arc_length_m = crate::math::max(proj.arc_length_m, 0.0);
+                    withdrawing = proj.arc_length_m <= c.phase_switch_tolerance_m;
+                    if !withdrawing {
+                        let floor_m = rounding_floor_m(&pose.position_world_m, dist);
+                        let proj = Projection { offset: beyond_floor(&proj.offset, floor_m), ..proj };
+                        let cmd = tip_command(&proj, c.beta_per_s, c.retract_speed_m_s);
+                        let step_ee = |scale: f32| {
+                            let ts = c.period_s * scale;
+                            let step = self.path.displacement_back(&proj, cmd.alpha_m_s * ts)
+                                + proj.offset * (c.beta_per_s * ts);
+                            rot.transpose() * (frame * step)
+                        };
+                        let carry_m = carry_ee * c.period_s;
+                        let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, step_ee)?;
+                        telemetry.saturated = slowed;
+                        twist
+                    } else {
+                        Twist::ZERO
+                    }
+                } else {
+                    Twist::ZERO
+                }
+            }
             Phase::Insertion => {
                 let tip_rel_world = e_rel + y_world * c.tool_length_m;
                 let tip = frame.transpose() * tip_rel_world;
@@ -484,6 +580,12 @@ impl<const N: usize> Controller<N> {
                 hint = proj.segment;
                 telemetry.e2_m = proj.offset;
                 telemetry.path_error_m = proj.offset.hw_norm();
+                if self.resuming {
+                    let error_m = crate::math::max(telemetry.path_error_m, telemetry.rcm_error_m);
+                    if !(error_m <= c.resume_tolerance_m) {
+                        return Err(StepError::OffPathToResume { error_m });
+                    }
+                }
                 // 0 at or before the start (a smooth path's projection may lie up to half
                 // a segment before it, on the first segment's continuation).
                 telemetry.arc_length_m = crate::math::max(proj.arc_length_m, 0.0);
@@ -522,6 +624,28 @@ impl<const N: usize> Controller<N> {
                 }
             }
         };
+        // Along the tool axis (E frame −y) until the tip is the clearance outside R:
+        // `tr.y` is how far R is ahead of the tip along the axis. The tip's step is
+        // axial, and the precise increment re-aims the axis through R above the
+        // rounding floor as in insertion (with exact poses: a pure axial translation;
+        // with a moving R seen with noise, the feedback that keeps the axis on it).
+        let twist = if phase == Phase::Retraction && withdrawing {
+            let left_m = c.retract_clearance_m - tr.y;
+            if left_m <= 0.0 {
+                phase = Phase::Retracted;
+                Twist::ZERO.carried(&carry_ee)
+            } else {
+                let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
+                let floor_m = rounding_floor_m(&pose.position_world_m, dist);
+                let carry_m = carry_ee * c.period_s;
+                let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
+                let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, step_ee)?;
+                telemetry.saturated = slowed;
+                twist
+            }
+        } else {
+            twist
+        };
         let (twist, saturated) = twist.saturated(c.max_linear_speed_m_s, c.max_angular_speed_rad_s);
         if !twist.is_finite() {
             return Err(StepError::NonFiniteTwist);
@@ -530,6 +654,8 @@ impl<const N: usize> Controller<N> {
         self.phase = phase;
         self.insertion_frame = frame;
         self.segment_hint = hint;
+        self.withdrawing = withdrawing;
+        self.resuming = false;
         self.last_t_us = Some(t_us);
         self.incision = incision;
         if let Some(e) = &estimate {
@@ -856,6 +982,28 @@ mod tests {
         assert!((extra - carry_ee).norm() < 2e-4, "feed-forward {extra:?} against {carry_ee:?}");
         // Silence longer than max_prediction_s: refused, nothing moves.
         assert!(matches!(ctl.step(&pose, 2_000_000), Err(StepError::IncisionLost { .. })));
+    }
+
+    /// A pause keeps the arc length reached; the first step after it refuses to resume
+    /// farther than `resume_tolerance_m` from the path (the state unchanged), and goes
+    /// on within it. An axial retraction goes straight out.
+    #[test]
+    fn a_resume_checks_the_tolerance_first() {
+        let mut ctl = short_controller(Method::Precise);
+        let c = *ctl.config();
+        ctl.step(&aligned_pose(&c, -5e-5), 1).unwrap();
+        assert_eq!(ctl.step(&aligned_pose(&c, 3e-4), 2).unwrap().phase, Phase::Insertion);
+        ctl.hold_still();
+        let mut off = aligned_pose(&c, 3e-4);
+        off.position_world_m.x += 1e-3;
+        assert!(matches!(ctl.step(&off, 3), Err(StepError::OffPathToResume { error_m }) if error_m > 9e-4));
+        assert_eq!(ctl.phase(), Phase::Insertion);
+        let out = ctl.step(&aligned_pose(&c, 3e-4), 4).unwrap();
+        assert!(out.phase == Phase::Insertion && out.telemetry.arc_length_m > 2e-4, "{out:?}");
+        assert!(ctl.retract_along_the_axis());
+        let out = ctl.step(&aligned_pose(&c, 3e-4), 5).unwrap();
+        assert_eq!(out.phase, Phase::Retraction);
+        assert!(out.twist_ee.w_ee.norm() < 1e-9 && out.twist_ee.v_ee.y < 0.0, "straight out: {out:?}");
     }
 
     #[test]

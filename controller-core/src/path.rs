@@ -644,6 +644,49 @@ impl<const N: usize> Path<N> {
         total
     }
 
+    /// [`Path::displacement_along`] backwards: how far the point `distance_m` (m, ≥ 0)
+    /// *before* the projection along the path is from it (insertion frame, m), walking at
+    /// most [`WINDOW_AHEAD`] segments back, and stopping at the path's start. The
+    /// retraction follows it.
+    #[must_use]
+    pub fn displacement_back(&self, from: &Projection, distance_m: f32) -> Vector3<f32> {
+        let mut left = max(distance_m, 0.0);
+        let mut total = Vector3::zeros();
+        let smooth = self.shape == PathShape::Smooth;
+        // On the curve the position on a segment is its parameter u; on the polyline, the
+        // distance from the segment's start. (Before the start, on the first segment's
+        // continuation, there is nothing to walk back along.)
+        let mut at = max(from.segment_offset_m, 0.0);
+        let mut k = from.segment;
+        for _ in 0..WINDOW_AHEAD {
+            let Some(seg) = self.segments.get(k) else { break };
+            let (room, step) = if smooth {
+                let room = at * seg.eval(0.5 * at).1.hw_norm();
+                if left <= room {
+                    // v with (u − v)·‖c'((u + v)/2)‖ = δ, as forwards.
+                    let v0 = clamp(at - left / max(seg.eval(at).1.hw_norm(), 1e-12), 0.0, at);
+                    let v = clamp(at - left / max(seg.eval(0.5 * (at + v0)).1.hw_norm(), 1e-12), 0.0, at);
+                    return total + seg.delta(at, v);
+                }
+                (room, seg.delta(at, 0.0))
+            } else {
+                let room = min(at, seg.length_m);
+                if left <= room {
+                    return total - seg.unit * left;
+                }
+                (room, -seg.unit * room)
+            };
+            total += step;
+            left -= room;
+            if k == 0 {
+                break;
+            }
+            k -= 1;
+            at = if smooth { 1.0 } else { self.segments.get(k).map_or(0.0, |s| s.length_m) };
+        }
+        total
+    }
+
     /// The point at arc length `s_m` (clamped to the path), found by walking from
     /// segment `hint` at most [`WINDOW_AHEAD`] segments either way (constant cost).
     /// Returns the point and its segment.

@@ -5,6 +5,7 @@
 //!                                                                     ^               │  ^
 //!                                                                     └────Stop───────┤  └─valid pose─ Hold
 //!                                                                                     └─stale/invalid pose─> Hold
+//! Running/Hold/Done/Armed ──Retract──> Running (retraction) ──tip outside R by the clearance──> Retracted ──Start──> Running
 //! any state ──EStop──> EStop (latched)      Running/Hold ──silent link / RCM limit──> Fault (latched)
 //! EStop/Fault ──Reset──> Armed (or Configured, or Idle)
 //! ```
@@ -124,6 +125,8 @@ pub struct App<const N: usize> {
     last_configure: Option<protocol::Configure>,
     /// The CRC of the committed path (a repeated `PathCommit` is acknowledged again).
     committed_crc: Option<u32>,
+    /// A resume was refused off the path: a retraction goes along the axis only.
+    off_path: bool,
 }
 
 /// A pose and what it was answered, for a retry of the same pose.
@@ -210,6 +213,7 @@ impl<const N: usize> App<N> {
             last_reply: None,
             last_configure: None,
             committed_crc: None,
+            off_path: false,
         }
     }
 
@@ -424,6 +428,10 @@ impl<const N: usize> App<N> {
                 copy_replies(&mut cached.replies, out);
             }
             _ if self.latched() => nack(out, NackReason::Latched),
+            HostMessage::Retract => match self.on_retract() {
+                Ok(()) => ack(out),
+                Err(r) => nack(out, r),
+            },
             // A repeated `Start` in the state it led to (its `Ack` was lost).
             HostMessage::Start if matches!(self.state, State::Running | State::Hold) => ack(out),
             _ if matches!(self.state, State::Running | State::Hold) => {
@@ -474,13 +482,14 @@ impl<const N: usize> App<N> {
     /// without the insertion's RCM guarantee.
     #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_start(&mut self) -> Result<(), NackReason> {
-        if !(self.armed && matches!(self.state, State::Armed | State::Done)) {
+        if !(self.armed && matches!(self.state, State::Armed | State::Done | State::Retracted)) {
             return Err(NackReason::WrongState { state: self.state });
         }
         if self.tip_inside {
             if self.controller.phase() != controller_core::Phase::Insertion {
-                // The end of the path reached, or the path or configuration replaced
-                // since (either restarts the controller at the approach).
+                // The end of the path reached, the path or configuration replaced
+                // since (either restarts the controller at the approach), or a
+                // retraction stopped (`Retract` resumes it).
                 return Err(NackReason::TipPastIncision);
             }
             // Resume: same path, same insertion frame, the robot has held still since
@@ -492,12 +501,45 @@ impl<const N: usize> App<N> {
             self.controller.restart();
             self.last_seq = None;
             self.seq_jump_allowed = false;
+            self.off_path = false;
         }
         self.state = State::Running;
         self.last_t_us = None;
         self.latest = None;
         self.last_command_us = None;
         self.steps = 0;
+        Ok(())
+    }
+
+    /// `Retract`: withdraw, keeping the RCM, from a run in progress, held, at the end of
+    /// the path, or stopped (`Armed` after a `Stop`, the tip inside). Repeated while
+    /// retracting (its `Ack` was lost, or after a `Stop` during it), it goes on.
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
+    fn on_retract(&mut self) -> Result<(), NackReason> {
+        let running = matches!(self.state, State::Running | State::Hold);
+        let stopped = matches!(self.state, State::Armed | State::Done) && self.armed;
+        if !(running || stopped) {
+            return Err(NackReason::WrongState { state: self.state });
+        }
+        if self.state == State::Armed && !self.tip_inside {
+            // Never went in (or already out): nothing to withdraw from.
+            return Err(NackReason::WrongState { state: self.state });
+        }
+        let already = self.controller.phase() == controller_core::Phase::Retraction;
+        // Off the path (a resume refused): straight out along the axis, no lateral move.
+        let started = if self.off_path { self.controller.retract_along_the_axis() } else { self.controller.retract() };
+        if !already && !started {
+            return Err(NackReason::WrongState { state: self.state });
+        }
+        if stopped {
+            // The robot has held still since the stop: as a resume.
+            self.controller.hold_still();
+            self.seq_jump_allowed = true;
+            self.last_t_us = None;
+            self.latest = None;
+            self.last_command_us = None;
+        }
+        self.state = State::Running;
         Ok(())
     }
 
@@ -599,7 +641,7 @@ impl<const N: usize> App<N> {
             reply_zero(out);
             return nack(out, NackReason::Latched);
         }
-        if self.state == State::Done {
+        if matches!(self.state, State::Done | State::Retracted) {
             return reply_zero(out);
         }
         let (Some((_, sup)), State::Running | State::Hold) = (self.settings, self.state) else {
@@ -676,6 +718,23 @@ impl<const N: usize> App<N> {
         let step_cycles = clock.cycles().wrapping_sub(c0);
         let out_step = match result {
             Ok(o) => o,
+            Err(controller_core::StepError::OffPathToResume { error_m }) => {
+                // Too far to resume: stopped again, the reason said. `Retract` goes out
+                // along the axis from here.
+                self.state = State::Armed;
+                self.off_path = true;
+                reply_zero_twist(out, seq, t_us);
+                let reason = NackReason::OffPathToResume { error_um: (error_m * 1e6) as u32 };
+                reply(
+                    out,
+                    if sup.mode == Mode::Lockstep {
+                        DeviceMessage::Nack { what: What::Pose, reason }
+                    } else {
+                        DeviceMessage::Held { reason }
+                    },
+                );
+                return;
+            }
             Err(_) => {
                 self.state = State::Hold;
                 reply_zero_twist(out, seq, t_us);
@@ -694,17 +753,30 @@ impl<const N: usize> App<N> {
         };
         let config = *ctl.config();
         // Before anything can return: a step in insertion means the tip went in, even
-        // if that step faults.
-        self.tip_inside |= out_step.phase != controller_core::Phase::Approach;
-        if out_step.phase == controller_core::Phase::Insertion
-            && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m)
-        {
+        // if that step faults; a retraction that ended means it is out. (A retraction
+        // from the approach, the tip never in, is not held to the RCM limit.)
+        let was_inside = self.tip_inside;
+        match out_step.phase {
+            controller_core::Phase::Approach => {}
+            controller_core::Phase::Retracted => {
+                self.tip_inside = false;
+                self.off_path = false;
+            }
+            _ => self.tip_inside = true,
+        }
+        let held_to_rcm = out_step.phase == controller_core::Phase::Insertion
+            || (out_step.phase == controller_core::Phase::Retraction && was_inside);
+        if held_to_rcm && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m) {
             self.state = State::Fault;
             reply_zero_twist(out, seq, t_us);
             reply(out, DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
             return;
         }
-        self.state = if out_step.phase == controller_core::Phase::Done { State::Done } else { State::Running };
+        self.state = match out_step.phase {
+            controller_core::Phase::Done => State::Done,
+            controller_core::Phase::Retracted => State::Retracted,
+            _ => State::Running,
+        };
         if self.state == State::Running {
             self.last_command_us = Some(clock.now_us());
         }

@@ -103,6 +103,7 @@ impl<E: InputPin, M: OutputPin, S: OutputPin> SafetyLines<E, M, S> {
 /// | Running | steady on |
 /// | Hold | 4 Hz, half on |
 /// | Done | two 100 ms flashes every 2 s |
+/// | Retracted | three 100 ms flashes every 2 s |
 /// | Fault | 10 Hz, half on |
 /// | EStop | 10 Hz, 20 % on (short flicker) |
 #[must_use]
@@ -123,6 +124,10 @@ pub fn led_on(state: State, now_us: u64) -> bool {
         State::Done => {
             let p = phase(2_000_000);
             p < 100_000 || (200_000..300_000).contains(&p)
+        }
+        State::Retracted => {
+            let p = phase(2_000_000);
+            p < 100_000 || (200_000..300_000).contains(&p) || (400_000..500_000).contains(&p)
         }
         State::Fault => phase(100_000) < 50_000,
         State::EStop => phase(100_000) < 20_000,
@@ -258,6 +263,10 @@ mod tests {
                     let p = phase(2_000_000);
                     p < 100_000 || (200_000..300_000).contains(&p)
                 }
+                State::Retracted => {
+                    let p = phase(2_000_000);
+                    p < 100_000 || (200_000..300_000).contains(&p) || (400_000..500_000).contains(&p)
+                }
                 State::Fault => phase(100_000) < 50_000,
                 State::EStop => phase(100_000) < 20_000,
             }
@@ -269,6 +278,7 @@ mod tests {
             State::Running,
             State::Hold,
             State::Done,
+            State::Retracted,
             State::Fault,
             State::EStop,
         ];

@@ -63,6 +63,9 @@ fn field(f: Field) -> ConfigField {
         Field::IncisionNoise => ConfigField::IncisionNoise,
         Field::IncisionJerk => ConfigField::IncisionJerk,
         Field::IncisionMaxPrediction => ConfigField::IncisionMaxPrediction,
+        Field::RetractSpeed => ConfigField::RetractSpeed,
+        Field::RetractClearance => ConfigField::RetractClearance,
+        Field::ResumeTolerance => ConfigField::ResumeTolerance,
     }
 }
 
@@ -142,6 +145,9 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
             max_prediction_s: i.max_prediction_s,
             predict: i.predict,
         }),
+        retract_speed_m_s: c.retract_speed_m_s,
+        retract_clearance_m: c.retract_clearance_m,
+        resume_tolerance_m: c.resume_tolerance_m,
     };
     config.validate().map_err(config_error)?;
     let bad = |field, problem| NackReason::InvalidConfig { field, problem };
@@ -209,6 +215,9 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
             max_prediction_s: i.max_prediction_s,
             predict: i.predict,
         }),
+        retract_speed_m_s: c.retract_speed_m_s,
+        retract_clearance_m: c.retract_clearance_m,
+        resume_tolerance_m: c.resume_tolerance_m,
     }
 }
 
@@ -238,6 +247,8 @@ pub fn phase(p: Phase) -> protocol::Phase {
         Phase::Approach => protocol::Phase::Approach,
         Phase::Insertion => protocol::Phase::Insertion,
         Phase::Done => protocol::Phase::Done,
+        Phase::Retraction => protocol::Phase::Retraction,
+        Phase::Retracted => protocol::Phase::Retracted,
     }
 }
 

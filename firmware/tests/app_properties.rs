@@ -38,6 +38,9 @@ fn configure(v_tissue: f32, beta: f32) -> Configure {
         estimator: None,
 
         path_shape: protocol::PathShape::Smooth,
+        retract_speed_m_s: 0.002,
+        retract_clearance_m: 0.005,
+        resume_tolerance_m: 5e-4,
         incision: None,
     }
 }

@@ -431,6 +431,9 @@ impl Harness {
             estimator: c.estimator.then_some(EstimatorConfig::OPTICAL_TRACKER),
             path_shape: Config::default().path_shape,
             incision: None,
+            retract_speed_m_s: Config::DEFAULT.retract_speed_m_s,
+            retract_clearance_m: Config::DEFAULT.retract_clearance_m,
+            resume_tolerance_m: Config::DEFAULT.resume_tolerance_m,
         };
         let s = Supervision::default();
         let sup = Supervision {

@@ -129,6 +129,9 @@ fn build_config(c: &ConfigIn) -> Config {
         }),
         path_shape: d.path_shape,
         incision: None,
+        retract_speed_m_s: d.retract_speed_m_s,
+        retract_clearance_m: d.retract_clearance_m,
+        resume_tolerance_m: d.resume_tolerance_m,
     }
 }
 

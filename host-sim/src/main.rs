@@ -360,6 +360,10 @@ struct ScenarioArgs {
     /// Tip speed along the tissue, m/s.
     #[arg(long, value_name = "M_PER_S", allow_negative_numbers = true)]
     v_tissue: Option<f32>,
+    /// Ask for the retraction at this simulated time, s (or at the end of the path if
+    /// that comes first); the run ends when the tip is outside R by the clearance.
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    retract_at_s: Option<f64>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -387,6 +391,15 @@ impl ScenarioArgs {
         let mut s = load_scenario(&self.scenario)?.with(method, self.ts, self.v_tissue);
         if let Some(seed) = self.seed {
             s.seed = seed;
+        }
+        if let Some(t) = self.retract_at_s {
+            if !(t.is_finite() && t >= 0.0 && t <= s.max_duration_s) {
+                return Err(format!(
+                    "--retract-at-s {t} must be a time in [0, {}] s (the scenario's max_duration_s)",
+                    s.max_duration_s
+                ));
+            }
+            s.retract_at_s = Some(t);
         }
         if !(0.0..=1e9).contains(&self.device_clock_offset_s) {
             return Err(format!("--device-clock-offset-s {} must be between 0 and 1e9 s", self.device_clock_offset_s));

@@ -38,6 +38,8 @@ fn phase_of(p: protocol::Phase) -> Phase {
         protocol::Phase::Approach => Phase::Approach,
         protocol::Phase::Insertion => Phase::Insertion,
         protocol::Phase::Done => Phase::Done,
+        protocol::Phase::Retraction => Phase::Retraction,
+        protocol::Phase::Retracted => Phase::Retracted,
     }
 }
 

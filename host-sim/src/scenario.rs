@@ -73,6 +73,14 @@ pub struct Scenario {
     /// How the incision point moves and is seen (`None`: R stands still at
     /// `config.incision_point_world_m` and is not observed).
     pub incision_motion: Option<IncisionMotion>,
+    /// Ask for the retraction at this simulated time, s (or at the end of the path if
+    /// that comes first); the run ends when it is done. `None`: the run ends at the end
+    /// of the path.
+    pub retract_at_s: Option<f64>,
+    /// `(at_s, duration_s)`: the host stops the run at `at_s` (the robot holds still,
+    /// no pose is sent) and starts it again `duration_s` later: a resume from the arc
+    /// length reached.
+    pub pause: Option<(f64, f64)>,
 }
 
 impl Scenario {
@@ -95,6 +103,8 @@ impl Scenario {
             device_clock: DeviceClock::default(),
             link_key: None,
             incision_motion: None,
+            retract_at_s: None,
+            pause: None,
         }
     }
 

@@ -5,7 +5,7 @@
 //!
 //! | section | what it holds | optional |
 //! |---|---|---|
-//! | top level | `name`, `seed` (tracker noise), `max_duration_s` | `seed` |
+//! | top level | `name`, `seed` (tracker noise), `max_duration_s`, `retract_at_s` (ask for the retraction then, or at the end of the path) | `seed`, `retract_at_s` |
 //! | `[geometry]` | `incision_point_m` (world), `tool_length_m` | no |
 //! | `[initial_pose]` | `position_m` (E, world), `orientation_wxyz` (world ← E) | no |
 //! | `[path]` | `kind` = `line-helix`, `polyline` (`file`, CSV) or `waypoints` | no |
@@ -55,6 +55,12 @@ struct File {
     #[serde(default = "default_seed")]
     seed: u64,
     max_duration_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    retract_at_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pause_at_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pause_duration_s: Option<f64>,
     geometry: Geometry,
     initial_pose: InitialPose,
     path: PathFile,
@@ -166,6 +172,24 @@ struct Controller {
     estimator: Option<Estimator>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     incision: Option<IncisionFollow>,
+    #[serde(default = "default_retract_speed")]
+    retract_speed_m_s: f64,
+    #[serde(default = "default_retract_clearance")]
+    retract_clearance_m: f64,
+    #[serde(default = "default_resume_tolerance")]
+    resume_tolerance_m: f64,
+}
+
+fn default_resume_tolerance() -> f64 {
+    f64::from(Config::DEFAULT.resume_tolerance_m)
+}
+
+fn default_retract_speed() -> f64 {
+    f64::from(Config::DEFAULT.retract_speed_m_s)
+}
+
+fn default_retract_clearance() -> f64 {
+    f64::from(Config::DEFAULT.retract_clearance_m)
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -321,6 +345,24 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     };
     path.points().map_err(|e| err("path", e))?;
 
+    let retract_at_s = f.retract_at_s;
+    if let Some(t) = retract_at_s
+        && !(t.is_finite() && t >= 0.0 && t <= f.max_duration_s)
+    {
+        return Err(err("retract_at_s", "must be a time in [0, max_duration_s] s"));
+    }
+    let pause = match (f.pause_at_s, f.pause_duration_s) {
+        (None, None) => None,
+        (Some(at), Some(d))
+            if at.is_finite() && at >= 0.0 && d.is_finite() && d > 0.0 && at + d <= f.max_duration_s =>
+        {
+            Some((at, d))
+        }
+        (Some(_), Some(_)) => {
+            return Err(err("pause_at_s", "and pause_duration_s must be >= 0 and > 0 s, ending within max_duration_s"));
+        }
+        _ => return Err(err("pause_at_s", "needs pause_duration_s, and the other way round")),
+    };
     let tracker_latency_s = f.tracker.as_ref().map_or(0.0, |t| t.latency_s);
     let tracker_noise_m = f.tracker.as_ref().map_or(0.0, |t| t.position_noise_rms_m);
     let incision_motion = match &f.incision_motion {
@@ -399,6 +441,9 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
                 as f32,
         }),
         incision,
+        retract_speed_m_s: c.retract_speed_m_s as f32,
+        retract_clearance_m: c.retract_clearance_m as f32,
+        resume_tolerance_m: c.resume_tolerance_m as f32,
     };
     config.validate().map_err(|e| {
         let field = match e {
@@ -483,6 +528,8 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         device_clock: crate::session::DeviceClock::default(),
         link_key: None,
         incision_motion,
+        retract_at_s,
+        pause,
     })
 }
 
@@ -522,6 +569,14 @@ pub fn to_toml(s: &Scenario) -> String {
     line(format!("name = {:?}", s.name));
     line(format!("seed = {}                 # seed of the tracker's noise", s.seed));
     line(format!("max_duration_s = {:?}     # the run stops after this much simulated time, s", s.max_duration_s));
+    if let Some((at, d)) = s.pause {
+        line(format!("pause_at_s = {at:?}   # Stop then, and Start again pause_duration_s later, s"));
+        line(format!("pause_duration_s = {d:?}"));
+    }
+    match s.retract_at_s {
+        Some(t) => line(format!("retract_at_s = {t:?}   # ask for the retraction then (or at the end of the path), s")),
+        None => line("# retract_at_s absent: the run ends at the end of the path (no retraction)".into()),
+    }
     line(String::new());
     line("[geometry]".into());
     line(format!(
@@ -591,6 +646,18 @@ pub fn to_toml(s: &Scenario) -> String {
     line(format!(
         "min_lever_arm_m = {:?}   # no tool rotation while |TR| is below this, m",
         f64::from(c.min_lever_arm_m)
+    ));
+    line(format!(
+        "retract_speed_m_s = {}   # retraction: tip back along the path, then E along the axis, m/s",
+        short(c.retract_speed_m_s)
+    ));
+    line(format!(
+        "retract_clearance_m = {}   # retraction ends with the tip this far outside R, m",
+        short(c.retract_clearance_m)
+    ));
+    line(format!(
+        "resume_tolerance_m = {}   # a paused insertion resumes only within this of the path and of R, m",
+        short(c.resume_tolerance_m)
     ));
     match &c.estimator {
         Some(e) => {

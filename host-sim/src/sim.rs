@@ -87,6 +87,24 @@ pub struct RunReport {
     pub twist_bits: Vec<[u32; 6]>,
     /// Why the run stopped early, if it did.
     pub fault: Option<String>,
+    /// The retraction, if the run asked for one (`retract_at_s`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub retraction: Option<RetractionReport>,
+}
+
+/// What the retraction did, against the true pose and R.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RetractionReport {
+    /// When it was asked for, s.
+    pub requested_at_s: f64,
+    /// Control periods in the retraction phase.
+    pub steps: u64,
+    /// Whether it ended (the tip outside R by the clearance).
+    pub retracted: bool,
+    /// R to the tool axis during the retraction, mm.
+    pub rcm_error_mm: Summary,
+    /// How far the tip ended outside R along the tool axis, m (negative: inside).
+    pub tip_outside_m: f64,
 }
 
 /// Why a scenario could not start.
@@ -180,10 +198,56 @@ impl Stepper {
                     protocol::Phase::Approach => Phase::Approach,
                     protocol::Phase::Insertion => Phase::Insertion,
                     protocol::Phase::Done => Phase::Done,
+                    protocol::Phase::Retraction => Phase::Retraction,
+                    protocol::Phase::Retracted => Phase::Retracted,
                 };
                 let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
                 Ok(StepOutcome { twist, phase, saturated: t.saturated, step_cycles: t.step_cycles })
             }
+        }
+    }
+
+    /// A pause: `Stop` on a device; nothing in process (the controller is simply not
+    /// stepped).
+    fn pause(&mut self) -> Result<(), String> {
+        match self {
+            Self::Direct(_) => Ok(()),
+            Self::Link(session) => session
+                .request(&protocol::HostMessage::Stop, protocol::What::Stop)
+                .map(|_| ())
+                .map_err(|e| format!("Stop: {e}")),
+        }
+    }
+
+    /// The resume after a pause: `Start` on a device, [`Controller::hold_still`] in
+    /// process (what the firmware does on that `Start`).
+    fn resume(&mut self) -> Result<(), String> {
+        match self {
+            Self::Direct(ctl) => {
+                ctl.hold_still();
+                Ok(())
+            }
+            Self::Link(session) => session
+                .request(&protocol::HostMessage::Start, protocol::What::Start)
+                .map(|_| ())
+                .map_err(|e| format!("Start after the pause: {e}")),
+        }
+    }
+
+    /// Asks for the retraction.
+    fn retract(&mut self) -> Result<(), String> {
+        match self {
+            Self::Direct(ctl) => {
+                if ctl.retract() {
+                    Ok(())
+                } else {
+                    Err(format!("retraction refused in phase {:?}", ctl.phase()))
+                }
+            }
+            Self::Link(session) => session
+                .request(&protocol::HostMessage::Retract, protocol::What::Retract)
+                .map(|_| ())
+                .map_err(|e| format!("Retract: {e}")),
         }
     }
 
@@ -373,11 +437,39 @@ fn run_loop(
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
     let mut rec = Recorder::new(scenario, points, record);
 
+    let mut paused = false;
     for k in 0..max_steps {
         let pose = *robot.pose();
         let t_s = k as f64 * ts;
         let t_us = (t_s * 1e6).round() as u64;
         let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
+        // A pause: no pose is sent, the robot is told to hold still; the tracker goes on.
+        if let Some((at_s, duration_s)) = scenario.pause {
+            let now_paused = t_s + 0.5 * ts >= at_s && t_s + 0.5 * ts < at_s + duration_s;
+            let change = if now_paused && !paused {
+                stepper.pause()
+            } else if !now_paused && paused {
+                stepper.resume()
+            } else {
+                Ok(())
+            };
+            if let Err(e) = change {
+                rec.fault = Some(e);
+                break;
+            }
+            paused = now_paused;
+            if paused {
+                robot.command(&controller_core::Twist::ZERO);
+                let mut offset = 0.0;
+                for t_sample in tracker.due_in(t_s, t_s + ts) {
+                    robot.advance(t_sample - t_s - offset);
+                    offset = t_sample - t_s;
+                    tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
+                }
+                robot.advance(ts - offset);
+                continue;
+            }
+        }
         let Some(sample) = tracker.newest(t_s, &pose, scenario.incision_seen(t_s)) else {
             rec.fault = Some(format!("step {seq}: no tracker sample has arrived"));
             break;
@@ -392,7 +484,21 @@ fn run_loop(
             }
         };
         rec.observe(t_s, &out, &pose, Some((&sample, age_s)));
-        if rec.reached_end {
+        if rec.retracted() {
+            break;
+        }
+        // The retraction, when the scenario asks for it, or right after the end of the
+        // path if that comes first.
+        if let Some(at_s) = scenario.retract_at_s
+            && !rec.retraction_requested()
+            && (t_s + 0.5 * ts >= at_s || rec.reached_end)
+        {
+            rec.request_retraction(t_s);
+            if let Err(e) = stepper.retract() {
+                rec.fault = Some(e);
+                break;
+            }
+        } else if rec.reached_end && scenario.retract_at_s.is_none() {
             break;
         }
         // Through the period: the robot moves to each tracker sample instant in turn.
@@ -449,6 +555,8 @@ pub(crate) struct Recorder {
     meas_rot: Stats,
     cycles_app: Stats,
     cycles_ins: Stats,
+    retraction: Option<RetractionReport>,
+    retract_rcm: Stats,
     truth: Option<PathTruth>,
     rows: Vec<Row>,
     /// Whether the controller reached the end of the path.
@@ -492,6 +600,8 @@ impl Recorder {
             meas_rot: Stats::default(),
             cycles_app: Stats::default(),
             cycles_ins: Stats::default(),
+            retraction: None,
+            retract_rcm: Stats::default(),
             truth: None,
             rows: Vec::new(),
             reached_end: false,
@@ -511,8 +621,8 @@ impl Recorder {
         self.twist_change.push(v.into(), w.into(), out.phase == Phase::Insertion);
         match out.phase {
             Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
-            Phase::Insertion => self.cycles_ins.push(f64::from(out.step_cycles)),
-            Phase::Done => {}
+            Phase::Insertion | Phase::Retraction => self.cycles_ins.push(f64::from(out.step_cycles)),
+            Phase::Done | Phase::Retracted => {}
         }
         let measured = measured.map(|(sample, age_s)| {
             let position = Vector3::from(sample.position_m).cast::<f64>();
@@ -556,6 +666,18 @@ impl Recorder {
                 }
             }
             Phase::Done => self.reached_end = true,
+            Phase::Retraction | Phase::Retracted => {
+                // The tip outside R along the tool axis (y points from E to the tip).
+                let outside_m = (r - tip).dot(&axis);
+                if let Some(ret) = &mut self.retraction {
+                    if out.phase == Phase::Retraction {
+                        ret.steps += 1;
+                        self.retract_rcm.push(rcm_m);
+                    }
+                    ret.retracted = out.phase == Phase::Retracted;
+                    ret.tip_outside_m = outside_m;
+                }
+            }
         }
         if self.record {
             let q = pose.orientation_world.quaternion();
@@ -578,6 +700,27 @@ impl Recorder {
                 twist_ee: [v.x, v.y, v.z, w.x, w.y, w.z],
             });
         }
+    }
+
+    /// Whether the retraction has been asked for.
+    pub(crate) fn retraction_requested(&self) -> bool {
+        self.retraction.is_some()
+    }
+
+    /// The retraction was asked for at `t_s`.
+    pub(crate) fn request_retraction(&mut self, t_s: f64) {
+        self.retraction = Some(RetractionReport {
+            requested_at_s: t_s,
+            steps: 0,
+            retracted: false,
+            rcm_error_mm: Stats::default().summary(1e3),
+            tip_outside_m: f64::NAN,
+        });
+    }
+
+    /// Whether the retraction has ended (the run is over).
+    pub(crate) fn retracted(&self) -> bool {
+        self.retraction.as_ref().is_some_and(|r| r.retracted)
     }
 
     /// Step costs, and round trips per second over `elapsed_s` of wall time.
@@ -628,6 +771,7 @@ impl Recorder {
             twist_digest: format!("{:016x}", self.digest.finish()),
             twist_bits: self.twist_bits,
             fault: self.fault,
+            retraction: self.retraction.map(|r| RetractionReport { rcm_error_mm: self.retract_rcm.summary(1e3), ..r }),
         };
         let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
         (report, self.rows, path_world_m)
@@ -667,6 +811,8 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::Approach => "approach",
         Phase::Insertion => "insertion",
         Phase::Done => "done",
+        Phase::Retraction => "retraction",
+        Phase::Retracted => "retracted",
     }
 }
 

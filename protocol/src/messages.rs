@@ -90,6 +90,12 @@ pub struct Configure {
     pub estimator: Option<EstimatorMsg>,
     /// How the precise method joins the path's points.
     pub path_shape: PathShape,
+    /// Retraction speed (tip along the path, then E along the axis), m/s.
+    pub retract_speed_m_s: f32,
+    /// Retraction ends with the tip this far outside R, m.
+    pub retract_clearance_m: f32,
+    /// A paused insertion resumes only within this of the path and of R, m.
+    pub resume_tolerance_m: f32,
     /// A moving incision point, observed with each `Pose` ([`PoseMsg::incision`]);
     /// `None`: R is fixed at `incision_point_world_m`.
     pub incision: Option<IncisionMotionMsg>,
@@ -201,6 +207,12 @@ pub enum HostMessage {
     /// Ends the session: the device answers `Ack`, then sends its `Report`; an
     /// emulated board then exits (status 0), a real one keeps running.
     Shutdown,
+    /// Withdraw the tool, keeping the RCM: back along the path to R, then along the
+    /// tool axis to `retract_clearance_m` outside R (Running, Hold, Done, or Armed after
+    /// a `Stop`; again after a `Stop` during the retraction, it resumes it). The
+    /// device then reports [`State::Retracted`], and a new `Start` may begin a new
+    /// approach.
+    Retract,
 }
 
 impl HostMessage {
@@ -220,6 +232,7 @@ impl HostMessage {
             Self::Pose(_) => What::Pose,
             Self::Heartbeat => What::Heartbeat,
             Self::Shutdown => What::Shutdown,
+            Self::Retract => What::Retract,
         }
     }
 }
@@ -251,6 +264,8 @@ pub enum What {
     Heartbeat,
     /// `Shutdown`.
     Shutdown,
+    /// `Retract`.
+    Retract,
 }
 
 /// A configuration field, for [`NackReason::InvalidConfig`].
@@ -302,6 +317,12 @@ pub enum ConfigField {
     IncisionJerk,
     /// Incision point prediction limit.
     IncisionMaxPrediction,
+    /// Retraction speed.
+    RetractSpeed,
+    /// Retraction clearance.
+    RetractClearance,
+    /// Resume tolerance.
+    ResumeTolerance,
 }
 
 /// What is wrong with a configuration field.
@@ -437,6 +458,13 @@ pub enum NackReason {
     },
     /// The device has no link key (its key page is blank): it takes only `EStop`.
     NoKey,
+    /// The first pose after a resume found the tip farther from the path, or the tool
+    /// axis farther from R, than `resume_tolerance_m`: the device is stopped again
+    /// (Armed, the tip inside). `Retract` withdraws along the tool axis from there.
+    OffPathToResume {
+        /// The larger of the two distances, µm (saturating).
+        error_um: u32,
+    },
 }
 
 /// Supervisor state.
@@ -458,6 +486,9 @@ pub enum State {
     Fault,
     /// Latched emergency stop: zero twist until `Reset`.
     EStop,
+    /// Retraction done: the tip is outside R by the clearance; zero twist. `Start`
+    /// begins a new approach.
+    Retracted,
 }
 
 /// Controller phase.
@@ -469,6 +500,10 @@ pub enum Phase {
     Insertion,
     /// End of path.
     Done,
+    /// Withdrawing (along the path back to R, then along the tool axis).
+    Retraction,
+    /// Outside R by the clearance.
+    Retracted,
 }
 
 /// Why the device faulted.

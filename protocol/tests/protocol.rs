@@ -52,6 +52,9 @@ fn configure() -> Configure {
         }),
 
         path_shape: protocol::PathShape::Smooth,
+        retract_speed_m_s: 0.002,
+        retract_clearance_m: 0.005,
+        resume_tolerance_m: 5e-4,
         incision: Some(protocol::IncisionMotionMsg {
             observation_noise_m: 2.6e-5,
             jerk_rms_m_s3: 0.05,

@@ -1,0 +1,60 @@
+//! Pause and resume: `Stop` keeps the arc length reached, `Start` resumes the insertion
+//! from there (no new approach), and the resumed run stays within the bounds of an
+//! uninterrupted one.
+
+use host_sim::scenario::Scenario;
+use host_sim::session::LinkKind;
+use host_sim::sim::{run, run_with};
+
+fn paused(s: Scenario) -> Scenario {
+    // 120 s is in the middle of the helix (the approach ends at 70 s).
+    Scenario { pause: Some((120.0, 10.0)), ..s }
+}
+
+/// The default scenario (exact poses), paused for 10 s mid-helix: the end reached with
+/// the uninterrupted run's bounds (RCM max and path RMS ≤ 1e-4 mm), the same approach,
+/// and 100 fewer control periods of insertion counted (the 10 s of the pause send no
+/// pose) — the insertion went on from where it was.
+#[test]
+fn a_pause_mid_helix_resumes_where_it_was() {
+    let plain = run(&Scenario::paper()).unwrap();
+    let r = run(&paused(Scenario::paper())).unwrap();
+    assert!(r.reached_end && r.fault.is_none(), "{:?}", r.fault);
+    assert_eq!(r.approach_steps, plain.approach_steps, "no new approach");
+    assert!(
+        r.insertion_steps.abs_diff(plain.insertion_steps) <= 2,
+        "{} vs {}",
+        r.insertion_steps,
+        plain.insertion_steps
+    );
+    assert!(r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4, "{:?} {:?}", r.rcm_error_mm, r.path_error_mm);
+}
+
+/// With the noisy tracker and its estimator (seeds 1–3) the resumed runs keep the
+/// bounds `scenarios.rs` asserts for uninterrupted ones (the estimator starts again at
+/// the resume: measured RCM RMS 5.3e-3 mm against 4.4e-3 uninterrupted, seed 1).
+///
+/// Not with a moving incision point: a paused device commands nothing, so the tool
+/// stands still in the world while R breathes (the RCM is lost by up to the breath's
+/// amplitude during the pause), and the filter of R starts again at the resume (0.25 mm
+/// RCM transient on `breathing`). A pause that keeps the tool with R is not built yet.
+#[test]
+fn a_pause_with_a_noisy_tracker() {
+    for seed in [1, 2, 3] {
+        let r = run(&paused(Scenario { seed, ..Scenario::built_in("noisy-tracker").unwrap() })).unwrap();
+        let (p, c) = (r.path_error_mm, r.rcm_error_mm);
+        assert!(r.reached_end && p.rms <= 0.02 && c.rms <= 0.01, "seed {seed}: {p:?} {c:?}");
+        assert!(p.max <= 0.1 && c.max <= 0.1, "seed {seed}: {p:?} {c:?}");
+    }
+}
+
+/// Behind the links the firmware pauses (`Stop`) and resumes (`Start`) with the
+/// in-process bits.
+#[test]
+fn a_pause_has_the_same_bits_over_every_link() {
+    let s = paused(Scenario::paper());
+    let direct = run(&s).unwrap();
+    for link in [LinkKind::Serial, LinkKind::Can] {
+        assert_eq!(run_with(&s, link).unwrap().twist_digest, direct.twist_digest, "{link:?}");
+    }
+}
