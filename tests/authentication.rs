@@ -30,7 +30,14 @@ fn session_in(kind: LinkKind, state: State, key: &LinkKey) -> (Session, u32) {
         assert_eq!(r, [DeviceMessage::Nack { what: What::Heartbeat, reason: NackReason::NoHello }]);
         return (s, 1);
     }
-    let sup = Supervision { pose_timeout_us: 50_000, ..Supervision::default() };
+    // A silent link latches Fault at once (the failsafe action EStop, no escalation
+    // delay), to reach that state.
+    let failsafe = protocol::Failsafe {
+        link_silent: protocol::FailsafeAction::EStop,
+        link_escalate_after_us: 0,
+        ..protocol::Failsafe::DEFAULT
+    };
+    let sup = Supervision { pose_timeout_us: 50_000, failsafe, ..Supervision::default() };
     s.request(&HostMessage::Hello(HELLO), What::Hello).unwrap();
     s.request(&HostMessage::Configure(configure_message(&Config::default(), &sup)), What::Configure).unwrap();
     if state == State::Configured {

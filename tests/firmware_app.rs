@@ -7,8 +7,8 @@ use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_
 use integration_tests::{aligned_pose, straight_path};
 use nalgebra::Vector3;
 use protocol::{
-    DeviceMessage, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PROTOCOL_VERSION, PathPoints, PathProblem,
-    PoseMsg, SCHEMA_HASH, State, What,
+    DeviceMessage, FailsafeAction, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PROTOCOL_VERSION,
+    PathPoints, PathProblem, PoseMsg, SCHEMA_HASH, State, Trigger, What,
 };
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
@@ -303,9 +303,13 @@ fn estop_is_immediate_and_latched_until_reset() {
     ));
 }
 
+/// A silent link: Hold at once (reported), the configured action (default: Retract)
+/// after `link_escalate_after_us` more, each reported once with a zero twist; with the
+/// action EStop, a latched Fault.
 #[test]
-fn a_silent_link_ends_in_fault() {
+fn a_silent_link_holds_then_takes_its_action() {
     let sup = Supervision { link_timeout_us: 200_000, ..Supervision::default() };
+    let failsafe = |action| DeviceMessage::Failsafe { trigger: Trigger::LinkSilent, action };
     for kind in LINKS {
         let mut s = open(kind, sup);
         s.pose(approach_pose(1, 100_000)).unwrap();
@@ -314,19 +318,118 @@ fn a_silent_link_ends_in_fault() {
         s.wire.set_time(300_001);
         let replies = s.wire.tick();
         assert!(
-            matches!(replies.as_slice(), [DeviceMessage::Twist(t), DeviceMessage::Fault { code: FaultCode::LinkSilent }] if is_zero(t)),
+            matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == failsafe(FailsafeAction::Hold) && is_zero(t)),
             "{replies:?}"
         );
-        assert_eq!(s.wire.state().unwrap(), State::Fault);
-        let r = s.pose(approach_pose(2, 300_100)).unwrap();
-        assert!(is_zero(&r.twist));
-        assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+        assert_eq!(s.wire.state().unwrap(), State::Hold);
+        s.wire.set_time(1_300_000);
+        assert!(s.wire.tick().is_empty(), "reported once");
+        s.wire.set_time(2_300_002);
+        let replies = s.wire.tick();
+        assert!(
+            matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == failsafe(FailsafeAction::Retract) && is_zero(t)),
+            "{replies:?}"
+        );
+        // It never moves blind: held until a pose comes, and then it retracts (from
+        // the approach: straight back along the axis, the tip outside already).
+        assert_eq!(s.wire.state().unwrap(), State::Hold);
+        let r = s.pose(approach_pose(2, 2_300_100)).unwrap();
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retracted), "{r:?}");
+    }
+    let estop = Supervision {
+        failsafe: protocol::Failsafe { link_silent: FailsafeAction::EStop, link_escalate_after_us: 0, ..sup.failsafe },
+        ..sup
+    };
+    let mut s = open(LinkKind::Serial, estop);
+    s.pose(approach_pose(1, 100_000)).unwrap();
+    s.wire.set_time(300_001);
+    let replies = s.wire.tick();
+    assert!(replies.contains(&DeviceMessage::Fault { code: FaultCode::LinkSilent }), "{replies:?}");
+    assert!(replies.contains(&failsafe(FailsafeAction::EStop)), "{replies:?}");
+    assert_eq!(s.wire.state().unwrap(), State::Fault);
+    let r = s.pose(approach_pose(2, 300_100)).unwrap();
+    assert!(is_zero(&r.twist));
+    assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+}
+
+/// Tracking lost (stale poses) for longer than `tracking_lost_after_us` during
+/// insertion: Hold at each stale pose, then the action (default: Retract), reported
+/// once; when fresh poses return, the device retracts along the path.
+#[test]
+fn tracking_lost_holds_then_retracts() {
+    let sup = Supervision {
+        pose_timeout_us: 50_000,
+        failsafe: protocol::Failsafe { tracking_lost_after_us: 500_000, ..protocol::Failsafe::DEFAULT },
+        ..Supervision::default()
+    };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        let mut seq = 0;
+        let mut pose = |s: &mut Session, depth: f32, age_us: u32, now_us: u64| {
+            seq += 1;
+            s.wire.set_time(now_us);
+            let p = PoseMsg { age_us, ..aligned_pose(seq, now_us, depth, 0.0) };
+            s.pose(p).unwrap()
+        };
+        // Into the insertion, 2 mm in.
+        for k in 0..6u64 {
+            let r = pose(&mut s, -5e-5 + k as f32 * 4e-4, 0, 100_000 * (k + 1));
+            assert!(r.others.is_empty(), "{r:?}");
+        }
+        // Stale for 0.5 s: held; then the Retract, once.
+        let mut failsafes = Vec::new();
+        for k in 0..8u64 {
+            let r = pose(&mut s, 2e-3, 60_000 + k as u32 * 100_000, 700_000 + k * 100_000);
+            assert!(is_zero(&r.twist), "{r:?}");
+            failsafes.extend(r.others.iter().filter(|m| matches!(m, DeviceMessage::Failsafe { .. })).cloned());
+        }
+        assert_eq!(
+            failsafes,
+            vec![DeviceMessage::Failsafe { trigger: Trigger::TrackingLost, action: FailsafeAction::Retract }]
+        );
+        // Fresh poses again: the retraction moves the tip back along the path.
+        let r = pose(&mut s, 2e-3, 0, 1_600_000);
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retraction), "{r:?}");
+        assert!(!is_zero(&r.twist));
+    }
+}
+
+/// An RCM error past its limit: the default Hold (reported; zero twists, nothing
+/// lateral), then `Retract` goes out straight along the tool axis; with the action
+/// EStop, a latched Fault.
+#[test]
+fn the_rcm_error_limit_holds_and_allows_only_an_axial_retraction() {
+    let sup = Supervision { rcm_fault_limit_m: 1e-3, ..Supervision::default() };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
+        let tilted = |seq: u32| aligned_pose(seq, u64::from(seq) * 100_000, 1e-3, 0.5f32.to_radians());
+        s.wire.set_time(200_000);
+        let replies = s.wire.exchange(&HostMessage::Pose(tilted(2)));
+        let hold = DeviceMessage::Failsafe { trigger: Trigger::RcmErrorLimit, action: FailsafeAction::Hold };
+        assert!(
+            matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == hold && is_zero(t)),
+            "{kind:?} {replies:?}"
+        );
+        assert_eq!(s.wire.state().unwrap(), State::Hold);
+        let r = s.pose(tilted(3)).unwrap();
+        assert!(is_zero(&r.twist), "held: {r:?}");
+        s.request(&HostMessage::Retract, What::Retract).unwrap();
+        let r = s.pose(tilted(4)).unwrap();
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retraction), "{r:?}");
+        assert!(r.twist.w_ee == [0.0; 3] && r.twist.v_ee[0] == 0.0 && r.twist.v_ee[2] == 0.0, "axial: {r:?}");
+        assert!(r.twist.v_ee[1] < 0.0, "outwards: {r:?}");
     }
 }
 
 #[test]
-fn the_rcm_error_limit_trips_fault() {
-    let sup = Supervision { rcm_fault_limit_m: 1e-3, ..Supervision::default() };
+fn the_rcm_error_limit_trips_fault_with_the_estop_action() {
+    let sup = Supervision {
+        rcm_fault_limit_m: 1e-3,
+        failsafe: protocol::Failsafe { rcm_error_limit: FailsafeAction::EStop, ..protocol::Failsafe::DEFAULT },
+        ..Supervision::default()
+    };
     for kind in LINKS {
         let mut s = open(kind, sup);
         // Tip just short of R, on the axis: insertion begins.
@@ -339,7 +442,7 @@ fn the_rcm_error_limit_trips_fault() {
             s.wire.exchange(&HostMessage::Pose(aligned_pose(2, 200_000, 1e-3, 0.5f32.to_radians())))
         };
         assert!(
-            matches!(replies.as_slice(), [DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, DeviceMessage::Twist(t)] if is_zero(t)),
+            matches!(replies.as_slice(), [DeviceMessage::Failsafe { .. }, DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, DeviceMessage::Twist(t)] if is_zero(t)),
             "{kind:?} {replies:?}"
         );
         assert_eq!(s.wire.state().unwrap(), State::Fault);
@@ -521,7 +624,8 @@ fn review_findings_on_the_restart_and_the_cache() {
     beside.position_m[0] += 5e-5;
     // Through the host's telemetry-waiting path too: a Fault is a complete answer.
     let r = s.pose_with_telemetry(beside).unwrap();
-    assert!(r.others.contains(&DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }), "{r:?}");
+    let hold = DeviceMessage::Failsafe { trigger: protocol::Trigger::RcmErrorLimit, action: FailsafeAction::Hold };
+    assert!(r.others.contains(&hold), "{r:?}");
     s.request(&HostMessage::Reset, What::Reset).unwrap();
     s.request(&HostMessage::Configure(configure_message(&Config { lambda_per_s: 2.0, ..c }, &sup)), What::Configure)
         .unwrap();

@@ -243,15 +243,16 @@ fn motion_enable_is_low_in_every_state_but_running_with_a_fresh_command() {
     // Stop → Armed.
     b.send(&HostMessage::Stop);
     assert!(!b.enable_high(), "Armed after Stop");
-    // Link silence → Fault.
+    // Link silence → Hold (the failsafe ladder's first step), the line low.
     b.send(&HostMessage::Start);
     b.pose();
     assert!(b.enable_high());
     b.advance(1_000_001);
     b.fw.tick().unwrap();
-    assert_eq!(b.state(), State::Fault);
-    assert!(!b.enable_high(), "Fault");
+    assert_eq!(b.state(), State::Hold);
+    assert!(!b.enable_high(), "Hold after a silent link");
     b.send(&HostMessage::Reset);
+    b.send(&HostMessage::Stop);
     // EStop message.
     b.send(&HostMessage::Start);
     b.pose();

@@ -223,6 +223,9 @@ pub struct Controller<const N: usize> {
     incision: IncisionEstimator,
     /// Retraction: past the path's start, withdrawing along the axis.
     withdrawing: bool,
+    /// Retraction along the axis only, without re-aiming it at R
+    /// ([`Controller::retract_along_the_axis`]).
+    axial_only: bool,
     /// The next insertion step is the first after a pause: it checks the resume
     /// tolerance first.
     resuming: bool,
@@ -249,6 +252,7 @@ impl<const N: usize> Controller<N> {
             estimator: PoseEstimator::new(),
             incision: IncisionEstimator::new(),
             withdrawing: false,
+            axial_only: false,
             resuming: false,
         })
     }
@@ -287,6 +291,7 @@ impl<const N: usize> Controller<N> {
             estimator: PoseEstimator::new(),
             incision: IncisionEstimator::new(),
             withdrawing: false,
+            axial_only: false,
             resuming: false,
         }
     }
@@ -325,14 +330,16 @@ impl<const N: usize> Controller<N> {
         Ok(())
     }
 
-    /// [`Controller::retract`] straight along the tool axis, skipping the path: for a
-    /// tool that must not move laterally any more (off the path, or past the RCM error
-    /// limit). Returns `false` (and changes nothing) without a path or when retracted.
+    /// [`Controller::retract`] straight along the tool axis, skipping the path, and
+    /// without re-aiming the axis at R: a pure translation along it, for a tool that
+    /// must not move laterally any more (off the path, or past the RCM error limit).
+    /// Returns `false` (and changes nothing) without a path or when retracted.
     pub fn retract_along_the_axis(&mut self) -> bool {
         if self.path.is_empty() || self.phase == Phase::Retracted {
             return false;
         }
         self.withdrawing = true;
+        self.axial_only = true;
         self.phase = Phase::Retraction;
         true
     }
@@ -346,7 +353,9 @@ impl<const N: usize> Controller<N> {
         if self.path.is_empty() || matches!(self.phase, Phase::Retraction | Phase::Retracted) {
             return false;
         }
+        // From the approach the tip never went in: straight back along the axis.
         self.withdrawing = self.phase == Phase::Approach;
+        self.axial_only = self.withdrawing;
         self.phase = Phase::Retraction;
         true
     }
@@ -354,6 +363,7 @@ impl<const N: usize> Controller<N> {
     /// Back to the start of the approach, with the same configuration and path.
     pub fn restart(&mut self) {
         self.withdrawing = false;
+        self.axial_only = false;
         self.resuming = false;
         self.phase = Phase::Approach;
         self.insertion_frame = Matrix3::identity();
@@ -634,6 +644,9 @@ impl<const N: usize> Controller<N> {
             if left_m <= 0.0 {
                 phase = Phase::Retracted;
                 Twist::ZERO.carried(&carry_ee)
+            } else if self.axial_only {
+                let v = crate::math::min(c.retract_speed_m_s, left_m / c.period_s);
+                Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }.carried(&carry_ee)
             } else {
                 let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
                 let floor_m = rounding_floor_m(&pose.position_world_m, dist);

@@ -37,8 +37,8 @@ use controller_core::{Config, Controller, IncisionObservation, Path, Pose, PoseE
 use heapless::Vec;
 use nalgebra::Vector3;
 use protocol::{
-    DeviceMessage, FaultCode, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PROTOCOL_VERSION, PathPoints, PoseMsg,
-    SCHEMA_HASH, State, TelemetryMsg, TwistMsg, What, path_crc,
+    DeviceMessage, FailsafeAction, FaultCode, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PROTOCOL_VERSION,
+    PathPoints, PoseMsg, SCHEMA_HASH, State, TelemetryMsg, Trigger, TwistMsg, What, path_crc,
 };
 
 use crate::clock::Clock;
@@ -125,8 +125,17 @@ pub struct App<const N: usize> {
     last_configure: Option<protocol::Configure>,
     /// The CRC of the committed path (a repeated `PathCommit` is acknowledged again).
     committed_crc: Option<u32>,
-    /// A resume was refused off the path: a retraction goes along the axis only.
+    /// A resume was refused off the path, or the RCM error passed its limit: a
+    /// retraction goes along the axis only.
     off_path: bool,
+    /// The failsafe action in force and its trigger (the most severe taken since the
+    /// run started or was reset).
+    failsafe: Option<(FailsafeAction, Trigger)>,
+    /// Since when (device clock, µs) no pose has given a command; `None` after one did.
+    unusable_since_us: Option<u64>,
+    /// The RCM error passed its limit and the action was Hold: zero twists until an
+    /// (axial) `Retract` or a `Reset`.
+    rcm_hold: bool,
 }
 
 /// A pose and what it was answered, for a retry of the same pose.
@@ -214,6 +223,9 @@ impl<const N: usize> App<N> {
             last_configure: None,
             committed_crc: None,
             off_path: false,
+            failsafe: None,
+            unusable_since_us: None,
+            rcm_hold: false,
         }
     }
 
@@ -398,6 +410,12 @@ impl<const N: usize> App<N> {
                 if self.latched() {
                     self.state = self.at_rest_state();
                 }
+                if self.rcm_hold {
+                    self.rcm_hold = false;
+                    self.state = self.at_rest_state();
+                }
+                self.failsafe = None;
+                self.unusable_since_us = None;
                 ack(out);
             }
             HostMessage::Heartbeat => ack(out),
@@ -508,6 +526,9 @@ impl<const N: usize> App<N> {
         self.latest = None;
         self.last_command_us = None;
         self.steps = 0;
+        self.failsafe = None;
+        self.unusable_since_us = None;
+        self.rcm_hold = false;
         Ok(())
     }
 
@@ -539,6 +560,8 @@ impl<const N: usize> App<N> {
             self.latest = None;
             self.last_command_us = None;
         }
+        // After an RCM error past its limit (held): the one motion allowed, along the axis.
+        self.rcm_hold = false;
         self.state = State::Running;
         Ok(())
     }
@@ -644,6 +667,11 @@ impl<const N: usize> App<N> {
         if matches!(self.state, State::Done | State::Retracted) {
             return reply_zero(out);
         }
+        if self.rcm_hold {
+            // The RCM error passed its limit: nothing moves until an axial `Retract`.
+            reply_zero(out);
+            return nack(out, NackReason::Latched);
+        }
         let (Some((_, sup)), State::Running | State::Hold) = (self.settings, self.state) else {
             reply_zero(out);
             return nack(out, NackReason::WrongState { state: self.state });
@@ -652,6 +680,7 @@ impl<const N: usize> App<N> {
             app.state = State::Hold;
             reply_zero(out);
             nack(out, reason);
+            app.unusable(sup, now_us, out);
         };
         // Plausible sequence numbers and times only, checked against the last accepted
         // pose; a refused pose never becomes the reference, so no single bad value can
@@ -686,7 +715,15 @@ impl<const N: usize> App<N> {
         };
         // Its age on arrival, as the host measured it: a difference on the host's clock.
         // `p.t_us` is never compared with `now_us`, which is on the device's clock.
+        // A stale pose is well formed (its `seq` and `t_us` passed): it becomes the
+        // reference, so that a long tracker dropout, whose frames the host keeps sending
+        // older each period, does not make every later pose's time look implausible.
         if p.age_us > sup.pose_timeout_us {
+            self.last_seq = Some(p.seq);
+            self.seq_jump_allowed = false;
+            if lockstep {
+                self.last_t_us = Some(p.t_us);
+            }
             return refuse(self, out, NackReason::StalePose);
         }
         self.last_seq = Some(p.seq);
@@ -748,9 +785,16 @@ impl<const N: usize> App<N> {
                         DeviceMessage::Held { reason: NackReason::PoseRefused }
                     },
                 );
+                let now_us = clock.now_us();
+                self.unusable(sup, now_us, out);
                 return;
             }
         };
+        // A command: the tracking is back; a Hold it caused is over.
+        self.unusable_since_us = None;
+        if matches!(self.failsafe, Some((FailsafeAction::Hold, Trigger::TrackingLost | Trigger::LinkSilent))) {
+            self.failsafe = None;
+        }
         let config = *ctl.config();
         // Before anything can return: a step in insertion means the tip went in, even
         // if that step faults; a retraction that ended means it is out. (A retraction
@@ -764,13 +808,24 @@ impl<const N: usize> App<N> {
             }
             _ => self.tip_inside = true,
         }
+        // (Nor is an axial retraction: it cannot change the RCM error, only end it.)
         let held_to_rcm = out_step.phase == controller_core::Phase::Insertion
-            || (out_step.phase == controller_core::Phase::Retraction && was_inside);
+            || (out_step.phase == controller_core::Phase::Retraction && was_inside && !self.off_path);
         if held_to_rcm && !(out_step.telemetry.rcm_error_m <= sup.rcm_fault_limit_m) {
-            self.state = State::Fault;
+            // This step's twist is not sent: zero, and the configured action.
             reply_zero_twist(out, seq, t_us);
-            reply(out, DeviceMessage::Fault { code: FaultCode::RcmErrorLimit });
+            if !self.take_failsafe(Trigger::RcmErrorLimit, sup.failsafe.rcm_error_limit, out) {
+                // A more severe action is in force (a retraction): it goes on, along the
+                // tool axis only from now on.
+                self.off_path = true;
+                if self.controller.phase() == controller_core::Phase::Retraction {
+                    self.controller.retract_along_the_axis();
+                }
+            }
             return;
+        }
+        if out_step.phase == controller_core::Phase::Retracted {
+            self.failsafe = None;
         }
         self.state = match out_step.phase {
             controller_core::Phase::Done => State::Done,
@@ -813,13 +868,24 @@ impl<const N: usize> App<N> {
         if !matches!(self.state, State::Running | State::Hold) {
             return;
         }
-        if let Some(rx) = self.last_rx_us
-            && now_us.saturating_sub(rx) > u64::from(sup.link_timeout_us)
-        {
-            self.state = State::Fault;
-            reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
-            reply(out, DeviceMessage::Fault { code: FaultCode::LinkSilent });
-            return;
+        if let Some(rx) = self.last_rx_us {
+            let silent_us = now_us.saturating_sub(rx);
+            let timeout_us = u64::from(sup.link_timeout_us);
+            if silent_us > timeout_us {
+                // Hold at once; the configured action when it has lasted that much more.
+                // Nothing is stepped while the link is silent.
+                let mut changed = self.take_failsafe(Trigger::LinkSilent, FailsafeAction::Hold, out);
+                if silent_us > timeout_us + u64::from(sup.failsafe.link_escalate_after_us) {
+                    changed |= self.take_failsafe(Trigger::LinkSilent, sup.failsafe.link_silent, out);
+                }
+                if changed {
+                    if self.state == State::Running {
+                        self.state = State::Hold;
+                    }
+                    reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
+                }
+                return;
+            }
         }
         if sup.mode != Mode::FreeRunning {
             return;
@@ -837,7 +903,65 @@ impl<const N: usize> App<N> {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                 reply(out, DeviceMessage::Held { reason: NackReason::StalePose });
+                self.unusable(sup, now_us, out);
             }
         }
+    }
+
+    /// A pose gave no command at `now_us`: if none has for longer than
+    /// `failsafe.tracking_lost_after_us`, the tracking-lost action.
+    fn unusable(&mut self, sup: Supervision, now_us: u64, out: &mut Outbox) {
+        let since = *self.unusable_since_us.get_or_insert(now_us);
+        if now_us.saturating_sub(since) > u64::from(sup.failsafe.tracking_lost_after_us) {
+            self.take_failsafe(Trigger::TrackingLost, sup.failsafe.tracking_lost, out);
+        }
+    }
+
+    /// Takes `action` for `trigger`, unless an action at least as severe is in force
+    /// (the most severe active one wins); reports it. Returns whether it was taken. The
+    /// caller sends the zero twist.
+    fn take_failsafe(&mut self, trigger: Trigger, action: FailsafeAction, out: &mut Outbox) -> bool {
+        if self.failsafe.is_some_and(|(a, _)| a >= action) {
+            return false;
+        }
+        self.failsafe = Some((action, trigger));
+        reply(out, DeviceMessage::Failsafe { trigger, action });
+        if trigger == Trigger::LinkSilent {
+            // The host went silent: when it speaks again its clock and sequence may have
+            // moved on, and the robot has held still meanwhile (as after a `Stop`).
+            self.controller.hold_still();
+            self.last_t_us = None;
+            self.seq_jump_allowed = true;
+        }
+        let rcm = trigger == Trigger::RcmErrorLimit;
+        self.off_path |= rcm;
+        match action {
+            FailsafeAction::Hold => {
+                self.state = State::Hold;
+                self.rcm_hold = rcm;
+            }
+            FailsafeAction::Retract => {
+                self.rcm_hold = false;
+                if self.controller.phase() != controller_core::Phase::Retraction {
+                    if self.off_path {
+                        self.controller.retract_along_the_axis();
+                    } else {
+                        self.controller.retract();
+                    }
+                }
+                // Steps again as soon as a usable pose comes (never blind).
+                self.state = if rcm { State::Running } else { State::Hold };
+            }
+            FailsafeAction::EStop => {
+                self.state = State::Fault;
+                let code = match trigger {
+                    Trigger::TrackingLost => FaultCode::TrackingLost,
+                    Trigger::LinkSilent => FaultCode::LinkSilent,
+                    Trigger::RcmErrorLimit => FaultCode::RcmErrorLimit,
+                };
+                reply(out, DeviceMessage::Fault { code });
+            }
+        }
+        true
     }
 }

@@ -16,16 +16,18 @@ pub const TIMEOUT_US: (u32, u32) = (1_000, 10_000_000);
 /// The supervisor's own limits, from `Configure`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Supervision {
-    /// Fault above this measured RCM error in insertion, m.
+    /// `failsafe.rcm_error_limit` above this measured RCM error with the tip inside, m.
     pub rcm_fault_limit_m: f32,
     /// Pose older than this: Hold, µs.
     pub pose_timeout_us: u32,
-    /// Silent link while running: Fault, µs.
+    /// Silent link while running: Hold, then `failsafe.link_silent` after `failsafe.link_escalate_after_us` more, µs.
     pub link_timeout_us: u32,
     /// Lockstep or free-running.
     pub mode: Mode,
     /// Telemetry every this many steps (0: never).
     pub telemetry_every: u16,
+    /// The failsafe ladder: an action per trigger.
+    pub failsafe: protocol::Failsafe,
 }
 
 impl Default for Supervision {
@@ -37,6 +39,7 @@ impl Default for Supervision {
             link_timeout_us: 1_000_000,
             mode: Mode::Lockstep,
             telemetry_every: 1,
+            failsafe: protocol::Failsafe::DEFAULT,
         }
     }
 }
@@ -169,12 +172,20 @@ pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
             return Err(bad(field, ConfigProblem::OutOfRange));
         }
     }
+    let f = &c.failsafe;
+    if !(TIMEOUT_US.0..=TIMEOUT_US.1).contains(&f.tracking_lost_after_us) {
+        return Err(bad(ConfigField::FailsafeTrackingLostAfter, ConfigProblem::OutOfRange));
+    }
+    if f.link_escalate_after_us > TIMEOUT_US.1 {
+        return Err(bad(ConfigField::FailsafeLinkEscalateAfter, ConfigProblem::OutOfRange));
+    }
     let supervision = Supervision {
         rcm_fault_limit_m: c.rcm_fault_limit_m,
         pose_timeout_us: c.pose_timeout_us,
         link_timeout_us: c.link_timeout_us,
         mode: c.mode,
         telemetry_every: c.telemetry_every,
+        failsafe: c.failsafe,
     };
     Ok((config, supervision))
 }
@@ -218,6 +229,7 @@ pub fn configure_message(c: &Config, s: &Supervision) -> Configure {
         retract_speed_m_s: c.retract_speed_m_s,
         retract_clearance_m: c.retract_clearance_m,
         resume_tolerance_m: c.resume_tolerance_m,
+        failsafe: s.failsafe,
     }
 }
 

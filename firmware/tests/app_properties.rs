@@ -41,6 +41,7 @@ fn configure(v_tissue: f32, beta: f32) -> Configure {
         retract_speed_m_s: 0.002,
         retract_clearance_m: 0.005,
         resume_tolerance_m: 5e-4,
+        failsafe: protocol::Failsafe::DEFAULT,
         incision: None,
     }
 }

@@ -62,10 +62,22 @@ fn host_messages() -> Vec<(&'static str, HostMessage)> {
                 age_us: 15_000,
                 position_m: [0.4, 0.1, 0.35],
                 orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+                incision: None,
             }),
         ),
-        ("pose_initial", HostMessage::Pose(PoseMsg { seq: 7, t_us: 1 << 40, age_us: 0, position_m, orientation_wxyz, incision: None })),
+        (
+            "pose_initial",
+            HostMessage::Pose(PoseMsg {
+                seq: 7,
+                t_us: 1 << 40,
+                age_us: 0,
+                position_m,
+                orientation_wxyz,
+                incision: None,
+            }),
+        ),
         ("shutdown", HostMessage::Shutdown),
+        ("retract", HostMessage::Retract),
     ]
 }
 

@@ -370,7 +370,12 @@ impl Harness {
     }
 
     fn estop_input(&mut self, level: bool) {
-        let what = Ctx { step: self.step, label: if level { "E-stop input asserted" } else { "E-stop input released" }, msg: None, now: self.now };
+        let what = Ctx {
+            step: self.step,
+            label: if level { "E-stop input asserted" } else { "E-stop input released" },
+            msg: None,
+            now: self.now,
+        };
         let before = self.app.state();
         let mut out = Outbox::new();
         self.app.estop_input(level, self.now, &mut out);
@@ -437,11 +442,14 @@ impl Harness {
         };
         let s = Supervision::default();
         let sup = Supervision {
-            rcm_fault_limit_m: c.rcm.map_or(s.rcm_fault_limit_m, |k| s.rcm_fault_limit_m * 2f32.powf(f32::from(k) / 8.0)),
+            rcm_fault_limit_m: c
+                .rcm
+                .map_or(s.rcm_fault_limit_m, |k| s.rcm_fault_limit_m * 2f32.powf(f32::from(k) / 8.0)),
             pose_timeout_us: c.pose_timeout_us.unwrap_or(s.pose_timeout_us),
             link_timeout_us: c.link_timeout_us.unwrap_or(s.link_timeout_us),
             mode: if c.free_running { Mode::FreeRunning } else { Mode::Lockstep },
             telemetry_every: u16::from(c.telemetry_every),
+            failsafe: s.failsafe,
         };
         self.send(HostMessage::Configure(wire::configure_message(&config, &sup)));
     }

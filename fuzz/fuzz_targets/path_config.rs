@@ -137,9 +137,7 @@ fn build_config(c: &ConfigIn) -> Config {
 
 fn build_points(p: &PointsIn) -> Vec<Vector3<f32>> {
     let raw: Vec<[f32; 3]> = match p {
-        PointsIn::Straight { n, spacing, bend } => {
-            straight_path(usize::from(*n % 24), spacing.of(5e-4), bend.of(0.0))
-        }
+        PointsIn::Straight { n, spacing, bend } => straight_path(usize::from(*n % 24), spacing.of(5e-4), bend.of(0.0)),
         PointsIn::Jittered { n, spacing, jitter } => {
             let mut pts = straight_path(usize::from(*n % 24), spacing.of(5e-4), 0.0);
             for (p, j) in pts.iter_mut().zip(jitter) {
@@ -163,7 +161,11 @@ fn check_documented_ranges(c: &Config) {
     let ts = c.period_s;
     assert!(in_range(c.lambda_per_s, 1e-3, 100.0), "λ {}", c.lambda_per_s);
     assert!(in_range(c.gamma, 1e-3, 100.0), "γ {}", c.gamma);
-    assert!(in_range(c.beta_per_s, -1e4, -1e-3) && c.beta_per_s > -2.0 / ts && c.beta_per_s < 0.0, "β {}", c.beta_per_s);
+    assert!(
+        in_range(c.beta_per_s, -1e4, -1e-3) && c.beta_per_s > -2.0 / ts && c.beta_per_s < 0.0,
+        "β {}",
+        c.beta_per_s
+    );
     assert!(in_range(c.v_tissue_m_s, 1e-6, 0.1), "v_tissue {}", c.v_tissue_m_s);
     assert!(in_range(ts, 1e-4, 1.0), "Ts {ts}");
     assert!(in_range(c.tool_length_m, 1e-3, 2.0), "tool {}", c.tool_length_m);
@@ -173,7 +175,12 @@ fn check_documented_ranges(c: &Config) {
     assert!(in_range(c.max_angular_speed_rad_s, 1e-6, 10.0), "wmax {}", c.max_angular_speed_rad_s);
     assert!(in_range(c.min_lever_arm_m, 0.0, 0.05), "lever {}", c.min_lever_arm_m);
     // λ·Ts < 2 and λγ·Ts < 2, as the code computes them (against 2/Ts).
-    assert!(c.lambda_per_s < 2.0 / ts && c.lambda_per_s * c.gamma < 2.0 / ts, "λ {} γ {} Ts {ts}", c.lambda_per_s, c.gamma);
+    assert!(
+        c.lambda_per_s < 2.0 / ts && c.lambda_per_s * c.gamma < 2.0 / ts,
+        "λ {} γ {} Ts {ts}",
+        c.lambda_per_s,
+        c.gamma
+    );
     assert!(c.phase_switch_tolerance_m < c.tool_length_m && c.min_lever_arm_m < c.tool_length_m);
     if let Some(e) = &c.estimator {
         assert!(e.gain > 0.0 && e.gain <= 1.0, "gain {}", e.gain);
@@ -220,7 +227,12 @@ fn step_all(ctl: &mut Controller<N>, poses: &[PoseIn], t: &mut u64) {
         let Ok(o) = result else { continue };
         let tw = &o.twist_ee;
         assert!(tw.is_finite(), "non-finite twist {tw:?}");
-        assert!(within_limit(tw.v_ee.norm(), c.max_linear_speed_m_s), "v {} > {}", tw.v_ee.norm(), c.max_linear_speed_m_s);
+        assert!(
+            within_limit(tw.v_ee.norm(), c.max_linear_speed_m_s),
+            "v {} > {}",
+            tw.v_ee.norm(),
+            c.max_linear_speed_m_s
+        );
         assert!(
             within_limit(tw.w_ee.norm(), c.max_angular_speed_rad_s),
             "w {} > {}",
@@ -231,7 +243,11 @@ fn step_all(ctl: &mut Controller<N>, poses: &[PoseIn], t: &mut u64) {
         assert!(tm.e1.iter().chain(tm.e2_m.iter()).all(|x| x.is_finite()), "{tm:?}");
         assert!(tm.rcm_error_m.is_finite() && tm.rcm_error_m >= 0.0, "{tm:?}");
         assert!(tm.path_error_m.is_finite() && tm.arc_length_m.is_finite(), "{tm:?}");
-        assert!(tm.arc_length_m >= 0.0 && tm.arc_length_m <= len * (1.0 + 1e-5) + 1e-6, "s {} of {len}", tm.arc_length_m);
+        assert!(
+            tm.arc_length_m >= 0.0 && tm.arc_length_m <= len * (1.0 + 1e-5) + 1e-6,
+            "s {} of {len}",
+            tm.arc_length_m
+        );
         if left_approach {
             assert_ne!(o.phase, Phase::Approach, "back to the approach without a restart");
         }
@@ -260,6 +276,7 @@ fuzz_target!(|input: Input| {
         link_timeout_us: input.sup.link_timeout_us.unwrap_or(1_000_000),
         mode: if input.sup.free_running { Mode::FreeRunning } else { Mode::Lockstep },
         telemetry_every: input.sup.telemetry_every,
+        failsafe: protocol::Failsafe::DEFAULT,
     };
     let msg = wire::configure_message(&config, &sup);
     match (wire::configure(&msg), valid) {
@@ -322,7 +339,9 @@ fuzz_target!(|input: Input| {
                         assert_eq!(*ctl.config(), c2);
                         assert_eq!(ctl.phase(), Phase::Approach);
                     }
-                    Err(_) => assert_eq!((*ctl.config(), ctl.phase()), before, "a refused set_config changed the controller"),
+                    Err(_) => {
+                        assert_eq!((*ctl.config(), ctl.phase()), before, "a refused set_config changed the controller")
+                    }
                 }
             }
             step_all(&mut ctl, &input.poses[half..], &mut t);
@@ -337,7 +356,8 @@ fuzz_target!(|input: Input| {
     }
     let before_path = ctl.path().clone();
     let loaded = ctl.load(config, &points);
-    let expected_ok = valid.is_ok() && checked.is_ok() && path.as_ref().is_ok_and(|p| Controller::<N>::check(&config, p).is_ok());
+    let expected_ok =
+        valid.is_ok() && checked.is_ok() && path.as_ref().is_ok_and(|p| Controller::<N>::check(&config, p).is_ok());
     assert_eq!(loaded.is_ok(), expected_ok, "load gave {loaded:?}");
     match loaded {
         Ok(()) => {

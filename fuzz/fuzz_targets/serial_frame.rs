@@ -17,7 +17,8 @@
 use libfuzzer_sys::fuzz_target;
 use protocol::frame::decode_canonical;
 use protocol::{
-    DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, FrameError, HOST_FRAME_MAX, HostFrame, HostMessage, encode,
+    DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, FrameError, HOST_FRAME_MAX, HostFrame, HostMessage,
+    encode,
 };
 use rcm_fuzz::{bytes_of, same_bits};
 use serde::Serialize;

@@ -283,10 +283,9 @@ pub fn parse(data: &[u8]) -> Vec<Op> {
                     0 => PoseSrc::Robot,
                     1 => PoseSrc::Initial,
                     2 => PoseSrc::Aligned { depth: r.i16(), tilt: r.i8() },
-                    3 => PoseSrc::Raw {
-                        position: [r.f32(), r.f32(), r.f32()],
-                        q: [r.f32(), r.f32(), r.f32(), r.f32()],
-                    },
+                    3 => {
+                        PoseSrc::Raw { position: [r.f32(), r.f32(), r.f32()], q: [r.f32(), r.f32(), r.f32(), r.f32()] }
+                    }
                     _ => PoseSrc::Repeat,
                 };
                 let seq = match r.u8() % 4 {

@@ -58,7 +58,7 @@ pub fn run_free_running(
     let path = controller_core::Path::<{ crate::sim::PATH_CAPACITY }>::from_points(&points)
         .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     controller_core::Controller::check(&scenario.config, &path).map_err(SimError::Controller)?;
-    let supervision = Supervision { mode: Mode::FreeRunning, telemetry_every: 1, ..Supervision::default() };
+    let supervision = Supervision { mode: Mode::FreeRunning, telemetry_every: 1, ..scenario.supervision };
     session.open(&configure_message(&scenario.config, &supervision), &points).map_err(SimError::Session)?;
 
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);

@@ -81,6 +81,11 @@ pub struct Scenario {
     /// no pose is sent) and starts it again `duration_s` later: a resume from the arc
     /// length reached.
     pub pause: Option<(f64, f64)>,
+    /// `(at_s, duration_s)`: the tracker sees nothing then (every sample lost; the host
+    /// sends its last frame, older each period).
+    pub tracking_gap: Option<(f64, f64)>,
+    /// The device's supervisor limits and failsafe ladder (links other than `Direct`).
+    pub supervision: crate::session::Supervision,
 }
 
 impl Scenario {
@@ -105,6 +110,8 @@ impl Scenario {
             incision_motion: None,
             retract_at_s: None,
             pause: None,
+            tracking_gap: None,
+            supervision: crate::session::Supervision::default(),
         }
     }
 

@@ -530,6 +530,8 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         incision_motion,
         retract_at_s,
         pause,
+        tracking_gap: None,
+        supervision: crate::session::Supervision::default(),
     })
 }
 

@@ -599,9 +599,14 @@ impl Session {
         // Refused (a `Nack`) or faulted (a latched `Fault`): no telemetry will come.
         self.pose_until(pose, |r| {
             r.telemetry.is_some()
-                || r.others
-                    .iter()
-                    .any(|m| matches!(m, DeviceMessage::Nack { what: What::Pose, .. } | DeviceMessage::Fault { .. }))
+                || r.others.iter().any(|m| {
+                    matches!(
+                        m,
+                        DeviceMessage::Nack { what: What::Pose, .. }
+                            | DeviceMessage::Fault { .. }
+                            | DeviceMessage::Failsafe { .. }
+                    )
+                })
         })
     }
 

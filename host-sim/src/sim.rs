@@ -21,7 +21,7 @@ use crate::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistCh
 use crate::paths::PathSpecError;
 use crate::robot::{Robot, RobotPose};
 use crate::scenario::Scenario;
-use crate::session::{LinkKind, Session, SessionError, Supervision, configure_message};
+use crate::session::{LinkKind, Session, SessionError, configure_message};
 use crate::tracker::{Sample, Tracker};
 
 /// Path capacity of the simulated controller, points.
@@ -87,9 +87,14 @@ pub struct RunReport {
     pub twist_bits: Vec<[u32; 6]>,
     /// Why the run stopped early, if it did.
     pub fault: Option<String>,
-    /// The retraction, if the run asked for one (`retract_at_s`).
+    /// The retraction, if the run asked for one (`retract_at_s`) or the device took it
+    /// as a failsafe action.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub retraction: Option<RetractionReport>,
+    /// The failsafe actions the device reported, in order (`"12.30 s: TrackingLost ->
+    /// Retract"`); in process there are none (the ladder is the firmware's).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub failsafes: Vec<String>,
 }
 
 /// What the retraction did, against the true pose and R.
@@ -155,7 +160,9 @@ enum Stepper {
 }
 
 impl Stepper {
-    /// `incision_age_us`: the age of the sample's R reading, µs.
+    /// `incision_age_us`: the age of the sample's R reading, µs. A device's failsafe
+    /// reports go to `failsafes`; a held step keeps `last_phase`.
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &mut self,
         sample: &Sample,
@@ -163,6 +170,8 @@ impl Stepper {
         t_us: u64,
         age_us: u32,
         incision_age_us: u32,
+        last_phase: &Phase,
+        failsafes: &mut Vec<String>,
     ) -> Result<StepOutcome, String> {
         match self {
             Self::Direct(ctl) => {
@@ -190,8 +199,29 @@ impl Stepper {
                 // A pose or a reply lost or damaged on the link: the session sends the
                 // pose again, and the device answers with the replies it already sent.
                 let reply = session.pose_with_telemetry(msg).map_err(|e| format!("step {seq}: {e}"))?;
-                if let Some(other) = reply.others.first() {
+                // A held step (a stale pose, a refused one) and the failsafe actions the
+                // device takes are answered with a zero twist: the robot holds.
+                let held = |m: &protocol::DeviceMessage| {
+                    matches!(
+                        m,
+                        protocol::DeviceMessage::Failsafe { .. }
+                            | protocol::DeviceMessage::Nack {
+                                what: protocol::What::Pose,
+                                reason: protocol::NackReason::StalePose | protocol::NackReason::PoseRefused
+                            }
+                    )
+                };
+                if let Some(other) = reply.others.iter().find(|m| !held(m)) {
                     return Err(format!("step {seq}: device answered {other:?}"));
+                }
+                if !reply.others.is_empty() {
+                    for m in &reply.others {
+                        if let protocol::DeviceMessage::Failsafe { trigger, action } = m {
+                            failsafes.push(format!("{:.2} s: {trigger:?} -> {action:?}", t_us as f64 * 1e-6));
+                        }
+                    }
+                    let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
+                    return Ok(StepOutcome { twist, phase: *last_phase, saturated: false, step_cycles: 0 });
                 }
                 let t = reply.telemetry.ok_or_else(|| format!("step {seq}: no telemetry"))?;
                 let phase = match t.phase {
@@ -418,7 +448,7 @@ fn run_loop(
     };
     if let Stepper::Link(session) = &mut stepper {
         session.retries = scenario.link_faults.retries;
-        let configure = configure_message(&config, &Supervision::default());
+        let configure = configure_message(&config, &scenario.supervision);
         if let Err(e) = session.open(&configure, points) {
             // Over a faulty link, what the link did before the session failed is part of
             // the answer.
@@ -432,12 +462,14 @@ fn run_loop(
     let mut robot = Robot::with_model(scenario.initial_pose, scenario.robot);
     let mut tracker = Tracker::new(scenario.tracker, scenario.seed);
     tracker.prime(robot.pose(), |t| scenario.incision_seen(t));
+    tracker.blackout_s = scenario.tracking_gap.map(|(at, d)| (at, at + d));
     let incision_extra_us = scenario.incision_extra_age_us();
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
     let mut rec = Recorder::new(scenario, points, record);
 
     let mut paused = false;
+    let mut last_phase = Phase::Approach;
     for k in 0..max_steps {
         let pose = *robot.pose();
         let t_s = k as f64 * ts;
@@ -476,13 +508,15 @@ fn run_loop(
         };
         let age_s = (t_s - sample.t_s).max(0.0);
         let age_us = u32::try_from((age_s * 1e6).round() as u64).unwrap_or(u32::MAX);
-        let out = match stepper.step(&sample, seq, t_us, age_us, age_us.saturating_add(incision_extra_us)) {
+        let incision_age_us = age_us.saturating_add(incision_extra_us);
+        let out = match stepper.step(&sample, seq, t_us, age_us, incision_age_us, &last_phase, &mut rec.failsafes) {
             Ok(o) => o,
             Err(e) => {
                 rec.fault = Some(e);
                 break;
             }
         };
+        last_phase = out.phase;
         rec.observe(t_s, &out, &pose, Some((&sample, age_s)));
         if rec.retracted() {
             break;
@@ -557,6 +591,8 @@ pub(crate) struct Recorder {
     cycles_ins: Stats,
     retraction: Option<RetractionReport>,
     retract_rcm: Stats,
+    /// What the device reported of its failsafe ladder.
+    pub failsafes: Vec<String>,
     truth: Option<PathTruth>,
     rows: Vec<Row>,
     /// Whether the controller reached the end of the path.
@@ -602,6 +638,7 @@ impl Recorder {
             cycles_ins: Stats::default(),
             retraction: None,
             retract_rcm: Stats::default(),
+            failsafes: Vec::new(),
             truth: None,
             rows: Vec::new(),
             reached_end: false,
@@ -669,6 +706,10 @@ impl Recorder {
             Phase::Retraction | Phase::Retracted => {
                 // The tip outside R along the tool axis (y points from E to the tip).
                 let outside_m = (r - tip).dot(&axis);
+                if self.retraction.is_none() {
+                    // Taken by the device itself (a failsafe action).
+                    self.request_retraction(t_s);
+                }
                 if let Some(ret) = &mut self.retraction {
                     if out.phase == Phase::Retraction {
                         ret.steps += 1;
@@ -772,6 +813,7 @@ impl Recorder {
             twist_bits: self.twist_bits,
             fault: self.fault,
             retraction: self.retraction.map(|r| RetractionReport { rcm_error_mm: self.retract_rcm.summary(1e3), ..r }),
+            failsafes: self.failsafes,
         };
         let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
         (report, self.rows, path_world_m)

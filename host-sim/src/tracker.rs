@@ -136,6 +136,8 @@ pub struct Tracker {
     pub lost: u64,
     /// See `lost`.
     pub outliers: u64,
+    /// `(from_s, to_s)`: every sample acquired in it is lost (line of sight blocked).
+    pub blackout_s: Option<(f64, f64)>,
 }
 
 impl Tracker {
@@ -150,6 +152,7 @@ impl Tracker {
             dropout_left: 0,
             lost: 0,
             outliers: 0,
+            blackout_s: None,
         }
     }
 
@@ -195,6 +198,10 @@ impl Tracker {
     /// incision point if it is seen.
     pub fn take(&mut self, t_s: f64, pose: &RobotPose, incision: IncisionSeen) {
         let m = self.model;
+        if self.blackout_s.is_some_and(|(from, to)| t_s >= from && t_s < to) {
+            self.lost += 1;
+            return;
+        }
         if self.dropout_left > 0 {
             self.dropout_left -= 1;
             self.lost += 1;

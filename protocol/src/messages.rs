@@ -74,13 +74,13 @@ pub struct Configure {
     pub max_angular_speed_rad_s: f32,
     /// No tool rotation while the tip is closer than this to R, m.
     pub min_lever_arm_m: f32,
-    /// Fault when the measured RCM error exceeds this during insertion, m.
+    /// `failsafe.rcm_error_limit` when the measured RCM error exceeds this with the tip inside, m.
     pub rcm_fault_limit_m: f32,
     /// A pose older than this is stale: Hold, µs. Its age is `age_us` when it arrives,
     /// plus the time since it arrived on the device's clock (free-running); the host's
     /// `t_us` is never compared with the device's clock.
     pub pose_timeout_us: u32,
-    /// No message for this long while running: Fault, µs (device clock).
+    /// No message for this long while running: Hold, then `failsafe.link_silent` (µs, device clock).
     pub link_timeout_us: u32,
     /// Pacing.
     pub mode: Mode,
@@ -96,6 +96,8 @@ pub struct Configure {
     pub retract_clearance_m: f32,
     /// A paused insertion resumes only within this of the path and of R, m.
     pub resume_tolerance_m: f32,
+    /// What the device does when something fails ([`Failsafe`]).
+    pub failsafe: Failsafe,
     /// A moving incision point, observed with each `Pose` ([`PoseMsg::incision`]);
     /// `None`: R is fixed at `incision_point_world_m`.
     pub incision: Option<IncisionMotionMsg>,
@@ -112,6 +114,68 @@ pub struct IncisionMotionMsg {
     pub max_prediction_s: f32,
     /// Filter, predict and feed forward (`true`), or use the newest observation as it is.
     pub predict: bool,
+}
+
+/// A failsafe action, from the mildest: the most severe active one wins (PX4's
+/// failsafe ladder).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, MaxSize, Schema)]
+pub enum FailsafeAction {
+    /// Zero twist, the motion line low; the run goes on when the trigger clears.
+    Hold,
+    /// Withdraw keeping the RCM (as `Retract`; along the tool axis only after an RCM
+    /// error past its limit). Without fresh poses the device holds until they return,
+    /// and then retracts: it never moves blind.
+    Retract,
+    /// Latched `Fault` (zero twist until `Reset`).
+    EStop,
+}
+
+/// What triggered a failsafe action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub enum Trigger {
+    /// No pose usable (stale, refused, tracking of the tool or of R lost) for longer
+    /// than `tracking_lost_after_us`.
+    TrackingLost,
+    /// No message for `link_timeout_us` (Hold), and for `link_escalate_after_us` more
+    /// (the configured action).
+    LinkSilent,
+    /// The measured RCM error exceeded `rcm_fault_limit_m` with the tip inside.
+    RcmErrorLimit,
+}
+
+/// The failsafe ladder's settings: an action per trigger. Defaults
+/// ([`Failsafe::DEFAULT`]): tracking lost for 0.5 s → Retract; link silent → Hold, and
+/// Retract 2 s later; RCM limit → Hold (retraction along the tool axis only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct Failsafe {
+    /// No usable pose for this long: `tracking_lost`, µs.
+    pub tracking_lost_after_us: u32,
+    /// The action for [`Trigger::TrackingLost`].
+    pub tracking_lost: FailsafeAction,
+    /// After the link has been silent for `link_timeout_us` (Hold) and this much more:
+    /// `link_silent`, µs.
+    pub link_escalate_after_us: u32,
+    /// The action for a link silent that long (at least Hold).
+    pub link_silent: FailsafeAction,
+    /// The action for [`Trigger::RcmErrorLimit`].
+    pub rcm_error_limit: FailsafeAction,
+}
+
+impl Failsafe {
+    /// The safe defaults (see the type's docs).
+    pub const DEFAULT: Self = Self {
+        tracking_lost_after_us: 500_000,
+        tracking_lost: FailsafeAction::Retract,
+        link_escalate_after_us: 2_000_000,
+        link_silent: FailsafeAction::Retract,
+        rcm_error_limit: FailsafeAction::Hold,
+    };
+}
+
+impl Default for Failsafe {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
 }
 
 /// An observation of the incision point R by the tracker, sent with a `Pose`.
@@ -323,6 +387,10 @@ pub enum ConfigField {
     RetractClearance,
     /// Resume tolerance.
     ResumeTolerance,
+    /// `failsafe.tracking_lost_after_us`.
+    FailsafeTrackingLostAfter,
+    /// `failsafe.link_escalate_after_us`.
+    FailsafeLinkEscalateAfter,
 }
 
 /// What is wrong with a configuration field.
@@ -513,6 +581,8 @@ pub enum FaultCode {
     LinkSilent,
     /// The measured RCM error exceeded `rcm_fault_limit_m` in insertion.
     RcmErrorLimit,
+    /// No usable pose for `failsafe.tracking_lost_after_us` (with the action EStop).
+    TrackingLost,
 }
 
 /// `Twist`: the command for one period.
@@ -596,6 +666,14 @@ pub enum DeviceMessage {
     Held {
         /// Why.
         reason: NackReason,
+    },
+    /// A failsafe action was taken (or escalated) for this trigger. Sent once per
+    /// transition, before the twist it concerns.
+    Failsafe {
+        /// What triggered it.
+        trigger: Trigger,
+        /// What the device does now.
+        action: FailsafeAction,
     },
 }
 

@@ -55,6 +55,7 @@ fn configure() -> Configure {
         retract_speed_m_s: 0.002,
         retract_clearance_m: 0.005,
         resume_tolerance_m: 5e-4,
+        failsafe: protocol::Failsafe::DEFAULT,
         incision: Some(protocol::IncisionMotionMsg {
             observation_noise_m: 2.6e-5,
             jerk_rms_m_s3: 0.05,
@@ -529,7 +530,7 @@ fn readme_enum_indices() {
 /// The longest frames, as docs/PROTOCOL.md gives them.
 #[test]
 fn readme_frame_limits() {
-    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (138, 87));
+    assert_eq!((HOST_FRAME_MAX, DEVICE_FRAME_MAX), (163, 87));
 }
 
 /// A multi-frame-on-classic-CAN `Pose` with E at the identity orientation.
