@@ -335,8 +335,8 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
     let rho = twist_ee.v_ee * dt;
     let theta2 = phi.norm_squared();
     // (1 − cos θ)/θ² and (θ − sin θ)/θ³. Below 0.1 rad (every step in practice) by
-    // their series, exact in f32 (the next term is below 3e-15): on a Cortex-M4F libm's
-    // sinf and cosf compute in software f64 and cost over a thousand instructions.
+    // their series, exact in f32 (the next term is below 3e-15), which also avoid the
+    // cancellation of θ − sin θ; above, `trig`'s f32 sine.
     let (b1, b2) = if theta2 < SERIES_THETA2 {
         let t2 = theta2;
         (
@@ -345,8 +345,8 @@ pub fn advance(pose: &PoseRelative, twist_ee: &Twist, dt_us: u64) -> PoseRelativ
         )
     } else {
         let theta = crate::math::sqrtf(theta2);
-        let half = libm::sinf(0.5 * theta);
-        (2.0 * half * half / theta2, (theta - libm::sinf(theta)) / (theta2 * theta))
+        let half = crate::trig::sin(0.5 * theta);
+        (2.0 * half * half / theta2, (theta - crate::trig::sin(theta)) / (theta2 * theta))
     };
     let k = skew(&phi);
     let translation_ee = rho + k * rho * b1 + k * (k * rho) * b2;
@@ -377,7 +377,8 @@ fn compose(q: &UnitQuaternion<f32>, phi: &Vector3<f32>) -> UnitQuaternion<f32> {
         )
     } else {
         let theta = crate::math::sqrtf(theta2);
-        (libm::cosf(0.5 * theta), libm::sinf(0.5 * theta) / theta)
+        let (sin_half, cos_half) = crate::trig::sin_cos(0.5 * theta);
+        (cos_half, sin_half / theta)
     };
     let inc = Quaternion::new(c, phi.x * s, phi.y * s, phi.z * s);
     let r = q.quaternion() * inc;

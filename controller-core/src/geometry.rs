@@ -193,8 +193,8 @@ pub fn rotation_from_vector(rotation_vector: &Vector3<f32>) -> Matrix3<f32> {
         let t2 = theta * theta;
         (1.0 - t2 / 6.0, 0.5 - t2 / 24.0)
     } else {
-        let half = libm::sinf(0.5 * theta);
-        (libm::sinf(theta) / theta, 2.0 * half * half / (theta * theta))
+        let half = crate::trig::sin(0.5 * theta);
+        (crate::trig::sin(theta) / theta, 2.0 * half * half / (theta * theta))
     };
     Matrix3::identity() + k * a + k * k * b
 }
@@ -216,7 +216,8 @@ pub fn twist_of_increment(rotation_vector_ee: &Vector3<f32>, translation_ee: &Ve
     } else {
         let theta = crate::math::sqrtf(theta2);
         let half = 0.5 * theta;
-        (1.0 - half * libm::cosf(half) / libm::sinf(half)) / theta2
+        let (sin_half, cos_half) = crate::trig::sin_cos(half);
+        (1.0 - half * cos_half / sin_half) / theta2
     };
     let phi_x_p = phi.cross(translation_ee);
     let v = translation_ee - phi_x_p * 0.5 + phi.cross(&phi_x_p) * b;

@@ -21,6 +21,7 @@
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
 //! | [`math`] | square root (the FPU's on the target), comparisons without panic branches |
+//! | [`trig`] | `f32` sine and cosine for the angles used (no software `f64`) |
 //!
 //! ```
 //! use controller_core::{Config, Controller, PaperPath, Pose};
@@ -43,6 +44,7 @@ pub mod geometry;
 pub mod math;
 pub mod path;
 pub mod rcm;
+pub mod trig;
 
 pub use config::{Config, ConfigError, Field, Method};
 pub use controller::{Controller, ControllerError, Output, Phase, StepError, Telemetry};
