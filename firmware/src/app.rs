@@ -522,7 +522,7 @@ impl<const N: usize> App<N> {
         self.settings = Some((config, supervision));
         // Rounded: 0.01 s is 9,999.9998 µs in f32, and truncating it ran the control
         // timer 100 ppm fast.
-        self.period_us = Some((f64::from(config.period_s) * 1e6 + 0.5) as u64);
+        self.period_us = Some(crate::clock::us_of_seconds(config.period_s));
         self.last_configure = Some(*c);
         self.state = self.at_rest_state();
         Ok(())

@@ -105,11 +105,59 @@ impl<const TICKS_PER_US: u32> Timebase<TICKS_PER_US> {
     }
 }
 
+/// `seconds` in whole microseconds, rounded half up: exactly
+/// `(f64::from(seconds) * 1e6 + 0.5) as u64` (0 for negative numbers and NaN,
+/// `u64::MAX` past it), without `f64`, which is software on a Cortex-M4F (its
+/// `__muldf3`, `__adddf3` and conversions, 1.5 KB of flash, for one call at
+/// `Configure`). The `f32`'s 24-bit significand times 10⁶ is exact in a `u64`, and
+/// so is the rounding shift (tested against the `f64` formula).
+#[must_use]
+pub fn us_of_seconds(seconds: f32) -> u64 {
+    if !(seconds > 0.0) {
+        return 0;
+    }
+    if seconds == f32::INFINITY {
+        return u64::MAX;
+    }
+    let bits = seconds.to_bits();
+    let biased = (bits >> 23) & 0xff;
+    let fraction = u64::from(bits & 0x7f_ffff);
+    // seconds = m · 2^e.
+    let (m, e) = if biased == 0 { (fraction, -149) } else { (fraction | 1 << 23, biased as i32 - 150) };
+    let x = m * 1_000_000;
+    if e >= 0 {
+        let e = e.unsigned_abs();
+        if x.leading_zeros() < e { u64::MAX } else { x << e }
+    } else {
+        let s = e.unsigned_abs();
+        if s >= 64 { 0 } else { (x + (1 << (s - 1))) >> s }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use proptest::prelude::*;
 
     use super::*;
+
+    fn us_of_seconds_by_f64(seconds: f32) -> u64 {
+        (f64::from(seconds) * 1e6 + 0.5) as u64
+    }
+
+    #[test]
+    fn us_of_seconds_is_the_f64_formula() {
+        // A stride through every float, every float within 1 % of 1 ms, 10 ms and
+        // 100 ms, both signs, ±∞ and NaN.
+        let near = |p: f32| (0.99 * p).to_bits()..=(1.01 * p).to_bits();
+        let specials = [0, 1, 0x7f7f_ffff, 0x7f80_0000, 0x7fc0_0000];
+        for b in (0..=u32::MAX).step_by(61).chain(near(0.001)).chain(near(0.01)).chain(near(0.1)).chain(specials) {
+            let x = f32::from_bits(b);
+            assert_eq!(us_of_seconds(x), us_of_seconds_by_f64(x), "{x:e} ({b:#x})");
+            assert_eq!(us_of_seconds(-x), us_of_seconds_by_f64(-x), "{:e}", -x);
+        }
+        assert_eq!(us_of_seconds(0.01), 10_000);
+        assert_eq!(us_of_seconds(0.1), 100_000);
+    }
 
     /// A timebase at `ticks` already (the long runs the tests cannot wait for).
     fn at<const T: u32>(ticks: u64, direction: Direction) -> Timebase<T> {
