@@ -20,6 +20,7 @@
 //! | [`estimator`] | the pose estimator: prediction by the commanded twist, gated correction |
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
+//! | [`compiled`] | the firmware capacity's control step, compiled (and optimised) here |
 //! | [`math`] | square root (the FPU's on the target), comparisons without panic branches |
 //! | [`trig`] | `f32` sine and cosine for the angles used (no software `f64`) |
 //!
@@ -35,6 +36,7 @@
 #![deny(missing_docs)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
+pub mod compiled;
 pub mod config;
 pub mod controller;
 pub mod estimator;

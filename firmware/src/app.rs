@@ -663,7 +663,7 @@ impl<const N: usize> App<N> {
         let pose = &pose;
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
-        let result = ctl.step_measured(pose, t_us, age_us);
+        let result = controller_core::compiled::step_measured(ctl, pose, t_us, age_us);
         let step_cycles = clock.cycles().wrapping_sub(c0);
         let out_step = match result {
             Ok(o) => o,

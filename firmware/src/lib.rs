@@ -53,6 +53,9 @@ use timing::PeriodStats;
 
 /// Path capacity of the firmware build, points.
 pub const PATH_CAPACITY: usize = 512;
+// The control step of this capacity is the one compiled in controller-core (at its
+// speed optimisation level; this crate is optimised for size).
+const _: () = assert!(PATH_CAPACITY == controller_core::compiled::FIRMWARE_PATH_CAPACITY);
 
 /// How late a free-running control step may be, beyond one period, before the watchdog
 /// stops being fed, µs.
