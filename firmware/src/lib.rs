@@ -65,10 +65,18 @@ pub const CONTROL_LATE_US: u64 = 10_000;
 // the message are on the stack one after the other, never together (the control step
 // runs below the handling).
 
-/// The next frame from `link`.
+/// The next frame from `link`, into `frame`; whether there was one. Written in place:
+/// returned by value, the frame was copied twice more in `Firmware::poll`'s frame at
+/// opt-level "z" (three 116-byte copies on the stack under the control step).
 #[inline(never)]
-fn receive<L: Link>(link: &mut L, now_us: u64) -> Result<Option<HostFrame>, L::Error> {
-    link.receive(now_us)
+fn receive<L: Link>(link: &mut L, now_us: u64, frame: &mut HostFrame) -> Result<bool, L::Error> {
+    Ok(match link.receive(now_us)? {
+        Some(f) => {
+            *frame = f;
+            true
+        }
+        None => false,
+    })
 }
 
 /// Whether `frame` opens ([`Authenticator::open_host`]). The message it opens to is
@@ -210,9 +218,10 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     fn handle_messages(&mut self) -> Result<(), L::Error> {
         loop {
             let now = self.clock.now_us();
-            let Some(frame) = receive(&mut self.link, now)? else {
+            let mut frame = HostFrame::Plain(HostMessage::EStop);
+            if !receive(&mut self.link, now, &mut frame)? {
                 return Ok(());
-            };
+            }
             let was_controlling = self.controlling();
             self.out.clear();
             // Whatever it opens to is the message in the envelope (an `EStop` in any).
