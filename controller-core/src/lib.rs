@@ -20,7 +20,9 @@
 //! | [`estimator`] | the pose estimator: prediction by the commanded twist, gated correction |
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
+//! | [`compiled`] | the firmware capacity's control step, compiled (and optimised) here |
 //! | [`math`] | square root (the FPU's on the target), comparisons without panic branches |
+//! | [`trig`] | `f32` sine and cosine for the angles used (no software `f64`) |
 //!
 //! ```
 //! use controller_core::{Config, Controller, PaperPath, Pose};
@@ -34,6 +36,7 @@
 #![deny(missing_docs)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
+pub mod compiled;
 pub mod config;
 pub mod controller;
 pub mod estimator;
@@ -44,6 +47,7 @@ pub mod incision;
 pub mod math;
 pub mod path;
 pub mod rcm;
+pub mod trig;
 
 pub use config::{Config, ConfigError, Field, Method};
 pub use controller::{Controller, ControllerError, Output, Phase, StepError, Telemetry};
