@@ -471,19 +471,21 @@ impl<const N: usize> Controller<N> {
         // R at the instant the command takes effect (after the robot's latency), relative
         // to the configured point, and its velocity; zero for a fixed R. On a copy: the
         // state changes only if the step succeeds.
-        let mut incision = self.incision;
+        // (Copied only when R moves: a fixed R's step pays nothing for it.)
+        let mut incision = None;
         let (r_offset, r_velocity) = match &c.incision {
-            None => (Vector3::zeros(), Vector3::zeros()),
+            None => (Vector3::zeros(), None),
             Some(ic) => {
+                let next = incision.insert(self.incision);
                 if let Some(o) = observation {
                     let acquired_us = t_us.saturating_sub(u64::from(o.age_us));
-                    incision.observe(ic, &(o.position_world_m - c.incision_point_world_m), acquired_us);
+                    next.observe(ic, &(o.position_world_m - c.incision_point_world_m), acquired_us);
                 }
                 let lead_us = c.estimator.as_ref().map_or(0, |e| e.latency_us());
-                let r = incision
+                let r = next
                     .at(ic, t_us.saturating_add(lead_us))
                     .map_err(|since_us| StepError::IncisionLost { since_us })?;
-                (r.offset_world_m, r.velocity_world_m_s)
+                (r.offset_world_m, Some(r.velocity_world_m_s))
             }
         };
         // E relative to the configured R, world frame: small numbers, little round-off.
@@ -511,7 +513,7 @@ impl<const N: usize> Controller<N> {
         let e_rel = used.e_rel_world_m - r_offset;
         let er = rot.transpose() * -e_rel;
         // E translates with R: the feed-forward, E frame, m/s.
-        let carry_ee = rot.transpose() * r_velocity;
+        let carry_ee = r_velocity.map_or_else(Vector3::zeros, |v| rot.transpose() * v);
         let dist = er.hw_norm();
         if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
             return Err(StepError::EndEffectorAtIncision);
@@ -569,7 +571,7 @@ impl<const N: usize> Controller<N> {
                             rot.transpose() * (frame * step)
                         };
                         let carry_m = carry_ee * c.period_s;
-                        let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, step_ee)?;
+                        let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, &step_ee)?;
                         telemetry.saturated = slowed;
                         twist
                     } else {
@@ -626,7 +628,7 @@ impl<const N: usize> Controller<N> {
                             };
                             let tr_aim = aim_point(&tr, floor_m);
                             let carry_m = carry_ee * c.period_s;
-                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, &carry_m, step_ee)?;
+                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, &carry_m, &step_ee)?;
                             telemetry.saturated = slowed;
                             twist
                         }
@@ -640,22 +642,13 @@ impl<const N: usize> Controller<N> {
         // rounding floor as in insertion (with exact poses: a pure axial translation;
         // with a moving R seen with noise, the feedback that keeps the axis on it).
         let twist = if phase == Phase::Retraction && withdrawing {
-            let left_m = c.retract_clearance_m - tr.y;
-            if left_m <= 0.0 {
+            let floor_m = rounding_floor_m(&pose.position_world_m, dist);
+            let (twist, slowed, out) = withdrawal_twist(c, &tr, floor_m, &carry_ee, self.axial_only)?;
+            telemetry.saturated = slowed;
+            if out {
                 phase = Phase::Retracted;
-                Twist::ZERO.carried(&carry_ee)
-            } else if self.axial_only {
-                let v = crate::math::min(c.retract_speed_m_s, left_m / c.period_s);
-                Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }.carried(&carry_ee)
-            } else {
-                let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
-                let floor_m = rounding_floor_m(&pose.position_world_m, dist);
-                let carry_m = carry_ee * c.period_s;
-                let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
-                let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, step_ee)?;
-                telemetry.saturated = slowed;
-                twist
             }
+            twist
         } else {
             twist
         };
@@ -670,12 +663,48 @@ impl<const N: usize> Controller<N> {
         self.withdrawing = withdrawing;
         self.resuming = false;
         self.last_t_us = Some(t_us);
-        self.incision = incision;
+        if let Some(next) = incision {
+            self.incision = next;
+        }
         if let Some(e) = &estimate {
             self.estimator.commit(e, t_us, twist);
         }
         Ok(Output { twist_ee: twist, phase, telemetry })
     }
+}
+
+/// The retraction's last stage, along the tool axis until the tip is the clearance
+/// outside R (`tr` is ᵉTR, E frame, m: `tr.y` is how far R is ahead of the tip): the
+/// twist, whether it was slowed to the limits, and whether the tip is out (then the
+/// twist only carries the tool with R). `axial_only`: a pure translation along the axis;
+/// otherwise the precise increment re-aims the axis through R above the rounding floor
+/// `floor_m` as in insertion (with exact poses that is a pure axial translation too; with
+/// a moving R seen with noise, the feedback that keeps the axis on it). Not inlined: off
+/// the insertion's path.
+#[inline(never)]
+fn withdrawal_twist(
+    c: &Config,
+    tr: &Vector3<f32>,
+    floor_m: f32,
+    carry_ee: &Vector3<f32>,
+    axial_only: bool,
+) -> Result<(Twist, bool, bool), StepError> {
+    let left_m = c.retract_clearance_m - tr.y;
+    if left_m <= 0.0 {
+        return Ok((Twist::ZERO.carried(carry_ee), false, true));
+    }
+    if axial_only {
+        let v = crate::math::min(c.retract_speed_m_s, left_m / c.period_s);
+        return Ok((
+            Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }.carried(carry_ee),
+            false,
+            false,
+        ));
+    }
+    let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
+    let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
+    let (twist, slowed) = precise_insertion_twist(c, &aim_point(tr, floor_m), &(carry_ee * c.period_s), &step_ee)?;
+    Ok((twist, slowed, false))
 }
 
 /// Segments the windowed projection looks behind the previous one each period.
@@ -777,11 +806,15 @@ fn aim_point(tr: &Vector3<f32>, floor_m: f32) -> Vector3<f32> {
 /// large rotation: 0.03 mm at 0.3 mm depth is 0.1 rad, 10 rad/s at Ts = 10 ms; before,
 /// that twist was scaled down to the limits and the RCM was lost (1.5 mm on
 /// `breathing`). Returns the twist and whether it was slowed down.
+///
+/// One copy, not inlined (the step is a `dyn Fn`): insertion and both retraction stages
+/// call it, and on the target each copy was 2–3 KB of flash.
+#[inline(never)]
 fn precise_insertion_twist(
     c: &Config,
     tr: &Vector3<f32>,
     carry_m: &Vector3<f32>,
-    step_ee: impl Fn(f32) -> Vector3<f32>,
+    step_ee: &dyn Fn(f32) -> Vector3<f32>,
 ) -> Result<(Twist, bool), StepError> {
     let (mut scale, mut lateral) = (1.0_f32, 1.0_f32);
     let mut twist = precise_twist_for_step(c, tr, carry_m, &step_ee(scale), lateral)?;
@@ -842,7 +875,8 @@ fn precise_twist_for_step(
     };
     let phi = rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
     // (Unchanged bits for a fixed R: adding +0 would turn a −0 into +0.)
-    let translation_ee = if *carry_m == Vector3::zeros() { translation_ee } else { translation_ee + carry_m };
+    let still = carry_m.x == 0.0 && carry_m.y == 0.0 && carry_m.z == 0.0;
+    let translation_ee = if still { translation_ee } else { translation_ee + carry_m };
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
 }
 

@@ -107,7 +107,8 @@ impl Twist {
     /// bit, when `velocity_ee` is zero.
     #[must_use]
     pub fn carried(self, velocity_ee: &Vector3<f32>) -> Self {
-        if *velocity_ee == Vector3::zeros() { self } else { Self { v_ee: self.v_ee + velocity_ee, ..self } }
+        let v = velocity_ee;
+        if v.x == 0.0 && v.y == 0.0 && v.z == 0.0 { self } else { Self { v_ee: self.v_ee + velocity_ee, ..self } }
     }
 
     /// `[v; ω]` as one 6-vector.

@@ -35,7 +35,7 @@
 //! Positions are kept relative to the configured (nominal) incision point, so the
 //! numbers are small and f32 round-off stays near 1e-9 m.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 
 /// An innovation beyond this many standard deviations (of the innovation, on any axis)
 /// refuses the observation as an outlier. The gate never falls below
@@ -109,7 +109,7 @@ pub struct IncisionEstimator {
     velocity_world_m_s: Vector3<f32>,
     acceleration_world_m_s2: Vector3<f32>,
     /// Covariance of (position, velocity, acceleration), shared by the three axes.
-    p: Matrix3<f32>,
+    p: Covariance,
     /// Observations refused as outliers since the last accepted one.
     refused_in_a_row: u8,
 }
@@ -130,7 +130,7 @@ impl IncisionEstimator {
             offset_world_m: Vector3::new(0.0, 0.0, 0.0),
             velocity_world_m_s: Vector3::new(0.0, 0.0, 0.0),
             acceleration_world_m_s2: Vector3::new(0.0, 0.0, 0.0),
-            p: Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            p: Covariance::ZERO,
             refused_in_a_row: 0,
         }
     }
@@ -160,15 +160,13 @@ impl IncisionEstimator {
         }
         let dt = seconds_between(at_us, acquired_us);
         // Predict: x += v·dt + a·dt²/2, v += a·dt; P = F P Fᵀ + Q (piecewise-constant
-        // white jerk of RMS j: Q = j²·g gᵀ, g = [dt³/6, dt²/2, dt]).
-        let f = Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
-        let g = Vector3::new(dt * dt * dt / 6.0, 0.5 * dt * dt, dt);
-        let j = config.jerk_rms_m_s3;
-        let p = f * self.p * f.transpose() + g * g.transpose() * (j * j);
+        // white jerk of RMS j: Q = j²·g gᵀ, g = [dt³/6, dt²/2, dt]), F = [1 dt dt²/2;
+        // 0 1 dt; 0 0 1], written out for the symmetric P (no matrix code on the target).
+        let p = self.p.predicted(dt, config.jerk_rms_m_s3);
         let predicted_velocity = self.velocity_world_m_s + self.acceleration_world_m_s2 * dt;
         let predicted = self.offset_world_m + (self.velocity_world_m_s + predicted_velocity) * (0.5 * dt);
         // Update (an observation of the position), gated.
-        let s = p.m11 + config.observation_noise_m * config.observation_noise_m;
+        let s = p.p00 + config.observation_noise_m * config.observation_noise_m;
         let innovation = offset_world_m - predicted;
         let gate = crate::math::max(GATE_SIGMAS * crate::math::sqrtf(s), MIN_GATE_M);
         if innovation.iter().any(|c| !(c.abs() <= gate)) {
@@ -182,11 +180,11 @@ impl IncisionEstimator {
             return true;
         }
         self.refused_in_a_row = 0;
-        let k = p.column(0) / s;
-        self.offset_world_m = predicted + innovation * k.x;
-        self.velocity_world_m_s = predicted_velocity + innovation * k.y;
-        self.acceleration_world_m_s2 += innovation * k.z;
-        self.p = p - k * p.row(0);
+        let k = [p.p00 / s, p.p01 / s, p.p02 / s];
+        self.offset_world_m = predicted + innovation * k[0];
+        self.velocity_world_m_s = predicted_velocity + innovation * k[1];
+        self.acceleration_world_m_s2 += innovation * k[2];
+        self.p = p.updated(k);
         self.at_us = Some(acquired_us);
         true
     }
@@ -198,11 +196,12 @@ impl IncisionEstimator {
             offset_world_m: *offset_world_m,
             velocity_world_m_s: Vector3::zeros(),
             acceleration_world_m_s2: Vector3::zeros(),
-            p: Matrix3::from_diagonal(&Vector3::new(
-                config.observation_noise_m * config.observation_noise_m,
-                PRIOR_VELOCITY_RMS_M_S * PRIOR_VELOCITY_RMS_M_S,
-                PRIOR_ACCELERATION_RMS_M_S2 * PRIOR_ACCELERATION_RMS_M_S2,
-            )),
+            p: Covariance {
+                p00: config.observation_noise_m * config.observation_noise_m,
+                p11: PRIOR_VELOCITY_RMS_M_S * PRIOR_VELOCITY_RMS_M_S,
+                p22: PRIOR_ACCELERATION_RMS_M_S2 * PRIOR_ACCELERATION_RMS_M_S2,
+                ..Covariance::ZERO
+            },
             refused_in_a_row: 0,
         };
     }
@@ -228,6 +227,53 @@ impl IncisionEstimator {
             offset_world_m: self.offset_world_m + (self.velocity_world_m_s + velocity_world_m_s) * (0.5 * dt),
             velocity_world_m_s,
         })
+    }
+}
+
+/// The symmetric 3×3 covariance of (position, velocity, acceleration).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Covariance {
+    p00: f32,
+    p01: f32,
+    p02: f32,
+    p11: f32,
+    p12: f32,
+    p22: f32,
+}
+
+impl Covariance {
+    const ZERO: Self = Self { p00: 0.0, p01: 0.0, p02: 0.0, p11: 0.0, p12: 0.0, p22: 0.0 };
+
+    /// `F P Fᵀ + j²·g gᵀ` over `dt` (s) with jerk RMS `j` (m/s³).
+    fn predicted(&self, dt: f32, j: f32) -> Self {
+        let (a, b) = (dt, 0.5 * dt * dt);
+        let Self { p00, p01, p02, p11, p12, p22 } = *self;
+        // Q = F P (its first two rows; the third is P's).
+        let (q00, q01, q02) = (p00 + a * p01 + b * p02, p01 + a * p11 + b * p12, p02 + a * p12 + b * p22);
+        let (q11, q12) = (p11 + a * p12, p12 + a * p22);
+        let g = [dt * dt * dt / 6.0, b, dt];
+        let j2 = j * j;
+        Self {
+            p00: q00 + a * q01 + b * q02 + j2 * g[0] * g[0],
+            p01: q01 + a * q02 + j2 * g[0] * g[1],
+            p02: q02 + j2 * g[0] * g[2],
+            p11: q11 + a * q12 + j2 * g[1] * g[1],
+            p12: q12 + j2 * g[1] * g[2],
+            p22: p22 + j2 * g[2] * g[2],
+        }
+    }
+
+    /// `(I − k H) P` for the gain `k` of a position observation (`H = [1 0 0]`).
+    fn updated(&self, k: [f32; 3]) -> Self {
+        let Self { p00, p01, p02, p11, p12, p22 } = *self;
+        Self {
+            p00: p00 - k[0] * p00,
+            p01: p01 - k[0] * p01,
+            p02: p02 - k[0] * p02,
+            p11: p11 - k[1] * p01,
+            p12: p12 - k[1] * p02,
+            p22: p22 - k[2] * p02,
+        }
     }
 }
 
