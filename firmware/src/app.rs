@@ -801,7 +801,8 @@ impl<const N: usize> App<N> {
         // from the approach, the tip never in, is not held to the RCM limit.)
         let was_inside = self.tip_inside;
         match out_step.phase {
-            controller_core::Phase::Approach => {}
+            // A retraction only ever brings the tip out.
+            controller_core::Phase::Approach | controller_core::Phase::Retraction => {}
             controller_core::Phase::Retracted => {
                 self.tip_inside = false;
                 self.off_path = false;

@@ -170,6 +170,10 @@ impl Harness {
     /// Checks common to every output.
     fn check_out(&mut self, out: &Outbox, what: &Ctx<'_>) {
         let state = self.app.state();
+        // Retracted (seen in the state even without its telemetry): the tip is out.
+        if state == State::Retracted {
+            self.tip_inside = false;
+        }
         if trace() {
             eprintln!("{what}\n    -> {out:?}\n    state {state:?}, motion {}", self.app.motion_allowed(self.now));
         }
@@ -189,10 +193,15 @@ impl Harness {
                 }
                 DeviceMessage::Telemetry(t) => {
                     assert_eq!(t.state, state, "{what}: telemetry state");
-                    if t.phase == Phase::Approach {
-                        assert!(!self.tip_inside, "{what}: a step in the approach after the tip was inside: {t:?}");
-                    } else {
-                        self.tip_inside = true;
+                    match t.phase {
+                        Phase::Approach => {
+                            assert!(!self.tip_inside, "{what}: a step in the approach after the tip was inside: {t:?}");
+                        }
+                        // Retracted: the tip is out, and a new approach may begin; a
+                        // retraction only brings it out.
+                        Phase::Retracted => self.tip_inside = false,
+                        Phase::Retraction => {}
+                        _ => self.tip_inside = true,
                     }
                 }
                 DeviceMessage::Fault { .. } => {
@@ -215,10 +224,11 @@ impl Harness {
         if !self.helloed {
             assert!(!matches!(state, State::Running | State::Hold), "{what}: {state:?} without a good Hello");
         }
-        if matches!(state, State::Configured | State::Armed | State::Running | State::Hold | State::Done) {
+        let active = matches!(state, State::Running | State::Hold | State::Done | State::Retracted);
+        if active || matches!(state, State::Configured | State::Armed) {
             assert!(self.app.supervision().is_some(), "{what}: {state:?} without a configuration");
         }
-        if matches!(state, State::Armed | State::Running | State::Hold | State::Done) {
+        if active || state == State::Armed {
             assert!(self.app.path().is_some(), "{what}: {state:?} without a path");
         }
         for t in [self.now, self.now.saturating_add(1), self.now.saturating_add(self.period_us())] {
@@ -275,10 +285,14 @@ impl Harness {
                     && out.len() == 2
                     && out[0] == DeviceMessage::Nack { what: What::Pose, reason: NackReason::NoHello }
                     && matches!(&out[1], DeviceMessage::Twist(t) if is_zero(t) && t.seq == p.seq);
-                assert!(
-                    known || out.is_empty() || (out.len() == 1 && matches!(out[0], DeviceMessage::Nack { .. })),
-                    "{what}: free-running pose replies {out:?}"
-                );
+                // A refused pose's `Nack` may be followed by the failsafe action it
+                // triggered (and its `Fault`, for the action EStop).
+                let refused = matches!(out.first(), Some(DeviceMessage::Nack { .. }))
+                    && out
+                        .iter()
+                        .skip(1)
+                        .all(|m| matches!(m, DeviceMessage::Failsafe { .. } | DeviceMessage::Fault { .. }));
+                assert!(known || out.is_empty() || refused, "{what}: free-running pose replies {out:?}");
             }
             HostMessage::EStop => {
                 assert!(
@@ -358,6 +372,7 @@ impl Harness {
                 DeviceMessage::Twist(_)
                 | DeviceMessage::Telemetry(_)
                 | DeviceMessage::Fault { .. }
+                | DeviceMessage::Failsafe { .. }
                 | DeviceMessage::Held { .. } => {}
                 _ => panic!("{what}: a tick sent {m:?}"),
             }
