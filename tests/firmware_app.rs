@@ -352,45 +352,107 @@ fn a_silent_link_holds_then_takes_its_action() {
     assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
 }
 
-/// Tracking lost (stale poses) for longer than `tracking_lost_after_us` during
-/// insertion: Hold at each stale pose, then the action (default: Retract), reported
-/// once; when fresh poses return, the device retracts along the path.
+/// A silent link with the action Hold: held at the timeout, reported once, never
+/// escalated however long the silence; the next pose is stepped again (the robot held
+/// still meanwhile), from where it was.
 #[test]
-fn tracking_lost_holds_then_retracts() {
+fn a_silent_link_with_the_hold_action_only_holds() {
     let sup = Supervision {
-        pose_timeout_us: 50_000,
-        failsafe: protocol::Failsafe { tracking_lost_after_us: 500_000, ..protocol::Failsafe::DEFAULT },
+        link_timeout_us: 200_000,
+        failsafe: protocol::Failsafe { link_silent: FailsafeAction::Hold, ..protocol::Failsafe::DEFAULT },
         ..Supervision::default()
     };
     for kind in LINKS {
         let mut s = open(kind, sup);
-        let mut seq = 0;
-        let mut pose = |s: &mut Session, depth: f32, age_us: u32, now_us: u64| {
-            seq += 1;
-            s.wire.set_time(now_us);
-            let p = PoseMsg { age_us, ..aligned_pose(seq, now_us, depth, 0.0) };
-            s.pose(p).unwrap()
+        s.pose(approach_pose(1, 100_000)).unwrap();
+        let mut reports = Vec::new();
+        for k in 0..50u64 {
+            s.wire.set_time(300_001 + k * 100_000);
+            let replies = s.wire.tick();
+            assert!(replies.iter().all(|m| !matches!(m, DeviceMessage::Twist(t) if !is_zero(t))), "{replies:?}");
+            reports.extend(replies.into_iter().filter(|m| !matches!(m, DeviceMessage::Twist(_))));
+        }
+        let hold = DeviceMessage::Failsafe { trigger: Trigger::LinkSilent, action: FailsafeAction::Hold };
+        assert_eq!(reports, vec![hold], "{kind:?}: once, and no escalation in 5 s");
+        assert_eq!(s.wire.state().unwrap(), State::Hold);
+        // The host speaks again, its clock and sequence moved on: stepped at once.
+        s.wire.set_time(5_400_000);
+        let r = s.pose(approach_pose(60, 5_400_000)).unwrap();
+        assert!(r.others.is_empty(), "{kind:?}: {r:?}");
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Approach), "{r:?}");
+        assert!(!is_zero(&r.twist), "{r:?}");
+        assert_eq!(s.wire.state().unwrap(), State::Running);
+    }
+}
+
+/// Tracking lost (stale poses) for longer than `tracking_lost_after_us` during
+/// insertion, for each action: Hold at each stale pose, then the action, reported once
+/// (with EStop, a latched `Fault(TrackingLost)`); every twist until then is zero. When
+/// fresh poses return, Retract (the default) withdraws along the path, Hold goes on
+/// with the insertion, EStop stays latched.
+#[test]
+fn tracking_lost_holds_then_takes_its_action() {
+    for action in [FailsafeAction::Retract, FailsafeAction::Hold, FailsafeAction::EStop] {
+        let sup = Supervision {
+            pose_timeout_us: 50_000,
+            failsafe: protocol::Failsafe {
+                tracking_lost_after_us: 500_000,
+                tracking_lost: action,
+                ..protocol::Failsafe::DEFAULT
+            },
+            ..Supervision::default()
         };
-        // Into the insertion, 2 mm in.
-        for k in 0..6u64 {
-            let r = pose(&mut s, -5e-5 + k as f32 * 4e-4, 0, 100_000 * (k + 1));
-            assert!(r.others.is_empty(), "{r:?}");
+        for kind in LINKS {
+            let mut s = open(kind, sup);
+            let mut seq = 0;
+            let mut pose = |s: &mut Session, depth: f32, age_us: u32, now_us: u64| {
+                seq += 1;
+                s.wire.set_time(now_us);
+                let p = PoseMsg { age_us, ..aligned_pose(seq, now_us, depth, 0.0) };
+                s.pose(p).unwrap()
+            };
+            // Into the insertion, 2 mm in.
+            for k in 0..6u64 {
+                let r = pose(&mut s, -5e-5 + k as f32 * 4e-4, 0, 100_000 * (k + 1));
+                assert!(r.others.is_empty(), "{r:?}");
+            }
+            // Stale for 0.5 s: held; then the action, once.
+            let mut reports = Vec::new();
+            for k in 0..8u64 {
+                let r = pose(&mut s, 2e-3, 60_000 + k as u32 * 100_000, 700_000 + k * 100_000);
+                assert!(is_zero(&r.twist), "{action:?} {kind:?}: {r:?}");
+                reports.extend(
+                    r.others
+                        .iter()
+                        .filter(|m| matches!(m, DeviceMessage::Failsafe { .. } | DeviceMessage::Fault { .. }))
+                        .cloned(),
+                );
+            }
+            let mut expected = vec![DeviceMessage::Failsafe { trigger: Trigger::TrackingLost, action }];
+            if action == FailsafeAction::EStop {
+                expected.push(DeviceMessage::Fault { code: FaultCode::TrackingLost });
+            }
+            assert_eq!(reports, expected, "{kind:?}");
+            // Fresh poses again.
+            let r = pose(&mut s, 2e-3, 0, 1_600_000);
+            let phase = r.telemetry.map(|t| t.phase);
+            match action {
+                FailsafeAction::Retract => {
+                    assert_eq!(phase, Some(protocol::Phase::Retraction), "{r:?}");
+                    assert!(!is_zero(&r.twist));
+                }
+                FailsafeAction::Hold => {
+                    assert_eq!(phase, Some(protocol::Phase::Insertion), "{r:?}");
+                    assert!(!is_zero(&r.twist));
+                    assert_eq!(s.wire.state().unwrap(), State::Running);
+                }
+                FailsafeAction::EStop => {
+                    assert!(is_zero(&r.twist), "{r:?}");
+                    assert_eq!(r.others, vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::Latched }]);
+                    assert_eq!(s.wire.state().unwrap(), State::Fault);
+                }
+            }
         }
-        // Stale for 0.5 s: held; then the Retract, once.
-        let mut failsafes = Vec::new();
-        for k in 0..8u64 {
-            let r = pose(&mut s, 2e-3, 60_000 + k as u32 * 100_000, 700_000 + k * 100_000);
-            assert!(is_zero(&r.twist), "{r:?}");
-            failsafes.extend(r.others.iter().filter(|m| matches!(m, DeviceMessage::Failsafe { .. })).cloned());
-        }
-        assert_eq!(
-            failsafes,
-            vec![DeviceMessage::Failsafe { trigger: Trigger::TrackingLost, action: FailsafeAction::Retract }]
-        );
-        // Fresh poses again: the retraction moves the tip back along the path.
-        let r = pose(&mut s, 2e-3, 0, 1_600_000);
-        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retraction), "{r:?}");
-        assert!(!is_zero(&r.twist));
     }
 }
 
@@ -420,6 +482,39 @@ fn the_rcm_error_limit_holds_and_allows_only_an_axial_retraction() {
         assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retraction), "{r:?}");
         assert!(r.twist.w_ee == [0.0; 3] && r.twist.v_ee[0] == 0.0 && r.twist.v_ee[2] == 0.0, "axial: {r:?}");
         assert!(r.twist.v_ee[1] < 0.0, "outwards: {r:?}");
+    }
+}
+
+/// An RCM error past its limit with the action Retract: reported with a zero twist on
+/// the pose that tripped it, then the device withdraws at once along the tool axis
+/// (nothing lateral, no re-aim) without waiting for a `Retract`.
+#[test]
+fn the_rcm_error_limit_with_the_retract_action_withdraws_along_the_axis() {
+    let sup = Supervision {
+        rcm_fault_limit_m: 1e-3,
+        failsafe: protocol::Failsafe { rcm_error_limit: FailsafeAction::Retract, ..protocol::Failsafe::DEFAULT },
+        ..Supervision::default()
+    };
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
+        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
+        let tilted = |seq: u32| aligned_pose(seq, u64::from(seq) * 100_000, 1e-3, 0.5f32.to_radians());
+        s.wire.set_time(200_000);
+        let replies = s.wire.exchange(&HostMessage::Pose(tilted(2)));
+        let retract = DeviceMessage::Failsafe { trigger: Trigger::RcmErrorLimit, action: FailsafeAction::Retract };
+        assert!(
+            matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == retract && is_zero(t)),
+            "{kind:?} {replies:?}"
+        );
+        for seq in 3..6 {
+            let r = s.pose(tilted(seq)).unwrap();
+            assert!(r.others.is_empty(), "{kind:?}: {r:?}");
+            assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Retraction), "{r:?}");
+            assert!(r.twist.w_ee == [0.0; 3] && r.twist.v_ee[0] == 0.0 && r.twist.v_ee[2] == 0.0, "axial: {r:?}");
+            assert!(r.twist.v_ee[1] < 0.0, "outwards: {r:?}");
+        }
+        assert_eq!(s.wire.state().unwrap(), State::Running);
     }
 }
 

@@ -84,6 +84,11 @@ pub struct Scenario {
     /// `(at_s, duration_s)`: the tracker sees nothing then (every sample lost; the host
     /// sends its last frame, older each period).
     pub tracking_gap: Option<(f64, f64)>,
+    /// `(at_s, duration_s)`: the host says nothing to the device then (no pose, no
+    /// request) and the robot holds still; the device's clock goes on, so its link
+    /// timeout and failsafe ladder act. Only with the in-process firmware (a link other
+    /// than `Direct`, not a remote device).
+    pub link_silence: Option<(f64, f64)>,
     /// The device's supervisor limits and failsafe ladder (links other than `Direct`).
     pub supervision: crate::session::Supervision,
 }
@@ -111,6 +116,7 @@ impl Scenario {
             retract_at_s: None,
             pause: None,
             tracking_gap: None,
+            link_silence: None,
             supervision: crate::session::Supervision::default(),
         }
     }

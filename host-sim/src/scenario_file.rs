@@ -531,6 +531,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         retract_at_s,
         pause,
         tracking_gap: None,
+        link_silence: None,
         supervision: crate::session::Supervision::default(),
     })
 }

@@ -211,15 +211,25 @@ impl Stepper {
                             }
                     )
                 };
+                for m in &reply.others {
+                    if let protocol::DeviceMessage::Failsafe { trigger, action } = m {
+                        failsafes.push(format!("{:.2} s: {trigger:?} -> {action:?}", t_us as f64 * 1e-6));
+                    }
+                }
                 if let Some(other) = reply.others.iter().find(|m| !held(m)) {
                     return Err(format!("step {seq}: device answered {other:?}"));
                 }
+                let rcm_hold = protocol::DeviceMessage::Failsafe {
+                    trigger: protocol::Trigger::RcmErrorLimit,
+                    action: protocol::FailsafeAction::Hold,
+                };
+                if reply.others.contains(&rcm_hold) {
+                    return Err(format!(
+                        "step {seq}: the RCM error passed the device's limit; it holds, and only a Retract \
+                         along the tool axis moves it"
+                    ));
+                }
                 if !reply.others.is_empty() {
-                    for m in &reply.others {
-                        if let protocol::DeviceMessage::Failsafe { trigger, action } = m {
-                            failsafes.push(format!("{:.2} s: {trigger:?} -> {action:?}", t_us as f64 * 1e-6));
-                        }
-                    }
                     let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
                     return Ok(StepOutcome { twist, phase: *last_phase, saturated: false, step_cycles: 0 });
                 }
@@ -262,6 +272,37 @@ impl Stepper {
                 .map(|_| ())
                 .map_err(|e| format!("Start after the pause: {e}")),
         }
+    }
+
+    /// A period of a silent host at `t_us`: the in-process device's clock moves on and
+    /// it runs its timers; its failsafe reports go to `failsafes`. Any twist it sends
+    /// must be zero (a silent host relays nothing to the robot, which holds still).
+    fn silent(&mut self, t_us: u64, failsafes: &mut Vec<String>) -> Result<(), String> {
+        let Self::Link(session) = self else {
+            return Err("a link silence needs the firmware behind a link (not `--link direct`)".into());
+        };
+        if session.wire.state().is_none() {
+            return Err("a link silence is simulated with the in-process firmware only".into());
+        }
+        session.wire.set_time(t_us);
+        for m in session.wire.tick() {
+            match m {
+                protocol::DeviceMessage::Failsafe { trigger, action } => {
+                    failsafes.push(format!("{:.2} s: {trigger:?} -> {action:?}", t_us as f64 * 1e-6));
+                }
+                protocol::DeviceMessage::Twist(t) if t.v_ee.iter().chain(&t.w_ee).any(|c| *c != 0.0) => {
+                    return Err(format!(
+                        "{:.2} s: the device commanded motion while the link was silent",
+                        t_us as f64 * 1e-6
+                    ));
+                }
+                protocol::DeviceMessage::Twist(_) => {}
+                other => {
+                    return Err(format!("{:.2} s: device sent {other:?} while the link was silent", t_us as f64 * 1e-6));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Asks for the retraction.
@@ -492,15 +533,22 @@ fn run_loop(
             paused = now_paused;
             if paused {
                 robot.command(&controller_core::Twist::ZERO);
-                let mut offset = 0.0;
-                for t_sample in tracker.due_in(t_s, t_s + ts) {
-                    robot.advance(t_sample - t_s - offset);
-                    offset = t_sample - t_s;
-                    tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
-                }
-                robot.advance(ts - offset);
+                through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
                 continue;
             }
+        }
+        // A silent host: nothing sent, the robot holds still, the device's timers run.
+        if let Some((at_s, duration_s)) = scenario.link_silence
+            && t_s + 0.5 * ts >= at_s
+            && t_s + 0.5 * ts < at_s + duration_s
+        {
+            if let Err(e) = stepper.silent(t_us, &mut rec.failsafes) {
+                rec.fault = Some(e);
+                break;
+            }
+            robot.command(&controller_core::Twist::ZERO);
+            through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
+            continue;
         }
         let Some(sample) = tracker.newest(t_s, &pose, scenario.incision_seen(t_s)) else {
             rec.fault = Some(format!("step {seq}: no tracker sample has arrived"));
@@ -535,16 +583,8 @@ fn run_loop(
         } else if rec.reached_end && scenario.retract_at_s.is_none() {
             break;
         }
-        // Through the period: the robot moves to each tracker sample instant in turn.
         robot.command(&out.twist);
-        let mut offset = 0.0;
-        for t_sample in tracker.due_in(t_s, t_s + ts) {
-            let o = t_sample - t_s;
-            robot.advance(o - offset);
-            offset = o;
-            tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
-        }
-        robot.advance(ts - offset);
+        through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
     }
     let elapsed = started.elapsed().as_secs_f64();
     let session = stepper.finish();
@@ -552,6 +592,19 @@ fn run_loop(
     let (report, rows, path_world_m) =
         rec.finish(link_name, &tracker, fault_counts.map(|c| c.get()).unwrap_or_default());
     Ok((RunOutput { report, rows, path_world_m }, figures, session))
+}
+
+/// Through one period from `t_s` (`ts` long) under the robot's current command: the
+/// robot moves to each tracker sample instant in turn, and the tracker takes its sample.
+fn through_the_period(robot: &mut Robot, tracker: &mut Tracker, scenario: &Scenario, t_s: f64, ts: f64) {
+    let mut offset = 0.0;
+    for t_sample in tracker.due_in(t_s, t_s + ts) {
+        let o = t_sample - t_s;
+        robot.advance(o - offset);
+        offset = o;
+        tracker.take(t_sample, robot.pose(), scenario.incision_seen(t_sample));
+    }
+    robot.advance(ts - offset);
 }
 
 /// What a run measures, one control period at a time: the digest of the commanded
