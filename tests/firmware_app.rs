@@ -771,3 +771,89 @@ fn a_free_running_pose_before_hello_gets_its_nack_alone() {
     let replies = s.wire.exchange(&HostMessage::Pose(approach_pose(1, 100_000)));
     assert_eq!(replies, [DeviceMessage::Nack { what: What::Pose, reason: NackReason::NoHello }]);
 }
+
+/// `Stop` during insertion pauses (`Paused`). With a fixed R the robot holds still: a
+/// pose gets a zero twist and `WrongState { Paused }`, and `Start` resumes. With a
+/// moving R (observed moving at 1 mm/s along x, the tool translating with it) the
+/// poses are stepped: the arc length stays where it was, the state is `Paused` in the
+/// telemetry, and the twist is R's velocity fed forward (in the E frame, ~1 mm/s, no
+/// rotation to speak of); `Start` resumes the insertion from there. At the end of the
+/// path (`Done`) the tool is carried with R the same way.
+#[test]
+fn stop_during_insertion_pauses_and_a_moving_r_keeps_being_followed() {
+    let sup = Supervision::default();
+    for kind in LINKS {
+        let mut s = open(kind, sup);
+        for seq in 1..4u32 {
+            s.pose(aligned_pose(seq, u64::from(seq) * 100_000, -5e-5 + seq as f32 * 1e-4, 0.0)).unwrap();
+        }
+        s.request(&HostMessage::Stop, What::Stop).unwrap();
+        assert_eq!(s.wire.state().unwrap(), State::Paused, "{kind:?}");
+        let r = s.pose(aligned_pose(4, 400_000, 3e-4, 0.0)).unwrap();
+        assert!(is_zero(&r.twist), "{r:?}");
+        assert_eq!(
+            r.others,
+            vec![DeviceMessage::Nack { what: What::Pose, reason: NackReason::WrongState { state: State::Paused } }]
+        );
+        s.request(&HostMessage::Start, What::Start).unwrap();
+        let r = s.pose(aligned_pose(5, 500_000, 3e-4, 0.0)).unwrap();
+        assert!(r.others.is_empty() && !is_zero(&r.twist), "{r:?}");
+        assert_eq!(r.telemetry.map(|t| (t.phase, t.state)), Some((protocol::Phase::Insertion, State::Running)));
+    }
+
+    let moving = Config { incision: Some(controller_core::IncisionConfig::DEFAULT), ..Config::default() };
+    let r0 = moving.incision_point_world_m;
+    let v_r = Vector3::new(1e-3f32, 0.0, 0.0);
+    let pose_with_r = |seq: u32, depth: f32| {
+        let t_us = u64::from(seq) * 100_000;
+        let shift = v_r * (t_us as f32 * 1e-6);
+        let mut p = aligned_pose(seq, t_us, depth, 0.0);
+        p.position_m = (Vector3::from(p.position_m) + shift).into();
+        p.incision = Some(protocol::IncisionMsg { position_m: (r0 + shift).into(), age_us: 0 });
+        p
+    };
+    for kind in LINKS {
+        let mut s = Session::connect(kind).unwrap();
+        s.open(&configure_message(&moving, &sup), &straight_path(40)).unwrap();
+        // The tip at R (insertion begins), then 0.1 mm in, translating with R.
+        for seq in 1..=30u32 {
+            let r = s.pose(pose_with_r(seq, if seq == 1 { -5e-5 } else { 1e-4 })).unwrap();
+            assert!(r.others.is_empty(), "{kind:?} {seq}: {r:?}");
+        }
+        s.request(&HostMessage::Stop, What::Stop).unwrap();
+        assert_eq!(s.wire.state().unwrap(), State::Paused, "{kind:?}");
+        let mut arcs = Vec::new();
+        for seq in 31..=40u32 {
+            let r = s.pose(pose_with_r(seq, 1e-4)).unwrap();
+            assert!(r.others.is_empty(), "{kind:?} {seq}: {r:?}");
+            let t = r.telemetry.expect("telemetry");
+            assert_eq!((t.phase, t.state), (protocol::Phase::Insertion, State::Paused));
+            arcs.push(t.s);
+            let speed = Vector3::from(r.twist.v_ee).norm();
+            assert!((speed - 1e-3).abs() < 2e-4, "{kind:?} {seq}: carried at {speed} m/s: {r:?}");
+            assert!(Vector3::from(r.twist.w_ee).norm() < 1e-3, "{r:?}");
+        }
+        assert!(arcs.iter().all(|a| (a - arcs[0]).abs() < 1e-5), "no progress: {arcs:?}");
+        s.request(&HostMessage::Start, What::Start).unwrap();
+        let r = s.pose(pose_with_r(41, 1e-4)).unwrap();
+        assert!(r.others.is_empty(), "{r:?}");
+        assert_eq!(r.telemetry.map(|t| (t.phase, t.state)), Some((protocol::Phase::Insertion, State::Running)));
+        // On to the end of the path (19.5 mm, in steps the window follows): in Done the
+        // tool is still carried with R.
+        let mut seq = 41;
+        let mut depth = 1e-4;
+        while s.wire.state().unwrap() != State::Done {
+            assert!(seq < 120, "{kind:?}: the end not reached");
+            seq += 1;
+            depth += 4e-4;
+            s.pose(pose_with_r(seq, depth)).unwrap();
+        }
+        for _ in 0..5 {
+            seq += 1;
+            let r = s.pose(pose_with_r(seq, depth)).unwrap();
+            assert_eq!(r.telemetry.map(|t| (t.phase, t.state)), Some((protocol::Phase::Done, State::Done)), "{r:?}");
+            let speed = Vector3::from(r.twist.v_ee).norm();
+            assert!((speed - 1e-3).abs() < 2e-4 && r.twist.w_ee == [0.0; 3], "{kind:?}: carried at {speed} m/s: {r:?}");
+        }
+    }
+}

@@ -3,8 +3,9 @@
 //!
 //! - The E-stop *pin* latches EStop in the same poll, the twist is zero and the host is
 //!   told; `Reset` is refused until the pin is released.
-//! - The motion-enable output is high only while Running with a fresh command: low at
-//!   boot, Idle, Configured, Armed, Hold, Done, Fault, EStop, and when commands go stale.
+//! - The motion-enable output is high only while Running with a fresh command (or, with
+//!   a moving R, Paused with one): low at boot, Idle, Configured, Armed, Hold, Done,
+//!   Fault, EStop, and when commands go stale.
 //! - A property test over random sessions checks both against every state transition.
 //! - Staleness with a device clock an hour off and drifting: still refused, both modes.
 
@@ -259,6 +260,46 @@ fn motion_enable_is_low_in_every_state_but_running_with_a_fresh_command() {
     assert!(b.enable_high());
     b.send(&HostMessage::EStop);
     assert!(!b.enable_high(), "EStop");
+}
+
+/// In a pause (`Stop` during insertion) the line is high only with a moving R, whose
+/// steps keep the tool with it, and only while the command is fresh; with a fixed R a
+/// paused device commands nothing and the line is low.
+#[test]
+fn motion_enable_in_a_pause_only_with_a_moving_r_and_a_fresh_command() {
+    for moving in [false, true] {
+        let mut b = Bench::new();
+        let config =
+            Config { incision: moving.then_some(controller_core::IncisionConfig::DEFAULT), ..Config::default() };
+        let sup = Supervision { pose_timeout_us: 100_000, ..Supervision::default() };
+        b.send(&HostMessage::Hello(HELLO));
+        b.send(&HostMessage::Configure(configure_message(&config, &sup)));
+        b.arm_with_path();
+        b.send(&HostMessage::Start);
+        let pose = |b: &mut Bench, depth: f32| {
+            b.advance(1_000);
+            b.seq += 1;
+            let mut p = integration_tests::aligned_pose(b.seq, b.clock.0.get(), depth, 0.0);
+            if moving {
+                p.incision =
+                    Some(protocol::IncisionMsg { position_m: config.incision_point_world_m.into(), age_us: 0 });
+            }
+            b.send(&HostMessage::Pose(p))
+        };
+        pose(&mut b, -5e-5);
+        pose(&mut b, 1e-4);
+        assert_eq!(b.state(), State::Running);
+        assert!(b.enable_high(), "inserting");
+        b.send(&HostMessage::Stop);
+        assert_eq!(b.state(), State::Paused);
+        assert!(!b.enable_high(), "moving {moving}: no command since the Stop");
+        pose(&mut b, 1e-4);
+        assert_eq!(b.state(), State::Paused);
+        assert_eq!(b.enable_high(), moving, "a paused step");
+        b.advance(100_001);
+        b.poll();
+        assert!(!b.enable_high(), "moving {moving}: the command stale");
+    }
 }
 
 /// What a random session does next.

@@ -229,6 +229,8 @@ pub struct Controller<const N: usize> {
     /// The next insertion step is the first after a pause: it checks the resume
     /// tolerance first.
     resuming: bool,
+    /// Insertion paused ([`Controller::pause`]): zero tissue speed, no progress.
+    paused: bool,
 }
 
 impl<const N: usize> Controller<N> {
@@ -254,6 +256,7 @@ impl<const N: usize> Controller<N> {
             withdrawing: false,
             axial_only: false,
             resuming: false,
+            paused: false,
         })
     }
 
@@ -293,6 +296,7 @@ impl<const N: usize> Controller<N> {
             withdrawing: false,
             axial_only: false,
             resuming: false,
+            paused: false,
         }
     }
 
@@ -340,6 +344,7 @@ impl<const N: usize> Controller<N> {
         }
         self.withdrawing = true;
         self.axial_only = true;
+        self.paused = false;
         self.phase = Phase::Retraction;
         true
     }
@@ -356,8 +361,36 @@ impl<const N: usize> Controller<N> {
         // From the approach the tip never went in: straight back along the axis.
         self.withdrawing = self.phase == Phase::Approach;
         self.axial_only = self.withdrawing;
+        self.paused = false;
         self.phase = Phase::Retraction;
         true
+    }
+
+    /// Pauses the insertion where it is: from the next step on, the insertion runs at
+    /// zero tissue speed, so the arc length stays, while the path offset and the RCM
+    /// miss are still corrected and a moving R's velocity is still fed forward (the
+    /// tool stays with R). With a fixed R and exact poses the twist is zero to the
+    /// rounding floor. Returns `false` (and changes nothing) outside insertion.
+    pub fn pause(&mut self) -> bool {
+        if self.phase != Phase::Insertion {
+            return false;
+        }
+        self.paused = true;
+        true
+    }
+
+    /// Ends a pause during which the commands kept executing (the robot was stepped):
+    /// the estimates are kept, and the next insertion step checks the resume tolerance
+    /// as after [`Controller::hold_still`].
+    pub fn unpause(&mut self) {
+        self.paused = false;
+        self.resuming = self.phase == Phase::Insertion;
+    }
+
+    /// Whether the insertion is paused ([`Controller::pause`]).
+    #[must_use]
+    pub fn paused(&self) -> bool {
+        self.paused
     }
 
     /// Back to the start of the approach, with the same configuration and path.
@@ -365,6 +398,7 @@ impl<const N: usize> Controller<N> {
         self.withdrawing = false;
         self.axial_only = false;
         self.resuming = false;
+        self.paused = false;
         self.phase = Phase::Approach;
         self.insertion_frame = Matrix3::identity();
         self.segment_hint = 0;
@@ -379,9 +413,10 @@ impl<const N: usize> Controller<N> {
     /// reference starts again (the host's clock may have restarted meanwhile). The
     /// first insertion step after it refuses ([`StepError::OffPathToResume`]) if the
     /// tip is farther than [`Config::resume_tolerance_m`] from the path or the axis
-    /// from R.
+    /// from R. A pause ([`Controller::pause`]) ends.
     pub fn hold_still(&mut self) {
         self.resuming = self.phase == Phase::Insertion;
+        self.paused = false;
         self.estimator.reset();
         self.incision.reset();
         self.last_t_us = None;
@@ -601,11 +636,14 @@ impl<const N: usize> Controller<N> {
                 // 0 at or before the start (a smooth path's projection may lie up to half
                 // a segment before it, on the first segment's continuation).
                 telemetry.arc_length_m = crate::math::max(proj.arc_length_m, 0.0);
+                // Paused: no progress along the path, the corrections and R's velocity
+                // only.
+                let v_tissue_m_s = if self.paused { 0.0 } else { c.v_tissue_m_s };
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
                     Twist::ZERO.carried(&carry_ee)
                 } else {
-                    let cmd = tip_command(&proj, c.beta_per_s, c.v_tissue_m_s);
+                    let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                     match c.method {
                         Method::Paper => {
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
@@ -619,7 +657,7 @@ impl<const N: usize> Controller<N> {
                             // of the path offset as of the RCM miss (see `aim_point`).
                             let floor_m = rounding_floor_m(&pose.position_world_m, dist);
                             let proj = Projection { offset: beyond_floor(&proj.offset, floor_m), ..proj };
-                            let cmd = tip_command(&proj, c.beta_per_s, c.v_tissue_m_s);
+                            let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                             // A shorter step is a shorter arc (and a smaller correction),
                             // never a shortened chord that would cut a vertex.
                             let step_ee = |scale: f32| {

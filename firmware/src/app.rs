@@ -5,6 +5,7 @@
 //!                                                                     ^               │  ^
 //!                                                                     └────Stop───────┤  └─valid pose─ Hold
 //!                                                                                     └─stale/invalid pose─> Hold
+//! Running/Hold (insertion) ──Stop──> Paused ──Start──> Running (resumed)     Paused ──Retract──> Running (retraction)
 //! Running/Hold/Done/Armed ──Retract──> Running (retraction) ──tip outside R by the clearance──> Retracted ──Start──> Running
 //! any state ──EStop──> EStop (latched)      Running/Hold ──silent link / RCM limit──> Fault (latched)
 //! EStop/Fault ──Reset──> Armed (or Configured, or Idle)
@@ -29,6 +30,11 @@
 //!   stopped insertion, and is refused (`TipPastIncision`) in Done or after the path or
 //!   configuration was replaced. Only a power cycle forgets that the tip went in (a
 //!   board restores it after a reset it did not expect: [`App::assume_tip_inside`]).
+//! - A pause (`Stop` during insertion: `Paused`) keeps the arc length. With a moving R
+//!   its poses are stepped at zero tissue speed, so the tool stays with R and on the
+//!   path; a pose that cannot be used gives a zero twist, and the failsafe ladder's
+//!   tracking-lost and link-silent actions do not act (nothing advances; the RCM limit
+//!   still does). With a fixed R a pose gets a zero twist and `WrongState`.
 //! - Staleness uses the pose's `age_us` and the device's own clock only: the host's
 //!   `t_us` is never compared with the device's clock, so a board that booted long before
 //!   the host connected, or whose clock drifts, judges poses the same way.
@@ -81,6 +87,20 @@ impl LatestPose {
     /// came with, so host and device clocks never mix.
     fn age_at(&self, now_us: u64) -> u64 {
         now_us.saturating_sub(self.rx_us).saturating_add(u64::from(self.age_us))
+    }
+
+    /// The measurement to control on at `now_us` (free-running), if the pose is at most
+    /// `timeout_us` old then. R's observation ages with the pose: by the time since it
+    /// arrived.
+    fn fresh_at(&self, now_us: u64, timeout_us: u32) -> Option<Measurement> {
+        let age = self.age_at(now_us);
+        if age > u64::from(timeout_us) {
+            return None;
+        }
+        let age_us = u32::try_from(age).unwrap_or(u32::MAX);
+        let waited = u32::try_from(now_us.saturating_sub(self.rx_us)).unwrap_or(u32::MAX);
+        let incision = self.incision.map(|i| IncisionObservation { age_us: i.age_us.saturating_add(waited), ..i });
+        Some(Measurement { pose: self.pose, seq: self.seq, t_us: now_us, age_us, incision })
     }
 }
 
@@ -136,6 +156,10 @@ pub struct App<const N: usize> {
     /// The RCM error passed its limit and the action was Hold: zero twists until an
     /// (axial) `Retract` or a `Reset`.
     rcm_hold: bool,
+    /// At rest with the tip inside ([`State::Paused`], [`State::Done`]), the robot has
+    /// kept executing the commands (a moving R, stepped), so the estimates are still
+    /// good for a resume or a retraction.
+    carried_at_rest: bool,
 }
 
 /// A pose and what it was answered, for a retry of the same pose.
@@ -226,6 +250,7 @@ impl<const N: usize> App<N> {
             failsafe: None,
             unusable_since_us: None,
             rcm_hold: false,
+            carried_at_rest: false,
         }
     }
 
@@ -286,15 +311,21 @@ impl<const N: usize> App<N> {
     }
 
     /// Whether the motion-enable line may be high at `now_us` (device clock): Running,
-    /// with the last command computed (from an accepted pose) no more than
-    /// `pose_timeout_us` ago. (That pose may itself have been up to `pose_timeout_us`
-    /// old, so a command is at most twice that from its measurement.) Low in every other state (Idle, Configured, Armed, Hold, Done, Fault, EStop)
-    /// and as soon as the commands go stale, before the link watchdog faults.
+    /// or Paused with a moving R (whose steps keep the tool with it), with the last
+    /// command computed (from an accepted pose) no more than `pose_timeout_us` ago.
+    /// (That pose may itself have been up to `pose_timeout_us` old, so a command is at
+    /// most twice that from its measurement.) Low in every other state (Idle,
+    /// Configured, Armed, Hold, Done, Retracted, Fault, EStop, and Paused with a fixed
+    /// R) and as soon as the commands go stale, before the link watchdog faults.
     #[must_use]
     pub fn motion_allowed(&self, now_us: u64) -> bool {
-        let (State::Running, Some((_, sup)), Some(t)) = (self.state, self.settings, self.last_command_us) else {
+        let (state, Some((_, sup)), Some(t)) = (self.state, self.settings, self.last_command_us) else {
             return false;
         };
+        let stepped_at_rest = matches!(state, State::Paused | State::Done | State::Retracted) && self.moving_incision();
+        if !(state == State::Running || stepped_at_rest) {
+            return false;
+        }
         now_us.saturating_sub(t) <= u64::from(sup.pose_timeout_us)
     }
 
@@ -314,6 +345,12 @@ impl<const N: usize> App<N> {
 
     fn latched(&self) -> bool {
         matches!(self.state, State::EStop | State::Fault)
+    }
+
+    /// Whether R moves ([`Config::incision`]): a pause then keeps stepping, to keep the
+    /// tool with it.
+    fn moving_incision(&self) -> bool {
+        self.controller.config().incision.is_some()
     }
 
     fn at_rest_state(&self) -> State {
@@ -420,16 +457,21 @@ impl<const N: usize> App<N> {
             }
             HostMessage::Heartbeat => ack(out),
             HostMessage::Shutdown => {
-                // Stops like `Stop`; a latch stays latched.
-                if matches!(self.state, State::Running | State::Hold | State::Done) {
+                // Stops (the host is leaving: `Armed`, not `Paused`); a latch stays latched.
+                if matches!(self.state, State::Running | State::Hold | State::Done | State::Paused) {
                     self.state = State::Armed;
+                    self.last_command_us = None;
                 }
                 self.shutdown = true;
                 ack(out);
             }
             HostMessage::Stop => {
                 if matches!(self.state, State::Running | State::Hold | State::Done) {
-                    self.state = State::Armed;
+                    // During insertion, a pause at the arc length reached; otherwise
+                    // stopped.
+                    self.state = if self.tip_inside && self.controller.pause() { State::Paused } else { State::Armed };
+                    self.carried_at_rest = false;
+                    self.last_command_us = None;
                     reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                 }
                 ack(out);
@@ -500,7 +542,7 @@ impl<const N: usize> App<N> {
     /// without the insertion's RCM guarantee.
     #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_start(&mut self) -> Result<(), NackReason> {
-        if !(self.armed && matches!(self.state, State::Armed | State::Done | State::Retracted)) {
+        if !(self.armed && matches!(self.state, State::Armed | State::Done | State::Retracted | State::Paused)) {
             return Err(NackReason::WrongState { state: self.state });
         }
         if self.tip_inside {
@@ -510,10 +552,15 @@ impl<const N: usize> App<N> {
                 // retraction stopped (`Retract` resumes it).
                 return Err(NackReason::TipPastIncision);
             }
-            // Resume: same path, same insertion frame, the robot has held still since
-            // the stop. The sequence keeps increasing (no replay of an old pose), but
-            // may jump once; the time reference starts again.
-            self.controller.hold_still();
+            // Resume: same path, same insertion frame. Either the robot has held still
+            // since the stop, or (a pause with a moving R) it kept executing commands
+            // and the estimates hold. The sequence keeps increasing (no replay of an
+            // old pose), but may jump once; the time reference starts again.
+            if self.state == State::Paused && self.carried_at_rest {
+                self.controller.unpause();
+            } else {
+                self.controller.hold_still();
+            }
             self.seq_jump_allowed = true;
         } else {
             self.controller.restart();
@@ -538,7 +585,10 @@ impl<const N: usize> App<N> {
     #[inline(never)] // cold: its frame stays off the control step's path (the stack)
     fn on_retract(&mut self) -> Result<(), NackReason> {
         let running = matches!(self.state, State::Running | State::Hold);
-        let stopped = matches!(self.state, State::Armed | State::Done) && self.armed;
+        let stopped = matches!(self.state, State::Armed | State::Done | State::Paused) && self.armed;
+        // (With a fixed R nothing is stepped at rest: as after a stop.)
+        let carried =
+            self.moving_incision() && matches!(self.state, State::Paused | State::Done) && self.carried_at_rest;
         if !(running || stopped) {
             return Err(NackReason::WrongState { state: self.state });
         }
@@ -552,9 +602,11 @@ impl<const N: usize> App<N> {
         if !already && !started {
             return Err(NackReason::WrongState { state: self.state });
         }
-        if stopped {
+        if stopped && !carried {
             // The robot has held still since the stop: as a resume.
             self.controller.hold_still();
+        }
+        if stopped {
             self.seq_jump_allowed = true;
             self.last_t_us = None;
             self.latest = None;
@@ -664,23 +716,38 @@ impl<const N: usize> App<N> {
             reply_zero(out);
             return nack(out, NackReason::Latched);
         }
-        if matches!(self.state, State::Done | State::Retracted) {
-            return reply_zero(out);
+        // At rest: with a moving R stepped like a pause (the tool kept with R), with a
+        // fixed R a zero twist.
+        let resting = matches!(self.state, State::Done | State::Retracted | State::Paused);
+        if resting && !self.moving_incision() {
+            reply_zero(out);
+            if self.state == State::Paused {
+                nack(out, NackReason::WrongState { state: self.state });
+            }
+            return;
         }
         if self.rcm_hold {
             // The RCM error passed its limit: nothing moves until an axial `Retract`.
             reply_zero(out);
             return nack(out, NackReason::Latched);
         }
-        let (Some((_, sup)), State::Running | State::Hold) = (self.settings, self.state) else {
+        let (Some((_, sup)), State::Running | State::Hold | State::Paused | State::Done | State::Retracted) =
+            (self.settings, self.state)
+        else {
             reply_zero(out);
             return nack(out, NackReason::WrongState { state: self.state });
         };
+        // At rest, a pose that cannot be used gives a zero twist and the state stays:
+        // the failsafe ladder acts on a run, not on a pause or an end.
         let refuse = |app: &mut Self, out: &mut Outbox, reason| {
-            app.state = State::Hold;
+            if !resting {
+                app.state = State::Hold;
+            }
             reply_zero(out);
             nack(out, reason);
-            app.unusable(sup, now_us, out);
+            if !resting {
+                app.unusable(sup, now_us, out);
+            }
         };
         // Plausible sequence numbers and times only, checked against the last accepted
         // pose; a refused pose never becomes the reference, so no single bad value can
@@ -773,7 +840,10 @@ impl<const N: usize> App<N> {
                 return;
             }
             Err(_) => {
-                self.state = State::Hold;
+                let resting = matches!(self.state, State::Done | State::Retracted | State::Paused);
+                if !resting {
+                    self.state = State::Hold;
+                }
                 reply_zero_twist(out, seq, t_us);
                 // Lockstep: the reply to that pose. Free-running: the tick's own report,
                 // never mistaken for the reply to a request.
@@ -785,8 +855,10 @@ impl<const N: usize> App<N> {
                         DeviceMessage::Held { reason: NackReason::PoseRefused }
                     },
                 );
-                let now_us = clock.now_us();
-                self.unusable(sup, now_us, out);
+                if !resting {
+                    let now_us = clock.now_us();
+                    self.unusable(sup, now_us, out);
+                }
                 return;
             }
         };
@@ -831,11 +903,16 @@ impl<const N: usize> App<N> {
         self.state = match out_step.phase {
             controller_core::Phase::Done => State::Done,
             controller_core::Phase::Retracted => State::Retracted,
+            controller_core::Phase::Insertion if self.state == State::Paused => State::Paused,
             _ => State::Running,
         };
-        if self.state == State::Running {
+        if matches!(self.state, State::Running)
+            || (self.moving_incision() && matches!(self.state, State::Paused | State::Done | State::Retracted))
+        {
             self.last_command_us = Some(clock.now_us());
         }
+        // Commands executed up to the end, or through the pause: the estimates hold.
+        self.carried_at_rest = matches!(self.state, State::Paused | State::Done);
         // The controller saturates already; this is the firmware's own guarantee.
         let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
         reply(out, twist_msg(seq, t_us, &twist));
@@ -866,6 +943,9 @@ impl<const N: usize> App<N> {
         let Some((_, sup)) = self.settings else {
             return;
         };
+        if matches!(self.state, State::Paused | State::Done | State::Retracted) {
+            return self.tick_at_rest(now_us, sup, clock, out);
+        }
         if !matches!(self.state, State::Running | State::Hold) {
             return;
         }
@@ -891,21 +971,29 @@ impl<const N: usize> App<N> {
         if sup.mode != Mode::FreeRunning {
             return;
         }
-        match self.latest {
-            Some(l) if l.age_at(now_us) <= u64::from(sup.pose_timeout_us) => {
-                let age_us = u32::try_from(l.age_at(now_us)).unwrap_or(u32::MAX);
-                // R's observation ages with the pose: by the time since it arrived.
-                let waited = u32::try_from(now_us.saturating_sub(l.rx_us)).unwrap_or(u32::MAX);
-                let incision = l.incision.map(|i| IncisionObservation { age_us: i.age_us.saturating_add(waited), ..i });
-                let m = Measurement { pose: l.pose, seq: l.seq, t_us: now_us, age_us, incision };
-                self.control(&m, sup, clock, out);
-            }
-            _ => {
+        match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
+            Some(m) => self.control(&m, sup, clock, out),
+            None => {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
                 reply(out, DeviceMessage::Held { reason: NackReason::StalePose });
                 self.unusable(sup, now_us, out);
             }
+        }
+    }
+
+    /// The tick at rest (Paused, Done, Retracted), free-running with a moving R: the
+    /// latest pose stepped while it is fresh (a pause at zero tissue speed; at the end,
+    /// or retracted, R's velocity only), a zero twist once it is not (no failsafe
+    /// action: nothing advances). Lockstep, or a fixed R: nothing.
+    #[inline(never)] // cold: its frame stays off the control step's path (the stack)
+    fn tick_at_rest<C: Clock>(&mut self, now_us: u64, sup: Supervision, clock: &mut C, out: &mut Outbox) {
+        if sup.mode != Mode::FreeRunning || !self.moving_incision() {
+            return;
+        }
+        match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
+            Some(m) => self.control(&m, sup, clock, out),
+            None => reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us),
         }
     }
 

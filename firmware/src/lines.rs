@@ -104,6 +104,7 @@ impl<E: InputPin, M: OutputPin, S: OutputPin> SafetyLines<E, M, S> {
 /// | Hold | 4 Hz, half on |
 /// | Done | two 100 ms flashes every 2 s |
 /// | Retracted | three 100 ms flashes every 2 s |
+/// | Paused | 0.5 Hz, half on |
 /// | Fault | 10 Hz, half on |
 /// | EStop | 10 Hz, 20 % on (short flicker) |
 #[must_use]
@@ -129,6 +130,7 @@ pub fn led_on(state: State, now_us: u64) -> bool {
             let p = phase(2_000_000);
             p < 100_000 || (200_000..300_000).contains(&p) || (400_000..500_000).contains(&p)
         }
+        State::Paused => phase(2_000_000) < 1_000_000,
         State::Fault => phase(100_000) < 50_000,
         State::EStop => phase(100_000) < 20_000,
     }
@@ -204,8 +206,17 @@ mod tests {
 
     #[test]
     fn every_state_has_a_distinct_blink_code() {
-        let states =
-            [State::Idle, State::Configured, State::Running, State::Hold, State::Done, State::Fault, State::EStop];
+        let states = [
+            State::Idle,
+            State::Configured,
+            State::Running,
+            State::Hold,
+            State::Done,
+            State::Fault,
+            State::EStop,
+            State::Retracted,
+            State::Paused,
+        ];
         // Sample 2 s at 10 ms: each pattern's on/off sequence.
         let codes: Vec<Vec<bool>> = states.iter().map(|s| (0..200).map(|k| led_on(*s, k * 10_000)).collect()).collect();
         for (i, a) in codes.iter().enumerate() {
@@ -267,6 +278,7 @@ mod tests {
                     let p = phase(2_000_000);
                     p < 100_000 || (200_000..300_000).contains(&p) || (400_000..500_000).contains(&p)
                 }
+                State::Paused => phase(2_000_000) < 1_000_000,
                 State::Fault => phase(100_000) < 50_000,
                 State::EStop => phase(100_000) < 20_000,
             }
@@ -281,6 +293,7 @@ mod tests {
             State::Retracted,
             State::Fault,
             State::EStop,
+            State::Paused,
         ];
         for base in [0u64, (1 << 32) - 5_000_000, u64::MAX - 10_000_000] {
             for k in 0..10_000u64 {

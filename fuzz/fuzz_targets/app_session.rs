@@ -8,8 +8,9 @@
 //! input, and time passing (device time never goes back).
 //!
 //! After every operation a model of the supervisor's safety rules is checked:
-//! - a nonzero twist only in `Running`, with a committed path (`app.path()`), within
-//!   the configured speed limits, finite;
+//! - a nonzero twist only in `Running` (or at rest, `Paused`/`Done`/`Retracted`, with a
+//!   moving R; the sessions keep R fixed), with a committed path (`app.path()`),
+//!   within the configured speed limits, finite;
 //! - after `EStop` (message or input) the state stays `EStop` and every twist is zero
 //!   until a `Reset` is acknowledged; a `Reset` is never acknowledged while the input
 //!   is asserted; after a `Fault` the state stays latched until a `Reset` is
@@ -22,7 +23,7 @@
 //!   every `Ack`/`Nack` names the request (`what`);
 //! - before a good `Hello` (and after a failed one) everything but `Hello` and `EStop`
 //!   is refused with `NoHello`, and the state is never `Running` or `Hold`;
-//! - `motion_allowed(now)` only in `Running` with a committed path;
+//! - `motion_allowed(now)` only where a nonzero twist may be, with a committed path;
 //! - a tick never sends an `Ack`/`Nack`; in lockstep mode never a nonzero twist;
 //! - the E-stop input: asserted, a zero twist first (if not latched yet), and one
 //!   `EStopInput` per change of level;
@@ -167,6 +168,13 @@ impl Harness {
         self.robot_q.renormalize();
     }
 
+    /// Whether the device may command motion in `state`: Running, or at rest with a
+    /// moving R (stepped to keep the tool with it; the sessions here keep R fixed).
+    fn may_move(&self, state: State) -> bool {
+        let moving = self.config.is_some_and(|(c, _)| c.incision.is_some());
+        state == State::Running || (moving && matches!(state, State::Paused | State::Done | State::Retracted))
+    }
+
     /// Checks common to every output.
     fn check_out(&mut self, out: &Outbox, what: &Ctx<'_>) {
         let state = self.app.state();
@@ -182,7 +190,7 @@ impl Harness {
                 DeviceMessage::Twist(t) => {
                     assert!(t.v_ee.iter().chain(&t.w_ee).all(|c| c.is_finite()), "{what}: non-finite twist {t:?}");
                     if !is_zero(t) {
-                        assert_eq!(state, State::Running, "{what}: a nonzero twist {t:?} in {state:?}");
+                        assert!(self.may_move(state), "{what}: a nonzero twist {t:?} in {state:?}");
                         assert!(self.app.path().is_some(), "{what}: a nonzero twist without a committed path");
                         assert!(!self.estop && !self.fault, "{what}: a nonzero twist while latched");
                         assert!(self.helloed, "{what}: a nonzero twist without a good Hello");
@@ -224,7 +232,7 @@ impl Harness {
         if !self.helloed {
             assert!(!matches!(state, State::Running | State::Hold), "{what}: {state:?} without a good Hello");
         }
-        let active = matches!(state, State::Running | State::Hold | State::Done | State::Retracted);
+        let active = matches!(state, State::Running | State::Hold | State::Done | State::Retracted | State::Paused);
         if active || matches!(state, State::Configured | State::Armed) {
             assert!(self.app.supervision().is_some(), "{what}: {state:?} without a configuration");
         }
@@ -233,7 +241,7 @@ impl Harness {
         }
         for t in [self.now, self.now.saturating_add(1), self.now.saturating_add(self.period_us())] {
             if self.app.motion_allowed(t) {
-                assert_eq!(state, State::Running, "{what}: motion allowed in {state:?}");
+                assert!(self.may_move(state), "{what}: motion allowed in {state:?}");
                 assert!(self.app.path().is_some(), "{what}: motion allowed without a path");
             }
         }

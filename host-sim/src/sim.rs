@@ -247,11 +247,15 @@ impl Stepper {
         }
     }
 
-    /// A pause: `Stop` on a device; nothing in process (the controller is simply not
-    /// stepped).
+    /// A pause: `Stop` on a device, [`Controller::pause`] in process. With a fixed R
+    /// the controller is not stepped meanwhile; with a moving one it is, at zero tissue
+    /// speed (what the firmware does in `Paused`).
     fn pause(&mut self) -> Result<(), String> {
         match self {
-            Self::Direct(_) => Ok(()),
+            Self::Direct(ctl) => {
+                ctl.pause();
+                Ok(())
+            }
             Self::Link(session) => session
                 .request(&protocol::HostMessage::Stop, protocol::What::Stop)
                 .map(|_| ())
@@ -259,12 +263,17 @@ impl Stepper {
         }
     }
 
-    /// The resume after a pause: `Start` on a device, [`Controller::hold_still`] in
-    /// process (what the firmware does on that `Start`).
-    fn resume(&mut self) -> Result<(), String> {
+    /// The resume after a pause: `Start` on a device; in process what the firmware
+    /// does on that `Start`: [`Controller::unpause`] if the controller was stepped
+    /// during the pause (`carried`), [`Controller::hold_still`] if the robot held still.
+    fn resume(&mut self, carried: bool) -> Result<(), String> {
         match self {
             Self::Direct(ctl) => {
-                ctl.hold_still();
+                if carried {
+                    ctl.unpause();
+                } else {
+                    ctl.hold_still();
+                }
                 Ok(())
             }
             Self::Link(session) => session
@@ -298,7 +307,10 @@ impl Stepper {
                 }
                 protocol::DeviceMessage::Twist(_) => {}
                 other => {
-                    return Err(format!("{:.2} s: device sent {other:?} while the link was silent", t_us as f64 * 1e-6));
+                    return Err(format!(
+                        "{:.2} s: device sent {other:?} while the link was silent",
+                        t_us as f64 * 1e-6
+                    ));
                 }
             }
         }
@@ -510,19 +522,22 @@ fn run_loop(
     let mut rec = Recorder::new(scenario, points, record);
 
     let mut paused = false;
+    // With a moving R a paused device keeps stepping (the tool stays with R).
+    let stepped_in_pause = config.incision.is_some();
     let mut last_phase = Phase::Approach;
     for k in 0..max_steps {
         let pose = *robot.pose();
         let t_s = k as f64 * ts;
         let t_us = (t_s * 1e6).round() as u64;
         let seq = u32::try_from(k + 1).unwrap_or(u32::MAX);
-        // A pause: no pose is sent, the robot is told to hold still; the tracker goes on.
+        // A pause: with a fixed R no pose is sent and the robot is told to hold still (the
+        // tracker goes on); with a moving R the poses go on, stepped at zero tissue speed.
         if let Some((at_s, duration_s)) = scenario.pause {
             let now_paused = t_s + 0.5 * ts >= at_s && t_s + 0.5 * ts < at_s + duration_s;
             let change = if now_paused && !paused {
                 stepper.pause()
             } else if !now_paused && paused {
-                stepper.resume()
+                stepper.resume(stepped_in_pause)
             } else {
                 Ok(())
             };
@@ -531,7 +546,7 @@ fn run_loop(
                 break;
             }
             paused = now_paused;
-            if paused {
+            if paused && !stepped_in_pause {
                 robot.command(&controller_core::Twist::ZERO);
                 through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
                 continue;

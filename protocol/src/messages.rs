@@ -557,6 +557,12 @@ pub enum State {
     /// Retraction done: the tip is outside R by the clearance; zero twist. `Start`
     /// begins a new approach.
     Retracted,
+    /// `Stop` during insertion: paused at the arc length reached, no progress along the
+    /// path. With a moving incision point the poses are still stepped and the tool is
+    /// kept with R (at zero tissue speed: R's velocity fed forward, the path offset and
+    /// the RCM miss corrected); with a fixed R the twist is zero. `Start` resumes,
+    /// `Retract` withdraws.
+    Paused,
 }
 
 /// Controller phase.
