@@ -150,9 +150,16 @@ impl PaperPath {
     /// [`PathError`] when a parameter makes a degenerate path or `N` is too small.
     pub fn build<const N: usize>(&self) -> Result<Path<N>, PathError> {
         let mut points: Vec<Vector3<f32>, N> = Vec::new();
-        let line_end = Vector3::new(0.0, self.line_length_m, 0.0);
-        line_points(&mut points, Vector3::zeros(), line_end, self.sample_step_m, false)?;
-        self.helix().append_points(&mut points, self.sample_step_m, true)?;
+        // An empty part adds no point (two equal points would be a zero segment).
+        if self.line_length_m > 0.0 {
+            let line_end = Vector3::new(0.0, self.line_length_m, 0.0);
+            line_points(&mut points, Vector3::zeros(), line_end, self.sample_step_m, false)?;
+        } else {
+            push(&mut points, Vector3::zeros())?;
+        }
+        if self.helix().length_m() > 0.0 {
+            self.helix().append_points(&mut points, self.sample_step_m, true)?;
+        }
         Path::from_points(&points)
     }
 }

@@ -115,6 +115,10 @@ impl LinkFaults {
         if self.retries > Self::MAX_RETRIES {
             return Err(("retries".into(), "must be at most 100"));
         }
+        if self.retries == 0 && !self.is_none() {
+            // With nothing re-sent, the first lost message would read as a hung device.
+            return Err(("retries".into(), "must be at least 1 when messages can be lost, damaged or duplicated"));
+        }
         Ok(())
     }
 }

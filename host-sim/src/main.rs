@@ -62,7 +62,7 @@ struct SoakArgs {
     #[arg(long, default_value_t = 1_000_000)]
     periods: u64,
     /// Seed of every random choice.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     seed: u64,
     /// Loss and corruption probability per message, each direction.
     #[arg(long, default_value_t = 0.05)]
@@ -81,7 +81,7 @@ struct SoakArgs {
     json: bool,
 }
 
-fn run_soak(args: &SoakArgs) -> Result<(), String> {
+fn run_soak(args: &SoakArgs) -> Result<(), Failure> {
     let each = host_sim::faults::DirectionFaults {
         loss_probability: args.fault_probability,
         corrupt_probability: args.fault_probability,
@@ -90,7 +90,7 @@ fn run_soak(args: &SoakArgs) -> Result<(), String> {
     let faults = host_sim::faults::LinkFaults::symmetric(each, args.retries);
     faults.validate().map_err(|(field, what)| format!("{field}: {what}"))?;
     if !(0.0..0.1).contains(&args.event_probability) {
-        return Err(format!("--event-probability {} must be in [0, 0.1)", args.event_probability));
+        return Err(format!("--event-probability {} must be in [0, 0.1)", args.event_probability).into());
     }
     let started = std::time::Instant::now();
     let r = host_sim::soak::soak(&host_sim::soak::SoakOptions {
@@ -100,7 +100,8 @@ fn run_soak(args: &SoakArgs) -> Result<(), String> {
         reset_probability: args.event_probability,
         restart_probability: args.event_probability,
         estop_probability: args.event_probability,
-    })?;
+    })
+    .map_err(Failure::Check)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?);
     } else {
@@ -134,7 +135,7 @@ fn run_soak(args: &SoakArgs) -> Result<(), String> {
         }
     }
     if r.violations > 0 {
-        return Err(format!("{} invariant violations", r.violations));
+        return Err(Failure::Check(format!("{} invariant violations", r.violations)));
     }
     Ok(())
 }
@@ -198,10 +199,10 @@ struct FaultsArgs {
     json: bool,
 }
 
-fn run_faults(args: &FaultsArgs) -> Result<(), String> {
+fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
     let scenario = load_scenario(&args.scenario)?;
     if args.seeds == 0 || args.seeds > 10_000 {
-        return Err(format!("--seeds {} must be between 1 and 10,000", args.seeds));
+        return Err(format!("--seeds {} must be between 1 and 10,000", args.seeds).into());
     }
     let campaign = host_sim::campaign::Campaign {
         scenario,
@@ -230,7 +231,7 @@ fn run_faults(args: &FaultsArgs) -> Result<(), String> {
     }
     let bad: u64 = cells.iter().map(|c| c.motion_on_bad_data + c.crc_escapes).sum();
     if bad > 0 {
-        return Err(format!("{bad} runs moved on bad data or accepted a damaged frame"));
+        return Err(Failure::Check(format!("{bad} runs moved on bad data or accepted a damaged frame")));
     }
     Ok(())
 }
@@ -283,6 +284,7 @@ fn load_scenario(name_or_file: &str) -> Result<Scenario, String> {
 
 fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     let base = load_scenario(&args.scenario)?;
+    host_sim::sweep::check_grid(&base, &args.x, &args.y)?;
     let result = sweep(&base, &args.x, &args.y, args.metric, !args.quiet);
     let files = write_sweep(&args.out, &result)?;
     let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
@@ -351,8 +353,8 @@ struct ScenarioArgs {
     /// Control laws (default: the scenario's).
     #[arg(long, value_enum)]
     method: Option<MethodArg>,
-    /// Seed of the tracker's noise (default: the scenario's).
-    #[arg(long)]
+    /// Seed of the tracker's noise (default: the scenario's), 0 to 2^64 − 1.
+    #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
     /// Control period, s.
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
@@ -412,14 +414,17 @@ impl ScenarioArgs {
             drift_ppm: self.device_clock_drift_ppm,
         };
         s.link_key = host_sim::keys::given_key(self.key_file.as_deref())?;
+        // The options checked with the scenario, before anything is built or run (a
+        // `hil --qemu --ts 0` used to build and boot the firmware first).
+        s.config.validate().map_err(|e| format!("invalid configuration: {e}"))?;
         Ok(s)
     }
 }
 
-fn run_hil(args: &HilArgs) -> Result<(), String> {
+fn run_hil(args: &HilArgs) -> Result<(), Failure> {
     let scenario = args.scenario.scenario()?;
     if !(args.connect_after_s >= 0.0 && args.connect_after_s <= 3600.0) {
-        return Err(format!("--connect-after-s {} must be between 0 and 3600 s", args.connect_after_s));
+        return Err(format!("--connect-after-s {} must be between 0 and 3600 s", args.connect_after_s).into());
     }
     let options = hil::HilOptions {
         mode: match args.mode {
@@ -433,13 +438,16 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
         hil::run_serial(&scenario, port, args.baud, options)
     } else {
         let elf = match &args.elf {
+            Some(p) if !p.is_file() => {
+                return Err(Failure::Input(format!("--elf {}: no such file", p.display())));
+            }
             Some(p) => p.clone(),
             None => hil::build_qemu_firmware("board-mps2-an386", &hil::workspace_root().join("target"))
                 .map_err(|e| e.to_string())?,
         };
         hil::run_qemu(&scenario, &elf, options)
     }
-    .map_err(|e| e.to_string())?;
+    .map_err(|e| Failure::Fault(e.to_string()))?;
     if args.scenario.json {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     } else {
@@ -479,10 +487,7 @@ fn run_hil(args: &HilArgs) -> Result<(), String> {
             println!("  firmware exit status: {code}");
         }
     }
-    if let Some(f) = &report.run.fault {
-        return Err(format!("the run stopped on a fault: {f}"));
-    }
-    Ok(())
+    outcome(&report.run, scenario.max_duration_s)
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -517,7 +522,58 @@ struct RunArgs {
     scenario: ScenarioArgs,
 }
 
-fn run_once(args: &RunArgs) -> Result<(), String> {
+/// Why a command failed, and the exit status it gives (README, "Exit status").
+#[derive(Debug)]
+enum Failure {
+    /// 1: a check the command makes failed (the fault campaign, the soak).
+    Check(String),
+    /// 2: bad input: an argument, a scenario file, a path, a file that cannot be written.
+    Input(String),
+    /// 3: the run did not reach the end (out of time, or stalled).
+    Unfinished(String),
+    /// 4: the run stopped on a fault (the controller or the device refused to go on).
+    Fault(String),
+}
+
+impl From<String> for Failure {
+    fn from(e: String) -> Self {
+        Self::Input(e)
+    }
+}
+
+impl Failure {
+    fn code(&self) -> u8 {
+        match self {
+            Self::Check(_) => 1,
+            Self::Input(_) => 2,
+            Self::Unfinished(_) => 3,
+            Self::Fault(_) => 4,
+        }
+    }
+
+    fn message(&self) -> &str {
+        match self {
+            Self::Check(m) | Self::Input(m) | Self::Unfinished(m) | Self::Fault(m) => m,
+        }
+    }
+}
+
+/// The failure a finished run's outcome is, if any.
+fn outcome(run: &host_sim::sim::RunReport, max_duration_s: f64) -> Result<(), Failure> {
+    use host_sim::sim::Outcome;
+    match run.outcome {
+        Outcome::Reached => Ok(()),
+        Outcome::Unfinished => Err(Failure::Unfinished(format!(
+            "the run did not reach the end of the path in max_duration_s = {max_duration_s} s"
+        ))),
+        Outcome::Stalled => Err(Failure::Unfinished(run.stalled.clone().unwrap_or_default())),
+        Outcome::Fault => {
+            Err(Failure::Fault(format!("the run stopped on a fault: {}", run.fault.as_deref().unwrap_or_default())))
+        }
+    }
+}
+
+fn run_once(args: &RunArgs) -> Result<(), Failure> {
     let scenario = args.scenario.scenario()?;
     let link = match args.link {
         None => scenario.link,
@@ -526,6 +582,16 @@ fn run_once(args: &RunArgs) -> Result<(), String> {
         Some(LinkArg::Can) => LinkKind::Can,
         Some(LinkArg::Canfd) => LinkKind::CanFd,
     };
+    if link == LinkKind::Direct && !scenario.link_faults.is_none() {
+        return Err(Failure::Input(format!(
+            "scenario `{}` injects link faults, which need a device behind a link: --link serial, can or canfd",
+            scenario.name
+        )));
+    }
+    // Before the run, so that a bad directory is not found out after it.
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
+    }
     let out = simulate(&scenario, link, args.out.is_some()).map_err(|e| e.to_string())?;
     let report = &out.report;
     if args.scenario.json {
@@ -538,15 +604,12 @@ fn run_once(args: &RunArgs) -> Result<(), String> {
             eprintln!("wrote {}", f.display());
         }
     }
-    if let Some(f) = &report.fault {
-        return Err(format!("the run stopped on a fault: {f}"));
-    }
-    Ok(())
+    outcome(report, scenario.max_duration_s)
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match &cli.command {
+    let result: Result<(), Failure> = match &cli.command {
         None => run_once(&cli.run),
         Some(Command::Run(args)) => run_once(args),
         Some(Command::Hil(args)) => run_hil(args),
@@ -561,26 +624,29 @@ fn main() -> ExitCode {
                 print!("{}", scenario_file::to_toml(&s));
                 Ok(())
             }
-            None => Err(format!("no built-in scenario `{name}`: one of {}", BUILT_IN.join(", "))),
+            None => Err(Failure::Input(format!("no built-in scenario `{name}`: one of {}", BUILT_IN.join(", ")))),
         },
-        Some(Command::Sweep(args)) => run_sweep(args),
+        Some(Command::Sweep(args)) => run_sweep(args).map_err(Failure::from),
         Some(Command::Faults(args)) => run_faults(args),
-        Some(Command::Key(command)) => run_key(command),
+        Some(Command::Key(command)) => run_key(command).map_err(Failure::from),
         Some(Command::Soak(args)) => run_soak(args),
-        Some(Command::Table { json }) => grid().map_err(|e| e.to_string()).and_then(|rows| {
-            if *json {
-                println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);
-            } else {
-                print!("{}", grid_markdown(&rows));
-            }
-            Ok(())
-        }),
+        Some(Command::Table { json }) => grid()
+            .map_err(|e| e.to_string())
+            .and_then(|rows| {
+                if *json {
+                    println!("{}", serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?);
+                } else {
+                    print!("{}", grid_markdown(&rows));
+                }
+                Ok(())
+            })
+            .map_err(Failure::from),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(2)
+            eprintln!("error: {}", e.message());
+            ExitCode::from(e.code())
         }
     }
 }

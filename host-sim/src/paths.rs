@@ -53,6 +53,15 @@ pub enum PathSpecError {
     BadWaypoints(&'static str),
     /// The CSV file could not be read or parsed.
     Csv(String),
+    /// The sampling would give more points than the device holds.
+    TooManyPoints {
+        /// About how many, at the step given.
+        about: f64,
+        /// The device's capacity.
+        capacity: usize,
+        /// The curve's length, m.
+        length_m: f64,
+    },
 }
 
 impl std::fmt::Display for PathSpecError {
@@ -65,6 +74,11 @@ impl std::fmt::Display for PathSpecError {
             ),
             Self::BadWaypoints(why) => f.write_str(why),
             Self::Csv(why) => f.write_str(why),
+            Self::TooManyPoints { about, capacity, length_m } => write!(
+                f,
+                "step_m gives about {about:.0} points; the device holds {capacity}: sample more coarsely (at least {:.3e} m)",
+                length_m / (*capacity as f64 - 2.0)
+            ),
         }
     }
 }
@@ -129,7 +143,8 @@ impl PathSpec {
 }
 
 /// Reads a polyline from CSV text: one point per line, `x,y,z` in m (insertion frame);
-/// a first line that is not numbers is a header; `#` starts a comment.
+/// a first line with no number in it is a header; `#` starts a comment. At most the
+/// device's path capacity of points (checked while reading).
 ///
 /// # Errors
 /// The line and column of the first bad value.
@@ -146,11 +161,18 @@ pub fn parse_csv_points(text: &str) -> Result<Vec<Vector3<f64>>, PathSpecError> 
         let line = record.position().map_or(i as u64 + 1, csv::Position::line);
         let values: Result<Vec<f64>, _> = record.iter().map(str::parse::<f64>).collect();
         match values {
+            Ok(_) if points.len() == crate::sim::PATH_CAPACITY => {
+                return Err(PathSpecError::Csv(format!(
+                    "CSV line {line}: more than {} points, the device's capacity",
+                    crate::sim::PATH_CAPACITY
+                )));
+            }
             Ok(v) if v.len() == 3 => points.push(Vector3::new(v[0], v[1], v[2])),
             Ok(v) => {
                 return Err(PathSpecError::Csv(format!("CSV line {line}: {} values, expected x,y,z", v.len())));
             }
-            Err(_) if i == 0 => {} // a header
+            // A header: a first line with no number at all (`0,0,x` is a typo, not one).
+            Err(_) if i == 0 && record.iter().all(|f| f.parse::<f64>().is_err()) => {}
             Err(e) => return Err(PathSpecError::Csv(format!("CSV line {line}: {e}"))),
         }
     }
@@ -216,6 +238,12 @@ fn resample(dense: &[Vector3<f64>], step_m: f64) -> Result<Vec<Vector3<f64>>, Pa
     if !(step_m.is_finite() && step_m > 0.0) {
         return Err(PathSpecError::BadWaypoints("step_m must be a positive number of metres"));
     }
+    // Counted before anything is sampled: a tiny step must not allocate a huge path.
+    let length_m: f64 = dense.windows(2).map(|s| (s[1] - s[0]).norm()).sum();
+    let capacity = crate::sim::PATH_CAPACITY;
+    if length_m / step_m + 2.0 > capacity as f64 {
+        return Err(PathSpecError::TooManyPoints { about: length_m / step_m + 2.0, capacity, length_m });
+    }
     let mut out = vec![dense[0]];
     let mut next = step_m;
     let mut s = 0.0;
@@ -269,6 +297,25 @@ mod tests {
         // Chords of 0.5 mm arcs: a little shorter than 0.5 mm; the last may be shorter.
         assert!(steps[..steps.len() - 1].iter().all(|d| (d - 5e-4).abs() < 1e-5), "{steps:?}");
         assert!((pts[pts.len() - 1].cast::<f64>() - w[3]).norm() < 1e-7);
+    }
+
+    /// Sizes are checked before anything is allocated, and a first line that is half
+    /// numbers is an error, not a header.
+    #[test]
+    fn sizes_are_checked_first_and_a_bad_first_line_is_not_a_header() {
+        let w = vec![Vector3::zeros(), Vector3::new(0.0, 0.01, 0.0), Vector3::new(0.005, 0.02, 0.0)];
+        let started = std::time::Instant::now();
+        let e = PathSpec::Waypoints { waypoints_m: w.clone(), step_m: 1e-12 }.points().unwrap_err();
+        assert!(matches!(e, PathSpecError::TooManyPoints { capacity: 512, .. }), "{e}");
+        assert!(e.to_string().contains("sample more coarsely"), "{e}");
+        assert!(started.elapsed().as_secs() < 5, "refused before sampling");
+        let fits = PathSpec::Waypoints { waypoints_m: w, step_m: 1e-4 }.points().unwrap();
+        assert!(fits.len() <= crate::sim::PATH_CAPACITY);
+        let many: String = (0..600).map(|k| format!("0,{},0\n", f64::from(k) * 1e-4)).collect();
+        let e = parse_csv_points(&many).unwrap_err().to_string();
+        assert!(e.contains("line 513") && e.contains("capacity"), "{e}");
+        let e = parse_csv_points("0,0,x\n0,0.001,0\n").unwrap_err().to_string();
+        assert!(e.contains("line 1"), "{e}");
     }
 
     #[test]

@@ -126,6 +126,7 @@ pub fn run_free_running(
                         phase: phase_of(t.phase),
                         saturated: t.saturated,
                         step_cycles: t.step_cycles,
+                        arc_length_m: Some(t.s),
                     };
                     let measured = last_sent.as_ref().map(|(s, a)| (s, *a));
                     rec.observe(started.elapsed().as_secs_f64(), &out, robot.pose(), measured);

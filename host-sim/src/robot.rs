@@ -32,6 +32,12 @@ impl RobotPose {
         self.orientation_world * Vector3::y()
     }
 
+    /// The tool tip, world frame, m: E plus `tool_length_m` along the tool axis.
+    #[must_use]
+    pub fn tip_world(&self, tool_length_m: f64) -> Vector3<f64> {
+        self.position_world_m + self.tool_axis_world() * tool_length_m
+    }
+
     /// Rotation matrix world ← E.
     #[must_use]
     pub fn rotation(&self) -> Matrix3<f64> {

@@ -54,6 +54,9 @@ pub struct Scenario {
     pub initial_pose: RobotPose,
     /// The run stops after this much simulated time, s.
     pub max_duration_s: f64,
+    /// The run ends as stalled after this much simulated time without progress
+    /// (`sim::StallWatch`), s.
+    pub stall_after_s: f64,
     /// The tracker that measures the pose.
     pub tracker: TrackerModel,
     /// How the robot executes commands.
@@ -93,6 +96,10 @@ pub struct Scenario {
     pub supervision: crate::session::Supervision,
 }
 
+/// The default [`Scenario::stall_after_s`], s: longer than any hold a failsafe or a
+/// tracker dropout makes in the built-in scenarios.
+pub const DEFAULT_STALL_AFTER_S: f64 = 20.0;
+
 impl Scenario {
     /// The paper's scenario with the default (precise) method.
     #[must_use]
@@ -105,6 +112,7 @@ impl Scenario {
             path: PathSpec::LineHelix(PaperPath::default()),
             initial_pose: paper_initial_pose(&r),
             max_duration_s: 1000.0,
+            stall_after_s: DEFAULT_STALL_AFTER_S,
             tracker: TrackerModel::IDEAL,
             robot: RobotModel::IDEAL,
             link: LinkKind::Direct,

@@ -22,6 +22,7 @@
 //! error names the field: a TOML or type error by its line and key, a bad value by its
 //! dotted path (`controller.beta_per_s: must lie in ...`).
 
+use std::f64::consts::TAU;
 use std::path::{Path as FsPath, PathBuf};
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -55,6 +56,8 @@ struct File {
     #[serde(default = "default_seed")]
     seed: u64,
     max_duration_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    stall_after_s: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     retract_at_s: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -323,9 +326,43 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     if !(f.max_duration_s.is_finite() && f.max_duration_s > 0.0 && f.max_duration_s <= 1e6) {
         return Err(err("max_duration_s", "must be a number of seconds in (0, 1e6]"));
     }
+    let stall_after_s = f.stall_after_s.unwrap_or(crate::scenario::DEFAULT_STALL_AFTER_S);
+    if !(stall_after_s.is_finite() && stall_after_s > 0.0 && stall_after_s <= 1e6) {
+        return Err(err("stall_after_s", format!("must be a number of seconds in (0, 1e6] (it is {stall_after_s})")));
+    }
 
     let path = match f.path {
         PathFile::LineHelix { line_length_m, helix_radius_m, helix_pitch_m, helix_turns, sample_step_m } => {
+            let within = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+                if v.is_finite() && v >= lo && v <= hi {
+                    Ok(())
+                } else {
+                    Err(err(&format!("path.{field}"), format!("must lie in [{lo}, {hi}] {unit} (it is {v})")))
+                }
+            };
+            within("line_length_m", line_length_m, 0.0, 0.5, "m")?;
+            within("helix_radius_m", helix_radius_m, 0.0, 0.1, "m")?;
+            within("helix_pitch_m", helix_pitch_m, 0.0, 0.1, "m")?;
+            within("helix_turns", helix_turns, 0.0, 100.0, "turns")?;
+            within("sample_step_m", sample_step_m, 1e-6, 0.05, "m")?;
+            if line_length_m == 0.0 && (helix_turns == 0.0 || (helix_radius_m == 0.0 && helix_pitch_m == 0.0)) {
+                return Err(err("path", "line_length_m and the helix are both empty: the path has no length"));
+            }
+            // Counted before anything is sampled.
+            let helix_m =
+                helix_turns * (TAU * TAU * helix_radius_m * helix_radius_m + helix_pitch_m * helix_pitch_m).sqrt();
+            let points = ((line_length_m + helix_m) / sample_step_m).ceil() + 2.0;
+            let capacity = crate::sim::PATH_CAPACITY;
+            if points > capacity as f64 {
+                return Err(err(
+                    "path.sample_step_m",
+                    format!(
+                        "gives about {points} points; the device holds {capacity}: sample more coarsely \
+                         (at least {:.3e} m)",
+                        (line_length_m + helix_m) / (capacity as f64 - 2.0)
+                    ),
+                ));
+            }
             PathSpec::LineHelix(PaperPath {
                 line_length_m: line_length_m as f32,
                 helix_radius_m: helix_radius_m as f32,
@@ -520,6 +557,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         path,
         initial_pose,
         max_duration_s: f.max_duration_s,
+        stall_after_s,
         tracker,
         robot,
         link,
@@ -548,9 +586,23 @@ pub fn load(path: &FsPath) -> Result<Scenario, ScenarioError> {
 }
 
 /// An f32 setting written as the shortest decimal that reads back to it (`0.3`, not
-/// `0.30000001192092896`).
-fn short(x: f32) -> String {
-    format!("{x:?}")
+/// `0.30000001192092896`), with `{}` or `{:?}`.
+fn short(x: f32) -> Short {
+    Short(x)
+}
+
+struct Short(f32);
+
+impl std::fmt::Display for Short {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.0)
+    }
+}
+
+impl std::fmt::Debug for Short {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.0)
+    }
 }
 
 /// The scenario as a TOML file, with a comment on every field. A polyline is written
@@ -572,6 +624,10 @@ pub fn to_toml(s: &Scenario) -> String {
     line(format!("name = {:?}", s.name));
     line(format!("seed = {}                 # seed of the tracker's noise", s.seed));
     line(format!("max_duration_s = {:?}     # the run stops after this much simulated time, s", s.max_duration_s));
+    line(format!(
+        "stall_after_s = {:?}     # the run ends as stalled after this long without progress, s",
+        s.stall_after_s
+    ));
     if let Some((at, d)) = s.pause {
         line(format!("pause_at_s = {at:?}   # Stop then, and Start again pause_duration_s later, s"));
         line(format!("pause_duration_s = {d:?}"));
@@ -582,16 +638,8 @@ pub fn to_toml(s: &Scenario) -> String {
     }
     line(String::new());
     line("[geometry]".into());
-    line(format!(
-        "incision_point_m = [{:?}, {:?}, {:?}]   # R, world frame, m",
-        f64::from(r.x),
-        f64::from(r.y),
-        f64::from(r.z)
-    ));
-    line(format!(
-        "tool_length_m = {:?}                      # E to the tip along +y of E, m",
-        f64::from(c.tool_length_m)
-    ));
+    line(format!("incision_point_m = [{:?}, {:?}, {:?}]   # R, world frame, m", short(r.x), short(r.y), short(r.z)));
+    line(format!("tool_length_m = {:?}                      # E to the tip along +y of E, m", short(c.tool_length_m)));
     line(String::new());
     line("[initial_pose]".into());
     line(format!("position_m = [{:?}, {:?}, {:?}]   # E, world frame, m", p.x, p.y, p.z));
@@ -601,14 +649,11 @@ pub fn to_toml(s: &Scenario) -> String {
     match &s.path {
         PathSpec::LineHelix(pp) => {
             line("kind = \"line-helix\"   # or \"polyline\" (file = \"points.csv\") or \"waypoints\"".into());
-            line(format!("line_length_m = {:?}    # straight part from R along +y", f64::from(pp.line_length_m)));
-            line(format!("helix_radius_m = {:?}", f64::from(pp.helix_radius_m)));
-            line(format!("helix_pitch_m = {:?}    # advance along +y per turn", f64::from(pp.helix_pitch_m)));
-            line(format!("helix_turns = {:?}", f64::from(pp.helix_turns)));
-            line(format!(
-                "sample_step_m = {:?}    # arc length between the path's points",
-                f64::from(pp.sample_step_m)
-            ));
+            line(format!("line_length_m = {:?}    # straight part from R along +y", short(pp.line_length_m)));
+            line(format!("helix_radius_m = {:?}", short(pp.helix_radius_m)));
+            line(format!("helix_pitch_m = {:?}    # advance along +y per turn", short(pp.helix_pitch_m)));
+            line(format!("helix_turns = {:?}", short(pp.helix_turns)));
+            line(format!("sample_step_m = {:?}    # arc length between the path's points", short(pp.sample_step_m)));
         }
         PathSpec::Polyline { source, .. } => {
             line("kind = \"polyline\"".into());
@@ -635,21 +680,18 @@ pub fn to_toml(s: &Scenario) -> String {
     line(format!(
         "path_shape = \"{shape}\"   # precise method: \"smooth\" curve through the points or \"polyline\" (paper: always polyline)"
     ));
-    line(format!("lambda_per_s = {:?}   # alignment gain, 1/s; lambda * Ts < 2", f64::from(c.lambda_per_s)));
-    line(format!("gamma = {:?}          # approach gain (rate lambda * gamma)", f64::from(c.gamma)));
-    line(format!("beta_per_s = {:?}     # path-distance gain, 1/s, in (-2/Ts, 0)", f64::from(c.beta_per_s)));
-    line(format!("v_tissue_m_s = {:?}   # tip speed along the path, m/s", f64::from(c.v_tissue_m_s)));
-    line(format!("period_s = {:?}       # control period Ts, s", f64::from(c.period_s)));
+    line(format!("lambda_per_s = {:?}   # alignment gain, 1/s; lambda * Ts < 2", short(c.lambda_per_s)));
+    line(format!("gamma = {:?}          # approach gain (rate lambda * gamma)", short(c.gamma)));
+    line(format!("beta_per_s = {:?}     # path-distance gain, 1/s, in (-2/Ts, 0)", short(c.beta_per_s)));
+    line(format!("v_tissue_m_s = {:?}   # tip speed along the path, m/s", short(c.v_tissue_m_s)));
+    line(format!("period_s = {:?}       # control period Ts, s", short(c.period_s)));
     line(format!(
         "phase_switch_tolerance_m = {:?}   # approach ends at |TR| below this, m",
-        f64::from(c.phase_switch_tolerance_m)
+        short(c.phase_switch_tolerance_m)
     ));
-    line(format!("max_linear_speed_m_s = {:?}", f64::from(c.max_linear_speed_m_s)));
-    line(format!("max_angular_speed_rad_s = {:?}", f64::from(c.max_angular_speed_rad_s)));
-    line(format!(
-        "min_lever_arm_m = {:?}   # no tool rotation while |TR| is below this, m",
-        f64::from(c.min_lever_arm_m)
-    ));
+    line(format!("max_linear_speed_m_s = {:?}", short(c.max_linear_speed_m_s)));
+    line(format!("max_angular_speed_rad_s = {:?}", short(c.max_angular_speed_rad_s)));
+    line(format!("min_lever_arm_m = {:?}   # no tool rotation while |TR| is below this, m", short(c.min_lever_arm_m)));
     line(format!(
         "retract_speed_m_s = {}   # retraction: tip back along the path, then E along the axis, m/s",
         short(c.retract_speed_m_s)
@@ -671,27 +713,27 @@ pub fn to_toml(s: &Scenario) -> String {
             );
             line(format!(
                 "gain = {:?}                # fraction of each measurement's innovation, (0, 1]",
-                f64::from(e.gain)
+                short(e.gain)
             ));
             line(format!(
                 "gate_position_m = {:?}     # a measurement further off is an outlier, m",
-                f64::from(e.gate_position_m)
+                short(e.gate_position_m)
             ));
             line(format!(
                 "gate_rotation_rad = {:?}   # a measurement turned further is an outlier, rad",
-                f64::from(e.gate_rotation_rad)
+                short(e.gate_rotation_rad)
             ));
             line(format!(
                 "max_prediction_s = {:?}    # longest time without an accepted measurement, s",
-                f64::from(e.max_prediction_s)
+                short(e.max_prediction_s)
             ));
             line(format!(
                 "robot_latency_s = {:?}    # the robot's command latency the prediction assumes, s (default: [robot]'s)",
-                f64::from(e.robot_latency_s)
+                short(e.robot_latency_s)
             ));
             line(format!(
                 "robot_lag_s = {:?}    # the robot's lag time constant the prediction assumes, s (default: [robot]'s)",
-                f64::from(e.robot_lag_s)
+                short(e.robot_lag_s)
             ));
         }
         None => line("# [controller.estimator] (absent: each measured pose is used as it is)".into()),
@@ -850,8 +892,21 @@ mod tests {
         assert!(m.starts_with("link.host_to_device.duplicate_probability:"), "{m}");
         let m = msg(paper_with("[link.device_to_host]", "[link.device_to_host]\ndelay_s = 1.0"));
         assert!(m.contains("unknown field `delay_s`"), "{m}");
-        let m = msg(paper_with("helix_turns = 3.0", "helix_turns = 3.0\nsample_step_m = 0.0"));
-        assert!(m.contains("sample_step_m"), "{m}");
+        for (from, to, named) in [
+            ("sample_step_m = 0.0005", "sample_step_m = 0.0", "path.sample_step_m: must lie in"),
+            ("sample_step_m = 0.0005", "sample_step_m = -0.0005", "path.sample_step_m: must lie in"),
+            ("sample_step_m = 0.0005", "sample_step_m = 0.00001", "path.sample_step_m: gives about"),
+            ("helix_turns = 3.0", "helix_turns = -3.0", "path.helix_turns: must lie in"),
+            ("helix_turns = 3.0", "helix_turns = nan", "path.helix_turns: must lie in"),
+            ("line_length_m = 0.015", "line_length_m = -0.015", "path.line_length_m: must lie in"),
+            ("helix_radius_m = 0.005", "helix_radius_m = 1e30", "path.helix_radius_m: must lie in"),
+            ("helix_pitch_m = 0.002", "helix_pitch_m = -1.0", "path.helix_pitch_m: must lie in"),
+        ] {
+            let text = to_toml(&Scenario::paper());
+            assert_eq!(text.matches(from).count(), 1, "{from}");
+            let m = msg(paper_with(from, to));
+            assert!(m.starts_with(named), "{to}: {m}");
+        }
     }
 
     #[test]

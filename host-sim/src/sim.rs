@@ -24,8 +24,9 @@ use crate::scenario::Scenario;
 use crate::session::{LinkKind, Session, SessionError, configure_message};
 use crate::tracker::{Sample, Tracker};
 
-/// Path capacity of the simulated controller, points.
-pub const PATH_CAPACITY: usize = 1024;
+/// Path capacity of the simulated controller, points: the device's, so that a path
+/// that runs in process runs on every link and on a board.
+pub const PATH_CAPACITY: usize = firmware::PATH_CAPACITY;
 
 /// Everything a run measured. Errors in mm, times in s.
 #[derive(Debug, Clone, Serialize)]
@@ -85,8 +86,15 @@ pub struct RunReport {
     /// step; not in the JSON report).
     #[serde(skip)]
     pub twist_bits: Vec<[u32; 6]>,
-    /// Why the run stopped early, if it did.
+    /// Why the run stopped early on a fault (the controller or the device refused to
+    /// go on), if it did.
     pub fault: Option<String>,
+    /// Why the run was ended for making no progress, if it was (see [`StallWatch`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stalled: Option<String>,
+    /// How the run ended: `reached` (the end of the path, or the retraction asked for
+    /// done), `unfinished` (out of `max_duration_s`), `stalled`, or `fault`.
+    pub outcome: Outcome,
     /// The retraction, if the run asked for one (`retract_at_s`) or the device took it
     /// as a failsafe action.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -151,6 +159,90 @@ pub(crate) struct StepOutcome {
     pub saturated: bool,
     /// Its cost on the device (0 in process).
     pub step_cycles: u32,
+    /// The arc length the controller reached along the path, m (`None`: a held step).
+    pub arc_length_m: Option<f32>,
+}
+
+/// How a run ended. A script reads it from `--json`; the CLI's exit status says the
+/// same (0 reached, 3 unfinished or stalled, 4 fault).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    /// The end of the path, or, when the run asked for one, the retraction done.
+    Reached,
+    /// Out of `max_duration_s` before the end.
+    Unfinished,
+    /// No progress for `stall_after_s` ([`StallWatch`]).
+    Stalled,
+    /// The controller or the device refused to go on.
+    Fault,
+}
+
+impl Outcome {
+    fn of(reached_end: bool, retraction: Option<&RetractionReport>, stalled: bool, fault: bool) -> Self {
+        if fault {
+            Self::Fault
+        } else if stalled {
+            Self::Stalled
+        } else if retraction.map_or(reached_end, |r| r.retracted) {
+            Self::Reached
+        } else {
+            Self::Unfinished
+        }
+    }
+}
+
+/// Ends a run that makes no progress: in the approach the true tip must come closer to
+/// the true R, in insertion the controller's arc length must grow, each by more than
+/// [`StallWatch::QUANTUM_M`] within `window_s` of simulated time. Other phases, holds
+/// and the scenario's own pauses restart the clock (they do not advance by design).
+pub(crate) struct StallWatch {
+    window_s: f64,
+    phase: Option<Phase>,
+    best: f64,
+    since_s: f64,
+}
+
+impl StallWatch {
+    /// Progress smaller than this is rounding, m.
+    pub const QUANTUM_M: f64 = 1e-7;
+
+    pub(crate) fn new(window_s: f64) -> Self {
+        Self { window_s, phase: None, best: f64::NEG_INFINITY, since_s: 0.0 }
+    }
+
+    /// Restarts the clock at `t_s` (nothing is expected to advance now).
+    pub(crate) fn hold(&mut self, t_s: f64) {
+        self.phase = None;
+        self.since_s = t_s;
+    }
+
+    /// A period at `t_s` in `phase` with `progress` (larger is further: minus the tip's
+    /// distance to R in the approach, the arc length in insertion). Returns why the run
+    /// is stalled, if it is.
+    pub(crate) fn update(&mut self, t_s: f64, phase: Phase, progress: Option<f64>) -> Option<String> {
+        let Some(p) = progress.filter(|_| matches!(phase, Phase::Approach | Phase::Insertion)) else {
+            self.hold(t_s);
+            return None;
+        };
+        if self.phase != Some(phase) || p > self.best + Self::QUANTUM_M {
+            self.phase = Some(phase);
+            self.best = p;
+            self.since_s = t_s;
+            return None;
+        }
+        (t_s - self.since_s > self.window_s).then(|| {
+            let what = match phase {
+                Phase::Approach => "the tip came no closer to R",
+                _ => "the arc length along the path did not grow",
+            };
+            format!(
+                "stalled at {t_s:.2} s: {what} by more than {:e} m in {} s (stall_after_s)",
+                Self::QUANTUM_M,
+                self.window_s
+            )
+        })
+    }
 }
 
 /// The controller under test: in process, or the firmware behind a link.
@@ -189,6 +281,7 @@ impl Stepper {
                     phase: out.phase,
                     saturated: out.telemetry.saturated,
                     step_cycles: 0,
+                    arc_length_m: Some(out.telemetry.arc_length_m),
                 })
             }
             Self::Link(session) => {
@@ -231,7 +324,13 @@ impl Stepper {
                 }
                 if !reply.others.is_empty() {
                     let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
-                    return Ok(StepOutcome { twist, phase: *last_phase, saturated: false, step_cycles: 0 });
+                    return Ok(StepOutcome {
+                        twist,
+                        phase: *last_phase,
+                        saturated: false,
+                        step_cycles: 0,
+                        arc_length_m: None,
+                    });
                 }
                 let t = reply.telemetry.ok_or_else(|| format!("step {seq}: no telemetry"))?;
                 let phase = match t.phase {
@@ -242,7 +341,13 @@ impl Stepper {
                     protocol::Phase::Retracted => Phase::Retracted,
                 };
                 let twist = Twist { v_ee: reply.twist.v_ee.into(), w_ee: reply.twist.w_ee.into() };
-                Ok(StepOutcome { twist, phase, saturated: t.saturated, step_cycles: t.step_cycles })
+                Ok(StepOutcome {
+                    twist,
+                    phase,
+                    saturated: t.saturated,
+                    step_cycles: t.step_cycles,
+                    arc_length_m: Some(t.s),
+                })
             }
         }
     }
@@ -521,6 +626,7 @@ fn run_loop(
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
     let mut rec = Recorder::new(scenario, points, record);
 
+    let mut stall = StallWatch::new(scenario.stall_after_s);
     let mut paused = false;
     // With a moving R a paused device keeps stepping (the tool stays with R).
     let stepped_in_pause = config.incision.is_some();
@@ -546,6 +652,9 @@ fn run_loop(
                 break;
             }
             paused = now_paused;
+            if paused {
+                stall.hold(t_s);
+            }
             if paused && !stepped_in_pause {
                 robot.command(&controller_core::Twist::ZERO);
                 through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
@@ -561,6 +670,7 @@ fn run_loop(
                 rec.fault = Some(e);
                 break;
             }
+            stall.hold(t_s);
             robot.command(&controller_core::Twist::ZERO);
             through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
             continue;
@@ -581,6 +691,16 @@ fn run_loop(
         };
         last_phase = out.phase;
         rec.observe(t_s, &out, &pose, Some((&sample, age_s)));
+        let progress = match out.phase {
+            Phase::Approach => {
+                Some(-(pose.tip_world(f64::from(config.tool_length_m)) - scenario.incision_at(t_s)).norm())
+            }
+            _ => out.arc_length_m.map(f64::from),
+        };
+        if let Some(why) = stall.update(t_s, out.phase, progress) {
+            rec.stalled = Some(why);
+            break;
+        }
         if rec.retracted() {
             break;
         }
@@ -667,6 +787,8 @@ pub(crate) struct Recorder {
     pub reached_end: bool,
     /// Why the run stopped early.
     pub fault: Option<String>,
+    /// Why the run was ended for making no progress.
+    pub stalled: Option<String>,
 }
 
 impl Recorder {
@@ -711,6 +833,7 @@ impl Recorder {
             rows: Vec::new(),
             reached_end: false,
             fault: None,
+            stalled: None,
         }
     }
 
@@ -879,7 +1002,14 @@ impl Recorder {
             link_faults,
             twist_digest: format!("{:016x}", self.digest.finish()),
             twist_bits: self.twist_bits,
+            outcome: Outcome::of(
+                self.reached_end,
+                self.retraction.as_ref(),
+                self.stalled.is_some(),
+                self.fault.is_some(),
+            ),
             fault: self.fault,
+            stalled: self.stalled,
             retraction: self.retraction.map(|r| RetractionReport { rcm_error_mm: self.retract_rcm.summary(1e3), ..r }),
             failsafes: self.failsafes,
         };
@@ -940,7 +1070,13 @@ mod tests {
     use super::*;
 
     fn outcome(v: [f32; 3], w: [f32; 3], phase: Phase) -> StepOutcome {
-        StepOutcome { twist: Twist { v_ee: v.into(), w_ee: w.into() }, phase, saturated: false, step_cycles: 0 }
+        StepOutcome {
+            twist: Twist { v_ee: v.into(), w_ee: w.into() },
+            phase,
+            saturated: false,
+            step_cycles: 0,
+            arc_length_m: None,
+        }
     }
 
     /// The twist change counts only pairs of consecutive insertion periods: not the

@@ -89,6 +89,9 @@ impl Param {
                 Some(e) => e.gain = v as f32,
                 None => return Err("the scenario has no [controller.estimator]".into()),
             },
+            Self::PositionNoise if !(v.is_finite() && v >= 0.0) => {
+                return Err(format!("position_noise {v} m: a noise RMS is at least 0"));
+            }
             Self::PositionNoise => s.tracker.position_noise_rms_m = v,
             Self::IncisionAmplitude | Self::IncisionFrequency => {
                 let Some(m) = &mut s.incision_motion else {
@@ -284,6 +287,25 @@ impl SweepResult {
     pub fn steps_per_s(&self) -> f64 {
         if self.wall_s > 0.0 { self.steps as f64 / self.wall_s } else { 0.0 }
     }
+}
+
+/// Whether the grid means something for `base`, before any run: two different
+/// parameters, each one the scenario has (an estimator gain needs an estimator, an
+/// incision amplitude a moving R), and values it can take (a noise is not negative).
+/// A value the controller's configuration refuses stays a cell marked invalid.
+///
+/// # Errors
+/// What is wrong, with the parameter and the value.
+pub fn check_grid(base: &Scenario, x: &Axis, y: &Axis) -> Result<(), String> {
+    if x.param == y.param {
+        return Err(format!("--x and --y both sweep `{}`: choose two parameters", x.param.name()));
+    }
+    for (flag, axis) in [("--x", x), ("--y", y)] {
+        for &v in &axis.values {
+            axis.param.apply(&mut base.clone(), v).map_err(|e| format!("{flag} {}={v}: {e}", axis.param.name()))?;
+        }
+    }
+    Ok(())
 }
 
 /// Runs the grid (in parallel). `progress` shows a bar on stderr.

@@ -34,8 +34,8 @@ fn print_edit_run_round_trips() {
     assert_eq!(from_file["twist_digest"], built_in["twist_digest"]);
     // Edited: twice the speed, another name.
     let edited = text.replace("name = \"paper\"", "name = \"mine\"").replacen(
-        "v_tissue_m_s = 0.0010000000474974513",
-        "v_tissue_m_s = 0.002",
+        "v_tissue_m_s = 0.001 ",
+        "v_tissue_m_s = 0.002 ",
         1,
     );
     assert_ne!(edited, text, "the fields to edit are in the printed file");
@@ -95,8 +95,8 @@ fn a_malformed_file_names_the_field() {
     let dir = temp_dir("malformed");
     let text = String::from_utf8(host_sim(&["scenario", "print", "paper"]).stdout).unwrap();
     for (from, to, expect) in [
-        ("gamma = 0.30000001192092896", "gamma = \"high\"", "gamma"),
-        ("gamma = 0.30000001192092896", "gama = 0.3", "unknown field `gama`"),
+        ("gamma = 0.3 ", "gamma = \"high\" ", "gamma"),
+        ("gamma = 0.3 ", "gama = 0.3 ", "unknown field `gama`"),
         ("beta_per_s = -10.0", "beta_per_s = 1.0", "controller.beta_per_s"),
         ("[link]", "[tracker]\nrate_hz = -60.0\n\n[link]", "tracker.rate_hz"),
     ] {
@@ -201,5 +201,117 @@ fn a_key_file_on_every_link() {
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("link.key") && err.contains("64 hexadecimal"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The exit status says how a run ended, and bad input is refused before anything
+/// runs, the field named: 0 the end reached; 2 bad input; 3 the end not reached (out of
+/// `max_duration_s`, or stalled: a path that turns back towards R stops the tip at the
+/// turning point); 4 a fault (a tool pointing away from R is refused at the first step).
+#[test]
+fn the_exit_status_says_how_the_run_ended() {
+    let dir = temp_dir("exit");
+    let paper = String::from_utf8(host_sim(&["scenario", "print", "paper"]).stdout).unwrap();
+    let run = |name: &str, text: &str, extra: &[&str]| {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let mut args = vec!["run", "--scenario", file.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let out = host_sim(&args);
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned(), out.stdout)
+    };
+    let edit = |from: &str, to: &str| {
+        assert_eq!(paper.matches(from).count(), 1, "{from}");
+        paper.replacen(from, to, 1)
+    };
+    let (code, _, stdout) = run("plain", &paper, &["--json"]);
+    assert_eq!(code, Some(0));
+    let r: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    assert_eq!(r["outcome"], "reached");
+
+    for (from, to, field) in [
+        ("helix_turns = 3.0", "helix_turns = -3.0", "path.helix_turns"),
+        ("line_length_m = 0.015 ", "line_length_m = -0.015 ", "path.line_length_m"),
+        ("sample_step_m = 0.0005 ", "sample_step_m = 0.0 ", "path.sample_step_m"),
+        ("sample_step_m = 0.0005 ", "sample_step_m = 1e-7 ", "path.sample_step_m"),
+    ] {
+        let (code, err, _) = run("bad", &edit(from, to), &[]);
+        assert_eq!(code, Some(2), "{to}: {err}");
+        assert!(err.contains(field), "{to}: {err}");
+    }
+
+    let start = paper.find("kind = \"line-helix\"").unwrap();
+    let end = paper.find("[controller]").unwrap();
+    let back = format!(
+        "{}kind = \"waypoints\"\nwaypoints_m = [[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0001, 0.0]]\nstep_m = 0.0005\n\n{}",
+        &paper[..start],
+        &paper[end..]
+    );
+    let (code, err, stdout) = run("back", &back, &["--json"]);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(err.contains("stalled at") && err.contains("arc length"), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&stdout).unwrap();
+    assert_eq!(r["outcome"], "stalled");
+    assert!(r["stalled"].as_str().unwrap().contains("stall_after_s"), "{r}");
+
+    let (code, err, _) = run("short", &edit("max_duration_s = 1000.0", "max_duration_s = 50.0"), &[]);
+    assert_eq!(code, Some(3), "{err}");
+    assert!(err.contains("did not reach the end of the path in max_duration_s = 50 s"), "{err}");
+
+    let away = edit("orientation_wxyz = [", "orientation_wxyz = [1.0, 0.0, 0.0, 0.0]   # was [");
+    let (code, err, _) = run("away", &away, &[]);
+    assert_eq!(code, Some(4), "{err}");
+    assert!(err.contains("fault") && err.contains("points away"), "{err}");
+
+    // Refused before the run: an output directory that cannot be made, link faults with
+    // no link, a firmware file that is not there.
+    let (code, err, stdout) = run("out", &paper, &["--out", "/proc/no/such/dir"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--out /proc/no/such/dir") && stdout.is_empty(), "{err}");
+    let faulty = paper.replacen("loss_probability = 0.0", "loss_probability = 0.1", 1).replacen(
+        "kind = \"direct\"",
+        "kind = \"serial\"",
+        1,
+    );
+    let (code, err, _) = run("faulty", &faulty, &["--link", "direct"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("link faults"), "{err}");
+    let no_retries = faulty.replacen("retries = 3 ", "retries = 0 ", 1);
+    assert!(no_retries.contains("retries = 0 "));
+    let (code, err, _) = run("no-retries", &no_retries, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("link.retries: must be at least 1"), "{err}");
+    let out = host_sim(&["run", "--seed", "-1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("invalid value '-1' for '--seed"));
+    let started = std::time::Instant::now();
+    let out = host_sim(&["hil", "--qemu", "--ts", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("period_s"), "{out:?}");
+    assert!(started.elapsed().as_secs() < 5, "refused before building or booting anything");
+    let out = host_sim(&["hil", "--qemu", "--elf", "/nonexistent/rcm.elf"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--elf /nonexistent/rcm.elf: no such file"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A grid that means nothing is refused before any run (exit status 2): a parameter
+/// the scenario does not have, the same parameter on both axes, a negative noise.
+#[test]
+fn a_meaningless_sweep_is_refused() {
+    let dir = temp_dir("badsweep");
+    let out_dir = dir.join("out");
+    for (x, y, expect) in [
+        ("estimator_gain=0.1:0.5:2", "beta=-20:-5:2", "no [controller.estimator]"),
+        ("beta=-20:-5:2", "beta=-10:-1:2", "both sweep `beta`"),
+        ("position_noise=-1e-4:1e-4:3", "beta=-20:-5:2", "position_noise -0.0001 m"),
+        ("incision_amplitude=0:0.01:2", "beta=-20:-5:2", "no [incision_motion]"),
+    ] {
+        let out = host_sim(&["sweep", "--x", x, "--y", y, "--out", out_dir.to_str().unwrap(), "--quiet"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{x} {y}: {err}");
+        assert!(err.contains(expect), "{x} {y}: {err}");
+        assert!(!out_dir.exists(), "nothing written");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
