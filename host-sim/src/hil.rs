@@ -161,6 +161,25 @@ pub fn workspace_root() -> PathBuf {
 /// # Errors
 /// [`HilError::Build`] with cargo's exit status.
 pub fn build_qemu_firmware(features: &str, target_dir: &Path) -> Result<PathBuf, HilError> {
+    // What the build needs, said by name before cargo fails on it deep in a link.
+    let on_path = |exe: &str| {
+        std::env::var_os("PATH").is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join(exe).is_file()))
+    };
+    if !on_path("flip-link") {
+        return Err(HilError::Build(
+            "flip-link, the firmware's linker, is not installed: `cargo install flip-link --locked`".into(),
+        ));
+    }
+    let rustc = std::env::var_os("RUSTC").unwrap_or_else(|| "rustc".into());
+    let sysroot = Command::new(rustc).args(["--print", "sysroot"]).output().ok();
+    let target_installed = sysroot.is_some_and(|o| {
+        Path::new(String::from_utf8_lossy(&o.stdout).trim()).join("lib/rustlib/thumbv7em-none-eabihf").is_dir()
+    });
+    if !target_installed {
+        return Err(HilError::Build(
+            "the Cortex-M4F target is not installed: `rustup target add thumbv7em-none-eabihf`".into(),
+        ));
+    }
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let status = Command::new(cargo)
         .current_dir(workspace_root())

@@ -289,6 +289,10 @@ fn the_exit_status_says_how_the_run_ended() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("period_s"), "{out:?}");
     assert!(started.elapsed().as_secs() < 5, "refused before building or booting anything");
+    let out = Command::new(env!("CARGO_BIN_EXE_host-sim")).env("PATH", "/nonexistent").args(["hil", "--qemu"]).output();
+    let out = out.unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("flip-link, the firmware's linker, is not installed"));
     let out = host_sim(&["hil", "--qemu", "--elf", "/nonexistent/rcm.elf"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--elf /nonexistent/rcm.elf: no such file"));
