@@ -5,7 +5,7 @@
 //!
 //! | section | what it holds | optional |
 //! |---|---|---|
-//! | top level | `name`, `seed` (tracker noise), `max_duration_s`, `retract_at_s` (ask for the retraction then, or at the end of the path) | `seed`, `retract_at_s` |
+//! | top level | `name`, `seed` (tracker noise), `max_duration_s`, `stall_after_s` (end a run that makes no progress this long; default 20 s), `retract_at_s` (ask for the retraction then, or at the end of the path), `pause_at_s` and `pause_duration_s` | all but `name` and `max_duration_s` |
 //! | `[geometry]` | `incision_point_m` (world), `tool_length_m` | no |
 //! | `[initial_pose]` | `position_m` (E, world), `orientation_wxyz` (world ← E) | no |
 //! | `[path]` | `kind` = `line-helix`, `polyline` (`file`, CSV) or `waypoints` | no |
