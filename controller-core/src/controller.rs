@@ -643,9 +643,9 @@ impl<const N: usize> Controller<N> {
                     phase = Phase::Done;
                     Twist::ZERO.carried(&carry_ee)
                 } else {
-                    let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                     match c.method {
                         Method::Paper => {
+                            let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
                             let t2 = insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
                             alignment_twist(&u, c.lambda_per_s)

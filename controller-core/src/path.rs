@@ -403,6 +403,7 @@ impl<const N: usize> Path<N> {
     /// Projection searched in `hint − behind ..= hint + ahead` (clipped to the path, and
     /// to the default window: at most [`WINDOW_BEHIND`] and [`WINDOW_AHEAD`]).
     #[must_use]
+    #[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
     pub fn project_near_within(&self, x: &Vector3<f32>, hint: usize, behind: usize, ahead: usize) -> Projection {
         let hint = if hint > self.last_index() { self.last_index() } else { hint };
         if self.shape == PathShape::Smooth
@@ -777,6 +778,7 @@ fn arc_length(a: &Vector3<f32>, b: &Vector3<f32>, d: &Vector3<f32>, u0: f32, u1:
 
 /// Squared distance from `x` to a segment, and the distance along it of the nearest
 /// point.
+#[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
 fn segment_distance2(x: &Vector3<f32>, seg: &Segment) -> (f32, f32) {
     let along = clamp((x - seg.start).dot(&seg.unit), 0.0, seg.length_m);
     ((x - (seg.start + seg.unit * along)).norm_squared(), along)

@@ -67,6 +67,7 @@ pub struct NullSpace {
 impl NullSpace {
     /// The null space at `er` (E→R in E, m). `er` must be non-zero.
     #[must_use]
+    #[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
     pub fn new(er: &Vector3<f32>) -> Self {
         let dist_m = er.hw_norm();
         Self { u_er: er / dist_m, dist_m }
@@ -77,6 +78,7 @@ impl NullSpace {
     /// `Q = I − u uᵀ`, `k = 1/(1 + c²)`:
     /// `P = [[u uᵀ + c²k Q, c k [u]×], [−c k [u]×, u uᵀ + k Q]]`.
     #[must_use]
+    #[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
     pub fn project(&self, t: &Twist) -> Twist {
         let u = &self.u_er;
         let c = self.dist_m;
@@ -140,6 +142,7 @@ pub fn approach_interaction(er: &Vector3<f32>) -> Matrix3x6<f32> {
 /// `L_e2⁺ e` in closed form: `−[w; er × e / (1 + ‖er‖²)]`,
 /// `w = (e + er (erᵀe)) / (1 + ‖er‖²)`.
 #[must_use]
+#[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
 pub fn approach_pinv_apply(er: &Vector3<f32>, e: &Vector3<f32>) -> Twist {
     let k = 1.0 / (1.0 + er.norm_squared());
     Twist { v_ee: -(e + er * er.dot(e)) * k, w_ee: -er.cross(e) * k }
@@ -148,6 +151,7 @@ pub fn approach_pinv_apply(er: &Vector3<f32>, e: &Vector3<f32>) -> Twist {
 /// Approach twist (eq. 35): `τ2 = −λγ L_e2⁺ e2`, which alone gives
 /// `de2/dt = −λγ e2` (erratum 7: the effective rate is the product λγ, 1/s).
 #[must_use]
+#[inline(always)] // on the control step (measured: docs/FIRMWARE.md)
 pub fn approach_twist(er: &Vector3<f32>, e2_tr: &Vector3<f32>, lambda: f32, gamma: f32) -> Twist {
     let t = approach_pinv_apply(er, e2_tr);
     let g = -lambda * gamma;
