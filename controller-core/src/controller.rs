@@ -509,7 +509,7 @@ impl<const N: usize> Controller<N> {
         // (Copied only when R moves: a fixed R's step pays nothing for it.)
         let mut incision = None;
         let (r_offset, r_velocity) = match &c.incision {
-            None => (Vector3::zeros(), None),
+            None => (None, None),
             Some(ic) => {
                 let next = incision.insert(self.incision);
                 if let Some(o) = observation {
@@ -520,7 +520,7 @@ impl<const N: usize> Controller<N> {
                 let r = next
                     .at(ic, t_us.saturating_add(lead_us))
                     .map_err(|since_us| StepError::IncisionLost { since_us })?;
-                (r.offset_world_m, Some(r.velocity_world_m_s))
+                (Some(r.offset_world_m), Some(r.velocity_world_m_s))
             }
         };
         // E relative to the configured R, world frame: small numbers, little round-off.
@@ -545,10 +545,13 @@ impl<const N: usize> Controller<N> {
         let used = estimate.as_ref().map_or(&measured, |e: &Estimate| &e.lead_pose);
         let rot = used.orientation_world.to_rotation_matrix().into_inner();
         let y_world = rot.column(1).into_owned();
-        let e_rel = used.e_rel_world_m - r_offset;
+        // (A fixed R subtracts nothing: `x − 0` is `x`, the same bits.)
+        let e_rel = r_offset.map_or(used.e_rel_world_m, |o| used.e_rel_world_m - o);
         let er = rot.transpose() * -e_rel;
-        // E translates with R: the feed-forward, E frame, m/s.
-        let carry_ee = r_velocity.map_or_else(Vector3::zeros, |v| rot.transpose() * v);
+        // E translates with R: the feed-forward, E frame, m/s (`None` for a fixed R,
+        // which then pays nothing for it).
+        let carry_ee = r_velocity.map(|v| rot.transpose() * v);
+        let carry_ee = carry_ee.as_ref();
         let dist = er.hw_norm();
         if !(dist >= MIN_END_EFFECTOR_DISTANCE_M) {
             return Err(StepError::EndEffectorAtIncision);
@@ -582,9 +585,9 @@ impl<const N: usize> Controller<N> {
         let twist = match phase {
             Phase::Approach => {
                 let t2 = approach_twist(&er, &tr, c.lambda_per_s, c.gamma);
-                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)).carried(&carry_ee)
+                carried(alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)), carry_ee)
             }
-            Phase::Done | Phase::Retracted => Twist::ZERO.carried(&carry_ee),
+            Phase::Done | Phase::Retracted => carried(Twist::ZERO, carry_ee),
             Phase::Retraction => {
                 if !withdrawing {
                     // Back along the path: the precise increment towards `s − v·Ts`.
@@ -605,8 +608,9 @@ impl<const N: usize> Controller<N> {
                                 + proj.offset * (c.beta_per_s * ts);
                             rot.transpose() * (frame * step)
                         };
-                        let carry_m = carry_ee * c.period_s;
-                        let (twist, slowed) = precise_insertion_twist(c, &aim_point(&tr, floor_m), &carry_m, &step_ee)?;
+                        let carry_m = carry_ee.map(|v| v * c.period_s);
+                        let (twist, slowed) =
+                            precise_insertion_twist(c, &aim_point(&tr, floor_m), carry_m.as_ref(), &step_ee)?;
                         telemetry.saturated = slowed;
                         twist
                     } else {
@@ -641,16 +645,17 @@ impl<const N: usize> Controller<N> {
                 let v_tissue_m_s = if self.paused { 0.0 } else { c.v_tissue_m_s };
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
-                    Twist::ZERO.carried(&carry_ee)
+                    carried(Twist::ZERO, carry_ee)
                 } else {
                     match c.method {
                         Method::Paper => {
                             let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
                             let t2 = insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
-                            alignment_twist(&u, c.lambda_per_s)
-                                .add(&NullSpace::new(&er).project(&t2))
-                                .carried(&carry_ee)
+                            carried(
+                                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)),
+                                carry_ee,
+                            )
                         }
                         Method::Precise => {
                             // Only what is above the measurement's rounding is corrected,
@@ -665,8 +670,8 @@ impl<const N: usize> Controller<N> {
                                 rot.transpose() * (frame * step)
                             };
                             let tr_aim = aim_point(&tr, floor_m);
-                            let carry_m = carry_ee * c.period_s;
-                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, &carry_m, &step_ee)?;
+                            let carry_m = carry_ee.map(|v| v * c.period_s);
+                            let (twist, slowed) = precise_insertion_twist(c, &tr_aim, carry_m.as_ref(), &step_ee)?;
                             telemetry.saturated = slowed;
                             twist
                         }
@@ -681,7 +686,7 @@ impl<const N: usize> Controller<N> {
         // with a moving R seen with noise, the feedback that keeps the axis on it).
         let twist = if phase == Phase::Retraction && withdrawing {
             let floor_m = rounding_floor_m(&pose.position_world_m, dist);
-            let (twist, slowed, out) = withdrawal_twist(c, &tr, floor_m, &carry_ee, self.axial_only)?;
+            let (twist, slowed, out) = withdrawal_twist(c, &tr, floor_m, carry_ee, self.axial_only)?;
             telemetry.saturated = slowed;
             if out {
                 phase = Phase::Retracted;
@@ -724,25 +729,36 @@ fn withdrawal_twist(
     c: &Config,
     tr: &Vector3<f32>,
     floor_m: f32,
-    carry_ee: &Vector3<f32>,
+    carry_ee: Option<&Vector3<f32>>,
     axial_only: bool,
 ) -> Result<(Twist, bool, bool), StepError> {
     let left_m = c.retract_clearance_m - tr.y;
     if left_m <= 0.0 {
-        return Ok((Twist::ZERO.carried(carry_ee), false, true));
+        return Ok((carried(Twist::ZERO, carry_ee), false, true));
     }
     if axial_only {
         let v = crate::math::min(c.retract_speed_m_s, left_m / c.period_s);
         return Ok((
-            Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }.carried(carry_ee),
+            carried(Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }, carry_ee),
             false,
             false,
         ));
     }
     let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
     let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
-    let (twist, slowed) = precise_insertion_twist(c, &aim_point(tr, floor_m), &(carry_ee * c.period_s), &step_ee)?;
+    let carry_m = carry_ee.map(|v| v * c.period_s);
+    let (twist, slowed) = precise_insertion_twist(c, &aim_point(tr, floor_m), carry_m.as_ref(), &step_ee)?;
     Ok((twist, slowed, false))
+}
+
+/// `twist` carried with R ([`Twist::carried`]) when R moves (`carry_ee`, E frame, m/s),
+/// `twist` itself for a fixed R (`None`): the same bits as carrying it by zero, with no
+/// test of three floats on the fixed-R step.
+fn carried(twist: Twist, carry_ee: Option<&Vector3<f32>>) -> Twist {
+    match carry_ee {
+        Some(v) => twist.carried(v),
+        None => twist,
+    }
 }
 
 /// Segments the windowed projection looks behind the previous one each period.
@@ -851,7 +867,7 @@ fn aim_point(tr: &Vector3<f32>, floor_m: f32) -> Vector3<f32> {
 fn precise_insertion_twist(
     c: &Config,
     tr: &Vector3<f32>,
-    carry_m: &Vector3<f32>,
+    carry_m: Option<&Vector3<f32>>,
     step_ee: &dyn Fn(f32) -> Vector3<f32>,
 ) -> Result<(Twist, bool), StepError> {
     let (mut scale, mut lateral) = (1.0_f32, 1.0_f32);
@@ -875,13 +891,14 @@ fn precise_insertion_twist(
     Ok((twist, scale < 1.0))
 }
 
-/// `carry_m` (E frame, m) is how far R moves during the period: E moves by it on top of
-/// the increment, so the increment relative to R is the one computed. `lateral` (in
-/// (0, 1]) is the part of the tip's lateral move taken, on top of the lever ramp.
+/// `carry_m` (E frame, m; `None` for a fixed R) is how far R moves during the period:
+/// E moves by it on top of the increment, so the increment relative to R is the one
+/// computed. `lateral` (in (0, 1]) is the part of the tip's lateral move taken, on top
+/// of the lever ramp.
 fn precise_twist_for_step(
     c: &Config,
     tr: &Vector3<f32>,
-    carry_m: &Vector3<f32>,
+    carry_m: Option<&Vector3<f32>>,
     step_ee: &Vector3<f32>,
     lateral: f32,
 ) -> Result<Twist, StepError> {
@@ -912,9 +929,12 @@ fn precise_twist_for_step(
         (Vector3::zeros(), Vector3::new(0.0, target.y, 0.0) + tr)
     };
     let phi = rotation_vector_between(&y, &(y + axis_change)).ok_or(StepError::TargetUnreachable)?;
-    // (Unchanged bits for a fixed R: adding +0 would turn a −0 into +0.)
-    let still = carry_m.x == 0.0 && carry_m.y == 0.0 && carry_m.z == 0.0;
-    let translation_ee = if still { translation_ee } else { translation_ee + carry_m };
+    // (Unchanged bits for a fixed R, `None`, or a still one: adding +0 would turn a −0
+    // into +0.)
+    let translation_ee = match carry_m {
+        Some(m) if !(m.x == 0.0 && m.y == 0.0 && m.z == 0.0) => translation_ee + m,
+        _ => translation_ee,
+    };
     Ok(twist_of_increment(&phi, &translation_ee, c.period_s))
 }
 
