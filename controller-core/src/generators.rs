@@ -184,6 +184,17 @@ fn push<const N: usize>(out: &mut Vec<Vector3<f32>, N>, p: Vector3<f32>) -> Resu
 mod tests {
     use super::*;
 
+    /// An empty part adds no point: no line (the helix starts at R), or no helix.
+    #[test]
+    fn an_empty_line_or_helix_builds() {
+        let no_line = PaperPath { line_length_m: 0.0, ..PaperPath::default() }.build::<512>().unwrap();
+        assert_eq!(no_line.start(), Vector3::zeros());
+        assert_eq!(no_line.len(), 1 + 189);
+        let no_helix = PaperPath { helix_turns: 0.0, ..PaperPath::default() }.build::<512>().unwrap();
+        assert_eq!(no_helix.len(), 31);
+        assert!((no_helix.end() - Vector3::new(0.0, 0.015, 0.0)).norm() < 1e-7);
+    }
+
     #[test]
     fn paper_path_shape() {
         let spec = PaperPath::default();
