@@ -46,6 +46,24 @@ pub fn table(r: &RunReport) -> String {
     if let Some(f) = &r.fault {
         let _ = writeln!(out, "  FAULT: {f}");
     }
+    if let Some(s) = &r.stalled {
+        let _ = writeln!(out, "  STALLED: {s}");
+    }
+    if let Some(x) = &r.retraction {
+        let _ = writeln!(
+            out,
+            "  retraction: asked at {:.1} s, {} periods ({:.1} s)   retracted: {}   tip outside R: {:.3} mm",
+            x.requested_at_s,
+            x.steps,
+            x.steps as f64 * r.ts,
+            if x.retracted { "yes" } else { "NO" },
+            x.tip_outside_m * 1e3
+        );
+    }
+    for f in &r.failsafes {
+        let _ = writeln!(out, "  failsafe: {f}");
+    }
+    let _ = writeln!(out, "  outcome: {}", r.outcome.name());
     let _ = writeln!(
         out,
         "\n  {:<34} {:>11} {:>11} {:>11} {:>11}   {:>9}",
@@ -55,6 +73,10 @@ pub fn table(r: &RunReport) -> String {
     row(&mut out, "RCM error (R to tool axis)", &r.rcm_error_mm, Some(PAPER_RCM_STD_MM));
     row(&mut out, "path error (followed path)", &r.path_error_mm, Some(PAPER_PATH_STD_MM));
     row(&mut out, "path error (continuous curve)", &r.path_error_true_mm, None);
+    if let Some(x) = &r.retraction {
+        let _ = writeln!(out, "  retraction ({} samples)", x.steps);
+        row(&mut out, "RCM error (R to tool axis)", &x.rcm_error_mm, None);
+    }
     let _ = writeln!(out, "  approach ({} samples)", r.approach_steps);
     row(&mut out, "RCM error (R to tool axis)", &r.approach_rcm_error_mm, None);
     row(&mut out, "tip to R", &r.approach_tip_to_incision_mm, None);

@@ -179,6 +179,17 @@ pub enum Outcome {
 }
 
 impl Outcome {
+    /// The name `--json` gives it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reached => "reached",
+            Self::Unfinished => "unfinished",
+            Self::Stalled => "stalled",
+            Self::Fault => "fault",
+        }
+    }
+
     fn of(reached_end: bool, retraction: Option<&RetractionReport>, stalled: bool, fault: bool) -> Self {
         if fault {
             Self::Fault

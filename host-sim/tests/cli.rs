@@ -319,3 +319,20 @@ fn a_meaningless_sweep_is_refused() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The readable report says how the run ended and what the retraction did: before, a
+/// retraction run printed "reached end: NO" and nothing about the retraction, though it
+/// had ended as asked (exit status 0).
+#[test]
+fn the_readable_report_shows_the_outcome_and_the_retraction() {
+    let out = host_sim(&["run", "--retract-at-s", "120"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("  outcome: reached\n"), "{text}");
+    let line = text.lines().find(|l| l.starts_with("  retraction: asked at 120.0 s")).expect("a retraction line");
+    assert!(line.contains("retracted: yes") && line.contains("tip outside R: 5.000 mm"), "{line}");
+    assert!(text.contains("  retraction (") && text.contains("samples)\n  RCM error (R to tool axis)"), "{text}");
+    // A run without one has no retraction lines, and says it reached the end.
+    let plain = String::from_utf8(host_sim(&["run"]).stdout).unwrap();
+    assert!(plain.contains("  outcome: reached\n") && !plain.contains("retraction"), "{plain}");
+}
