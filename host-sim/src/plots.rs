@@ -109,6 +109,12 @@ pub fn run_figures(dir: &Path, out: &RunOutput) -> Result<Vec<PathBuf>, String> 
     Ok(files)
 }
 
+/// The 3D figure's axis names (world axes, mm from R).
+pub const AXIS_NAMES: [&str; 3] = ["x / mm", "y / mm", "z / mm"];
+
+/// The 3D figure's legend: the desired path, the tip, R.
+pub const LEGEND: [&str; 3] = ["desired path", "tool tip (insertion)", "incision point R"];
+
 /// Figure 3: the tip during insertion, the desired path, R.
 #[derive(Debug)]
 pub struct TipPath3d<'a> {
@@ -145,7 +151,7 @@ impl Figure for TipPath3d<'_> {
             (mid - half)..(mid + half)
         };
         let mut chart = ChartBuilder::on(root)
-            .caption("Tool tip (red) and desired path (blue), world axes, mm from R (black)", ("sans-serif", 22))
+            .caption("Tool tip and desired path during insertion, world axes, mm from R", ("sans-serif", 22))
             .margin(20)
             .build_cartesian_3d(range(axes[0]), range(axes[1]), range(axes[2]))
             .map_err(e)?;
@@ -156,15 +162,73 @@ impl Figure for TipPath3d<'_> {
             pb.into_matrix()
         });
         chart.configure_axes().label_style(("sans-serif", 14)).draw().map_err(e)?;
-        chart.draw_series(LineSeries::new(path, BLUE.stroke_width(2))).map_err(e)?;
-        chart.draw_series(LineSeries::new(tip, RED.stroke_width(1))).map_err(e)?;
+        // The axis names, beside the middle of the edges plotters puts the tick labels on
+        // at this yaw and pitch (x and z along the floor's front edges, y up the left).
+        let [(x0, x1), (y0, y1), (z0, z1)] = axes.map(|a| {
+            let r = range(a);
+            (r.start, r.end)
+        });
+        let name_style = ("sans-serif", 16).into_font().color(&BLACK);
+        for (at, offset, name) in [
+            ((0.5 * (x0 + x1), y0, z1), (-70, 30), AXIS_NAMES[0]),
+            ((x0, 0.5 * (y0 + y1), z1), (-85, 0), AXIS_NAMES[1]),
+            ((x1, y0, 0.5 * (z0 + z1)), (40, 30), AXIS_NAMES[2]),
+        ] {
+            chart
+                .plotting_area()
+                .draw(&(EmptyElement::at(at) + Text::new(name, offset, name_style.clone())))
+                .map_err(e)?;
+        }
+        // The path wide and pale under a thin tip: where the tip follows the path (within
+        // micrometres) the path shows on both sides of it.
+        let path_style = RGBColor(120, 160, 235).stroke_width(7);
+        let tip_style = RED.stroke_width(2);
+        // A wide line through points closer than a few pixels gets spikes at its joins
+        // (the bitmap backend's mitres): each line is drawn through points some pixels apart.
+        let area = chart.plotting_area();
+        let (path, tip) = (thin(&path, 6, |p| area.map_coordinate(p)), thin(&tip, 2, |p| area.map_coordinate(p)));
+        chart
+            .draw_series(LineSeries::new(path, path_style))
+            .map_err(e)?
+            .label(LEGEND[0])
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], path_style));
+        chart
+            .draw_series(LineSeries::new(tip, tip_style))
+            .map_err(e)?
+            .label(LEGEND[1])
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], tip_style));
         chart
             .draw_series(PointSeries::of_element([(0.0, 0.0, 0.0)], 5, BLACK.filled(), &|c, s, st| {
                 Circle::new(c, s, st)
             }))
+            .map_err(e)?
+            .label(LEGEND[2])
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.filled()));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
             .map_err(e)?;
         Ok(())
     }
+}
+
+/// The points of a line at least `min_px` pixels apart where `to_px` puts them, and the
+/// last one.
+fn thin<P: Copy>(points: &[P], min_px: i32, to_px: impl Fn(&P) -> (i32, i32)) -> Vec<P> {
+    let mut last: Option<(i32, i32)> = None;
+    let mut kept = Vec::new();
+    for (i, p) in points.iter().enumerate() {
+        let px = to_px(p);
+        if i + 1 == points.len() || last.is_none_or(|l| (px.0 - l.0).pow(2) + (px.1 - l.1).pow(2) >= min_px.pow(2)) {
+            last = Some(px);
+            kept.push(*p);
+        }
+    }
+    kept
 }
 
 /// One line of a panel: the phase its rows come from, its label, its value (m).

@@ -13,6 +13,7 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use rayon::prelude::*;
 
 use crate::paths::PathSpecError;
@@ -405,7 +406,8 @@ pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, String> {
     Ok(files)
 }
 
-/// The heatmap of a sweep (log colour scale; marked cells grey with a letter).
+/// The heatmap of a sweep (log colour scale, the colour bar labelled; marked cells grey with
+/// a letter, explained in a key under the plot: [`mark`]).
 #[derive(Debug)]
 pub struct Heatmap<'a> {
     /// The sweep.
@@ -440,7 +442,8 @@ impl Figure for Heatmap<'_> {
         let lo = ok.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = ok.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let (llo, lhi) = if ok.is_empty() { (0.0, 1.0) } else { (lo.log10(), hi.log10().max(lo.log10() + 1e-12)) };
-        let (main, bar) = root.split_horizontally(870);
+        let (plot, key) = root.split_vertically(h_of(root) - KEY_HEIGHT);
+        let (main, bar) = plot.split_horizontally(860);
         let caption = if ok.is_empty() {
             format!("{} — no run reached the end", r.metric.label())
         } else {
@@ -467,34 +470,33 @@ impl Figure for Heatmap<'_> {
                 let color = if c.value.is_finite() && c.value > 0.0 {
                     viridis((c.value.log10() - llo) / (lhi - llo)).filled()
                 } else {
-                    RGBColor(190, 190, 190).filled()
+                    NO_VALUE.filled()
                 };
                 Rectangle::new([(c.x - hx, c.y - hy), (c.x + hx, c.y + hy)], color)
             }))
             .map_err(e)?;
+        let centred = Pos::new(HPos::Center, VPos::Center);
         chart
-            .draw_series(r.cells.iter().filter(|c| c.status != Status::Ok).map(|c| {
-                let letter = match c.status {
-                    Status::Invalid(_) => "I",
-                    Status::Fault(_) => "F",
-                    Status::Diverged => "D",
-                    _ => "U",
-                };
-                Text::new(letter, (c.x - hx * 0.4, c.y + hy * 0.6), ("sans-serif", 14).into_font().color(&BLACK))
+            .draw_series(r.cells.iter().filter_map(|c| {
+                let (letter, _) = mark(&c.status)?;
+                Some(Text::new(letter, (c.x, c.y), ("sans-serif", 18).into_font().color(&BLACK).pos(centred)))
             }))
             .map_err(e)?;
-        // Colour bar.
+        // Colour bar, labelled with the metric and its unit.
         let mut cb = ChartBuilder::on(&bar)
             .margin_top(50)
-            .margin_bottom(60)
-            .y_label_area_size(60)
+            .margin_bottom(45)
+            .margin_right(15)
+            .y_label_area_size(85)
             .build_cartesian_2d(0.0..1.0, llo..lhi)
             .map_err(e)?;
         cb.configure_mesh()
             .disable_mesh()
             .disable_x_axis()
-            .y_label_formatter(&|v| format!("{:.1e}", 10f64.powf(*v)))
+            .y_desc(colour_bar_label(r.metric))
+            .y_label_formatter(&|v| format!("{:.2e}", 10f64.powf(*v)))
             .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
             .draw()
             .map_err(e)?;
         let n = 64;
@@ -504,8 +506,55 @@ impl Figure for Heatmap<'_> {
             Rectangle::new([(0.0, a), (1.0, b)], viridis(i as f64 / (n - 1) as f64).filled())
         }))
         .map_err(e)?;
+        // The key to the cell marks, two by two, under the plot.
+        let text = ("sans-serif", 14).into_font().color(&BLACK);
+        let letter = ("sans-serif", 16).into_font().color(&BLACK).pos(centred);
+        for (i, (mark, meaning)) in marks().iter().enumerate() {
+            let (x, y) = (110 + 440 * (i as i32 % 2), 8 + 26 * (i as i32 / 2));
+            key.draw(&Rectangle::new([(x, y), (x + 20, y + 20)], NO_VALUE.filled())).map_err(e)?;
+            key.draw(&Text::new(*mark, (x + 10, y + 10), letter.clone())).map_err(e)?;
+            key.draw(&Text::new(meaning.clone(), (x + 28, y + 3), text.clone())).map_err(e)?;
+        }
         Ok(())
     }
+}
+
+/// The height of the key under the heatmap, px.
+const KEY_HEIGHT: i32 = 62;
+
+/// The colour of a cell without a value (every marked cell).
+const NO_VALUE: RGBColor = RGBColor(190, 190, 190);
+
+fn h_of<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>) -> i32 {
+    i32::try_from(area.dim_in_pixel().1).unwrap_or(i32::MAX)
+}
+
+/// The letter a cell of this status is marked with on the heatmap, and what it means
+/// (`None` for `Ok`: its colour is its value).
+#[must_use]
+pub fn mark(status: &Status) -> Option<(&'static str, String)> {
+    match status {
+        Status::Ok => None,
+        Status::Invalid(_) => Some(("I", "invalid: the controller refused the configuration".into())),
+        Status::Fault(_) => Some(("F", "fault: the run stopped on an error".into())),
+        Status::Diverged => Some(("D", format!("diverged: error above {DIVERGED_MM} mm, end not reached"))),
+        Status::Unfinished => Some(("U", "unfinished: end not reached in max_duration_s".into())),
+    }
+}
+
+/// Every mark of the heatmap's key, in the key's order.
+#[must_use]
+pub fn marks() -> Vec<(&'static str, String)> {
+    [Status::Invalid(String::new()), Status::Fault(String::new()), Status::Diverged, Status::Unfinished]
+        .iter()
+        .filter_map(mark)
+        .collect()
+}
+
+/// The colour bar's label: the metric, its unit, the scale.
+#[must_use]
+pub fn colour_bar_label(metric: Metric) -> String {
+    format!("{} (log scale)", metric.label())
 }
 
 #[cfg(test)]

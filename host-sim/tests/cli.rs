@@ -122,11 +122,26 @@ fn assert_png(path: &Path) {
     assert!(white < buf.len() / 3, "{path:?} is blank");
 }
 
-fn assert_svg(path: &Path) {
+/// Checks that `path` is an SVG of some substance, and returns its texts (each `<text>`
+/// element's, trimmed).
+fn assert_svg(path: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(path).unwrap();
     let doc = roxmltree::Document::parse(&text).unwrap();
     assert_eq!(doc.root_element().tag_name().name(), "svg");
     assert!(doc.descendants().filter(|n| n.is_element()).count() > 20, "{path:?}");
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| {
+            n.descendants().filter(|t| t.is_text()).filter_map(|t| t.text()).collect::<String>().trim().to_string()
+        })
+        .collect()
+}
+
+/// Every one of `wanted` is a whole text of the figure.
+fn assert_texts(path: &Path, texts: &[String], wanted: &[&str]) {
+    for w in wanted {
+        assert!(texts.iter().any(|t| t == w), "`{w}` is not a text of {path:?}: {texts:?}");
+    }
 }
 
 #[test]
@@ -143,6 +158,14 @@ fn out_writes_the_time_series_and_figures() {
         assert_png(&dir.join(format!("{stem}.png")));
         assert_svg(&dir.join(format!("{stem}.svg")));
     }
+    // The 3D figure names its axes, with the unit, and has a legend.
+    let svg = dir.join("tip_path_3d.svg");
+    let texts = assert_svg(&svg);
+    assert_texts(
+        &svg,
+        &texts,
+        &["x / mm", "y / mm", "z / mm", "desired path", "tool tip (insertion)", "incision point R"],
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["seed"], 1);
@@ -170,7 +193,27 @@ fn a_sweep_writes_its_grid_and_marks_failures() {
     assert_eq!(csv.lines().count(), 7);
     assert_eq!(csv.lines().filter(|l| l.contains(",invalid,")).count(), 2);
     assert_png(&dir.join("heatmap_beta_v_tissue.png"));
-    assert_svg(&dir.join("heatmap_beta_v_tissue.svg"));
+    // The colour bar says what it shows, in what unit; the key says what the marks mean,
+    // every mark, whether the grid has it or not.
+    let svg = dir.join("heatmap_beta_v_tissue.svg");
+    let texts = assert_svg(&svg);
+    assert_texts(
+        &svg,
+        &texts,
+        &[
+            "path error RMS, mm (log scale)",
+            "invalid: the controller refused the configuration",
+            "fault: the run stopped on an error",
+            "diverged: error above 1 mm, end not reached",
+            "unfinished: end not reached in max_duration_s",
+            "I",
+            "F",
+            "D",
+            "U",
+        ],
+    );
+    // The two invalid cells are marked on the grid, and the key has its own `I`.
+    assert_eq!(texts.iter().filter(|t| *t == "I").count(), 3, "{texts:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
