@@ -572,8 +572,9 @@ mod tests {
         assert!("beta=1:x:3".parse::<Axis>().unwrap_err().contains("END `x`"));
     }
 
+    /// A run out of time in the approach is unfinished; β outside (−2/Ts, 0) is invalid.
     #[test]
-    fn a_grid_keeps_invalid_and_diverged_runs() {
+    fn a_grid_keeps_invalid_and_unfinished_runs() {
         let mut base = Scenario::paper();
         base.max_duration_s = 75.0; // ends in the approach: every valid run is unfinished
         let x: Axis = "beta=-30:-10:2".parse().unwrap(); // −30 is outside (−20, 0)
@@ -583,5 +584,31 @@ mod tests {
         assert_eq!(r.cells[0].status.word(), "invalid");
         assert_eq!(r.cells[1].status, Status::Unfinished);
         assert!(r.cells.iter().all(|c| c.value.is_nan()));
+    }
+
+    /// A robot that executes each twist three periods late (0.3 s at Ts = 0.1 s) makes
+    /// the loop at β = −19 /s unstable: the error grows past [`DIVERGED_MM`], the run
+    /// stalls before the end, and the cell is `diverged`; at β = −1 /s the same robot
+    /// reaches the end.
+    #[test]
+    fn a_grid_keeps_diverged_runs() {
+        let mut base = Scenario::paper();
+        base.robot.command_latency_s = 0.3;
+        let x: Axis = "beta=-19:-1:2".parse().unwrap();
+        let y: Axis = "lambda=0.3:0.3:1".parse().unwrap();
+        let r = sweep(&base, &x, &y, Metric::PathRms, false);
+        assert_eq!(r.cells.len(), 2);
+        assert_eq!(r.cells[0].status, Status::Diverged, "{:?}", r.cells[0]);
+        assert!(r.cells[0].value.is_nan());
+        assert_eq!(r.cells[1].status, Status::Ok, "{:?}", r.cells[1]);
+        assert!(r.cells[1].value.is_finite());
+        // The diverged run itself: out of the bound, and not at the end.
+        let mut s = base.clone();
+        s.config.beta_per_s = -19.0;
+        let run = crate::sim::run(&s).unwrap();
+        assert!(!run.reached_end && run.fault.is_none(), "{run:?}");
+        assert!(run.path_error_mm.max.max(run.rcm_error_mm.max) > DIVERGED_MM, "{run:?}");
+        assert!(run.stalled.is_some(), "{run:?}");
+        assert_eq!(mark(&r.cells[0].status).map(|(letter, _)| letter), Some("D"));
     }
 }
