@@ -7,7 +7,7 @@
 //! |---|---|---|
 //! | top level | `name`, `seed` (tracker noise), `max_duration_s`, `stall_after_s` (end a run that makes no progress this long; default 20 s), `retract_at_s` (ask for the retraction then, or at the end of the path), `pause_at_s` and `pause_duration_s` | all but `name` and `max_duration_s` |
 //! | `[geometry]` | `incision_point_m` (world), `tool_length_m` | no |
-//! | `[initial_pose]` | `position_m` (E, world), `orientation_wxyz` (world ← E) | no |
+//! | `[initial_pose]` | `offset_from_incision_m` (E − R, world axes: the start follows an edited R) or `position_m` (E, world), one of them; `orientation_wxyz` (world ← E) | no |
 //! | `[path]` | `kind` = `line-helix`, `polyline` (`file`, CSV) or `waypoints` | no |
 //! | `[controller]` | method, gains, period, tissue speed, limits | no |
 //! | `[controller.estimator]` | the pose estimator | yes: none |
@@ -128,7 +128,12 @@ struct Geometry {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct InitialPose {
-    position_m: [f64; 3],
+    /// E, world frame (absolute; stays where it is when R is edited).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    position_m: Option<[f64; 3]>,
+    /// E − R, world axes (E moves with an edited R).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    offset_from_incision_m: Option<[f64; 3]>,
     orientation_wxyz: [f64; 4],
 }
 
@@ -313,7 +318,28 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         if v.iter().all(|c| c.is_finite()) { Ok(Vector3::from(v)) } else { Err(err(field, "NaN or infinite")) }
     };
     let r = finite3("geometry.incision_point_m", f.geometry.incision_point_m)?;
-    let position = finite3("initial_pose.position_m", f.initial_pose.position_m)?;
+    let position = match (f.initial_pose.position_m, f.initial_pose.offset_from_incision_m) {
+        (Some(p), None) => finite3("initial_pose.position_m", p)?,
+        (None, Some(o)) => {
+            let e = r + finite3("initial_pose.offset_from_incision_m", o)?;
+            if !e.iter().all(|c| c.is_finite()) {
+                return Err(err("initial_pose.offset_from_incision_m", "R + the offset is not finite"));
+            }
+            e
+        }
+        (Some(_), Some(_)) => {
+            return Err(err(
+                "initial_pose",
+                "give E's start as offset_from_incision_m (E - R) or as position_m (world), not both",
+            ));
+        }
+        (None, None) => {
+            return Err(err(
+                "initial_pose",
+                "missing E's start: offset_from_incision_m (E - R, world axes) or position_m (world)",
+            ));
+        }
+    };
     let [w, x, y, z] = f.initial_pose.orientation_wxyz;
     let q = Quaternion::new(w, x, y, z);
     if !(q.norm().is_finite() && (q.norm() - 1.0).abs() < 1e-6) {
@@ -605,6 +631,24 @@ impl std::fmt::Debug for Short {
     }
 }
 
+/// The offset `o` from `r` whose sum `r + o` (in f64, as [`parse`] computes it) is `p`
+/// exactly, per coordinate; the plain difference when no offset a few ulps from it is.
+fn offset_from(r: &Vector3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| {
+        let d = p[i] - r[i];
+        let (mut up, mut down) = (d, d);
+        for _ in 0..8 {
+            for o in [up, down] {
+                if r[i] + o == p[i] {
+                    return o;
+                }
+            }
+            (up, down) = (up.next_up(), down.next_down());
+        }
+        d
+    })
+}
+
 /// The scenario as a TOML file, with a comment on every field. A polyline is written
 /// as a reference to its CSV file (its `source`).
 #[must_use]
@@ -641,8 +685,13 @@ pub fn to_toml(s: &Scenario) -> String {
     line(format!("incision_point_m = [{:?}, {:?}, {:?}]   # R, world frame, m", short(r.x), short(r.y), short(r.z)));
     line(format!("tool_length_m = {:?}                      # E to the tip along +y of E, m", short(c.tool_length_m)));
     line(String::new());
-    line("[initial_pose]".into());
-    line(format!("position_m = [{:?}, {:?}, {:?}]   # E, world frame, m", p.x, p.y, p.z));
+    // Relative to R, so that an edited R takes the start with it; the offset is the one
+    // that gives E's start bit for bit (R + offset, R as the file reads it: the f64 of
+    // the decimal written).
+    let r_read = Vector3::from_fn(|i, _| format!("{:?}", short(r[i])).parse::<f64>().unwrap_or(f64::from(r[i])));
+    let o = offset_from(&r_read, &p);
+    line("[initial_pose]   # E's start: offset_from_incision_m (moves with R) or position_m (world, fixed)".into());
+    line(format!("offset_from_incision_m = [{:?}, {:?}, {:?}]   # E - R, world axes, m", o.x, o.y, o.z));
     line(format!("orientation_wxyz = [{:?}, {:?}, {:?}, {:?}]   # world <- E, unit quaternion", q.w, q.i, q.j, q.k));
     line(String::new());
     line("[path]   # insertion frame, m; it starts at R = (0, 0, 0) and goes into +y".into());
@@ -923,6 +972,45 @@ mod tests {
         let missing = load_text(&edited.replace("p.csv", "nope.csv"), &dir).unwrap_err().to_string();
         assert!(missing.starts_with("path.file:") && missing.contains("nope.csv"), "{missing}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The printed start pose follows an edited R: E − R stays what it was (it used to
+    /// be written as an absolute position, which stayed behind).
+    #[test]
+    fn the_printed_start_follows_an_edited_incision_point() {
+        let s = Scenario::paper();
+        let text = to_toml(&s);
+        let from = "incision_point_m = [0.45, 0.05, 0.1]";
+        assert_eq!(text.matches(from).count(), 1, "{text}");
+        let moved = parse(&text.replacen(from, "incision_point_m = [0.46, 0.04, 0.12]", 1), FsPath::new(".")).unwrap();
+        let (r0, r1) = (s.incision_point(), moved.incision_point());
+        assert!((r1 - r0 - Vector3::new(0.01, -0.01, 0.02)).norm() < 1e-7, "{r0} {r1}");
+        let (e0, e1) = (s.initial_pose.position_world_m, moved.initial_pose.position_world_m);
+        assert!((e1 - e0 - Vector3::new(0.01, -0.01, 0.02)).norm() < 1e-12, "E moved by {}", e1 - e0);
+        assert_eq!(moved.initial_pose.orientation_world, s.initial_pose.orientation_world);
+    }
+
+    /// `position_m` (world) still reads, instead of the offset and never with it.
+    #[test]
+    fn the_start_is_an_offset_from_r_or_a_world_position() {
+        let s = Scenario::paper();
+        let text = to_toml(&s);
+        let start = text.find("offset_from_incision_m = ").unwrap();
+        let end = start + text[start..].find('\n').unwrap();
+        let p = s.initial_pose.position_world_m;
+        let world = format!("position_m = [{:?}, {:?}, {:?}]", p.x, p.y, p.z);
+        let absolute = format!("{}{world}{}", &text[..start], &text[end..]);
+        assert_eq!(parse(&absolute, FsPath::new(".")).unwrap(), s);
+        let both = format!("{}{world}\n{}", &text[..start], &text[start..]);
+        let m = parse(&both, FsPath::new(".")).unwrap_err().to_string();
+        assert!(m.starts_with("initial_pose:") && m.contains("not both"), "{m}");
+        let neither = format!("{}{}", &text[..start], &text[end + 1..]);
+        let m = parse(&neither, FsPath::new(".")).unwrap_err().to_string();
+        assert!(m.starts_with("initial_pose:") && m.contains("missing"), "{m}");
+        let nan = text.replacen("offset_from_incision_m = [", "offset_from_incision_m = [nan, ", 1);
+        let nan = nan.replacen(", 0.24458742577973536]", "]", 1);
+        let m = parse(&nan, FsPath::new(".")).unwrap_err().to_string();
+        assert!(m.starts_with("initial_pose.offset_from_incision_m:"), "{m}");
     }
 
     fn load_text(text: &str, dir: &FsPath) -> Result<Scenario, ScenarioError> {
