@@ -244,6 +244,9 @@ enum ScenarioCommand {
     Print {
         /// One of `host-sim scenario list`.
         name: String,
+        /// Write the file here instead, a polyline's CSV named relative to it.
+        #[arg(long, value_name = "FILE")]
+        out: Option<std::path::PathBuf>,
     },
 }
 
@@ -619,11 +622,16 @@ fn main() -> ExitCode {
             }
             Ok(())
         }
-        Some(Command::Scenario(ScenarioCommand::Print { name })) => match Scenario::built_in(name) {
-            Some(s) => {
-                print!("{}", scenario_file::to_toml(&s));
-                Ok(())
-            }
+        Some(Command::Scenario(ScenarioCommand::Print { name, out })) => match Scenario::built_in(name) {
+            Some(s) => match out {
+                None => {
+                    print!("{}", scenario_file::to_toml(&s));
+                    Ok(())
+                }
+                Some(file) => std::fs::write(file, scenario_file::to_toml_at(&s, file))
+                    .map(|()| eprintln!("wrote {}", file.display()))
+                    .map_err(|e| Failure::Input(format!("--out {}: {e}", file.display()))),
+            },
             None => Err(Failure::Input(format!("no built-in scenario `{name}`: one of {}", BUILT_IN.join(", ")))),
         },
         Some(Command::Sweep(args)) => run_sweep(args).map_err(Failure::from),

@@ -650,9 +650,51 @@ fn offset_from(r: &Vector3<f64>, p: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// The scenario as a TOML file, with a comment on every field. A polyline is written
-/// as a reference to its CSV file (its `source`).
+/// as a reference to its CSV file (its `source`, as it is: for a built-in, an absolute
+/// path). For a file to be written somewhere, [`to_toml_at`].
 #[must_use]
 pub fn to_toml(s: &Scenario) -> String {
+    write_toml(s, None)
+}
+
+/// As [`to_toml`], for a file to be written at `file`: a polyline's CSV is referred to
+/// relative to the file's directory (when both paths are absolute, or can be made so).
+#[must_use]
+pub fn to_toml_at(s: &Scenario, file: &FsPath) -> String {
+    write_toml(s, Some(file.parent().unwrap_or(FsPath::new("."))))
+}
+
+/// `target` relative to the directory `dir`, both made absolute and without `.` or
+/// `..` first; `None` when that cannot be done (no current directory, another drive).
+fn relative_to(target: &FsPath, dir: &FsPath) -> Option<PathBuf> {
+    use std::path::Component;
+    // The root (and on Windows the drive) first, then the names.
+    let parts = |p: &FsPath| -> Option<(PathBuf, Vec<std::ffi::OsString>)> {
+        let p = std::path::absolute(p).ok()?;
+        let (mut anchor, mut names) = (PathBuf::new(), Vec::new());
+        for c in p.components() {
+            match c {
+                Component::Prefix(_) | Component::RootDir => anchor.push(c.as_os_str()),
+                Component::CurDir => {}
+                Component::ParentDir => {
+                    names.pop();
+                }
+                Component::Normal(n) => names.push(n.to_owned()),
+            }
+        }
+        Some((anchor, names))
+    };
+    let ((ta, t), (da, d)) = (parts(target)?, parts(dir)?);
+    if ta != da {
+        return None;
+    }
+    let common = t.iter().zip(&d).take_while(|(a, b)| a == b).count();
+    let mut rel: PathBuf = std::iter::repeat_n("..", d.len() - common).collect();
+    rel.extend(&t[common..]);
+    Some(rel)
+}
+
+fn write_toml(s: &Scenario, dir: Option<&FsPath>) -> String {
     let c = &s.config;
     let q = s.initial_pose.orientation_world.quaternion();
     let p = s.initial_pose.position_world_m;
@@ -706,7 +748,15 @@ pub fn to_toml(s: &Scenario) -> String {
         }
         PathSpec::Polyline { source, .. } => {
             line("kind = \"polyline\"".into());
-            line(format!("file = {source:?}   # CSV: x,y,z per line, m; relative to this file"));
+            match dir.and_then(|d| relative_to(FsPath::new(source), d)) {
+                Some(rel) => line(format!(
+                    "file = {:?}   # CSV: x,y,z per line, m; relative to this file's directory",
+                    rel.display().to_string()
+                )),
+                None => line(format!(
+                    "file = {source:?}   # CSV: x,y,z per line, m; a relative name is read from this file's directory"
+                )),
+            }
         }
         PathSpec::Waypoints { waypoints_m, step_m } => {
             line("kind = \"waypoints\"   # a smooth (centripetal Catmull-Rom) curve through them".into());
@@ -1011,6 +1061,31 @@ mod tests {
         let nan = nan.replacen(", 0.24458742577973536]", "]", 1);
         let m = parse(&nan, FsPath::new(".")).unwrap_err().to_string();
         assert!(m.starts_with("initial_pose.offset_from_incision_m:"), "{m}");
+    }
+
+    /// A polyline printed for a file names its CSV relative to that file's directory (it
+    /// used to be the build machine's absolute path under a comment saying "relative to
+    /// this file"), and the file reads back to the same points from where it is.
+    #[test]
+    fn a_printed_polyline_is_relative_to_the_file() {
+        let s = Scenario::built_in("polyline").unwrap();
+        let dir = std::env::temp_dir().join(format!("rcm-print-{}", std::process::id())).join("sub");
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = to_toml_at(&s, &dir.join("mine.toml"));
+        let line = text.lines().find(|l| l.starts_with("file = ")).unwrap();
+        let name: String = line["file = ".len()..].split('"').nth(1).unwrap().into();
+        assert!(FsPath::new(&name).is_relative() && name.ends_with("polyline.csv"), "{line}");
+        assert!(line.contains("relative to this file's directory"), "{line}");
+        let back = parse(&text, &dir).unwrap();
+        assert_eq!(back.path.points().unwrap(), s.path.points().unwrap());
+        // To stdout, where the file will be is not known: the path as it is, and a
+        // comment that says how a relative one would be read.
+        let line = to_toml(&s).lines().find(|l| l.starts_with("file = ")).unwrap().to_owned();
+        assert!(line.contains("a relative name is read from this file's directory"), "{line}");
+        assert!(
+            relative_to(FsPath::new("/a/b/c.csv"), FsPath::new("/a/d/./e/..")).unwrap() == FsPath::new("../b/c.csv")
+        );
+        std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
     }
 
     fn load_text(text: &str, dir: &FsPath) -> Result<Scenario, ScenarioError> {

@@ -90,6 +90,29 @@ fn the_report_has_the_twist_change() {
     assert_eq!(text.lines().filter(|l| l.contains("twist change")).count(), 1, "{text}");
 }
 
+/// `scenario print --out FILE`: the polyline's CSV is named relative to the file (not
+/// by the build machine's absolute path), and the file runs as the built-in, from a
+/// directory other than the CSV's.
+#[test]
+fn printed_to_a_file_a_polyline_names_its_csv_relative_to_it() {
+    let dir = temp_dir("print-out");
+    let file = dir.join("a").join("b").join("mine.toml");
+    std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+    let out = host_sim(&["scenario", "print", "polyline", "--out", file.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stdout.is_empty());
+    let text = std::fs::read_to_string(&file).unwrap();
+    let line = text.lines().find(|l| l.starts_with("file = ")).unwrap();
+    let name = line.split('"').nth(1).unwrap();
+    assert!(Path::new(name).is_relative() && name.starts_with("..") && name.ends_with("polyline.csv"), "{line}");
+    let a = json(&host_sim(&["run", "--scenario", file.to_str().unwrap(), "--json"]));
+    let b = json(&host_sim(&["run", "--scenario", "polyline", "--json"]));
+    assert_eq!(a["twist_digest"], b["twist_digest"]);
+    let bad = host_sim(&["scenario", "print", "paper", "--out", dir.join("no/such/dir.toml").to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_malformed_file_names_the_field() {
     let dir = temp_dir("malformed");
