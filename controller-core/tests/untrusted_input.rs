@@ -23,7 +23,7 @@ fn within_limits(c: &Config, t: &Twist) -> bool {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
 
     /// Any raw pose, in any phase: an error, or a finite twist within the limits.
     #[test]

@@ -134,7 +134,7 @@ fn upload_messages(points: &[[f32; 3]], right_crc: bool) -> Vec<HostMessage> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
 
     #[test]
     fn supervisor_invariants(ops in prop::collection::vec(op(), 1..120), seed_upload in any::<bool>()) {
