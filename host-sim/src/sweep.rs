@@ -486,8 +486,11 @@ impl Figure for Heatmap<'_> {
         let mut cb = ChartBuilder::on(&bar)
             .margin_top(50)
             .margin_bottom(45)
-            .margin_right(15)
-            .y_label_area_size(85)
+            .margin_left(25)
+            .margin_right(10)
+            // Labels right of the bar: text that runs long spills into the margin, not
+            // over the colours.
+            .right_y_label_area_size(95)
             .build_cartesian_2d(0.0..1.0, llo..lhi)
             .map_err(e)?;
         cb.configure_mesh()
