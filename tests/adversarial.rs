@@ -10,13 +10,13 @@
 //!    as the reply to its request.
 
 use controller_core::Config;
-use host_sim::scenario::paper_initial_pose;
-use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_message};
+use host_sim::scenarios::scenario::paper_initial_pose;
 use nalgebra::Vector3;
 use protocol::{
     ConfigField, ConfigProblem, DeviceMessage, HELLO, Hello, HostMessage, MAX_FIRST_T_US, MAX_SEQ_STEP, Mode,
     NackReason, PoseMsg, SCHEMA_HASH, State, What,
 };
+use rcm_host::session::{LinkKind, Session, SessionError, Supervision, configure_message};
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
 

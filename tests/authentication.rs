@@ -3,13 +3,13 @@
 //! one `Nack` and no other effect; an `EStop` is taken in every state in any envelope.
 
 use controller_core::Config;
-use host_sim::scenario::paper_initial_pose;
-use host_sim::session::{DeviceClock, LinkKind, Session, Supervision, configure_message};
+use host_sim::scenarios::scenario::paper_initial_pose;
 use integration_tests::straight_path;
 use protocol::auth::SealedHost;
 use protocol::{
     Authenticator, DeviceMessage, HELLO, HostFrame, HostMessage, LinkKey, NackReason, PoseMsg, State, What,
 };
+use rcm_host::session::{DeviceClock, LinkKind, Session, Supervision, configure_message};
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
 
@@ -99,7 +99,7 @@ fn every_unauthenticated_frame_is_refused_in_every_state() {
     let replayed = |r: &NackReason| matches!(r, NackReason::Replayed { .. });
     for kind in LINKS {
         for state in states {
-            let key = host_sim::keys::random_key();
+            let key = rcm_host::keys::random_key();
             let (mut s, seq) = session_in(kind, state, &key);
             assert_eq!(s.wire.state(), Some(state), "{kind:?}");
             let label = |what: &str| format!("{kind:?} in {state:?}: {what}");
@@ -114,7 +114,7 @@ fn every_unauthenticated_frame_is_refused_in_every_state() {
                 HostMessage::Pose(pose(seq)),
             ];
             // The attacker's own key, and the right key with counters from long ago.
-            let mut stranger = Authenticator::new(Some(host_sim::keys::random_key()), u64::MAX / 2);
+            let mut stranger = Authenticator::new(Some(rcm_host::keys::random_key()), u64::MAX / 2);
             let mut old = Authenticator::new(Some(key.clone()), 1);
             for m in attacks {
                 refused(&mut s, &HostFrame::Plain(m), unauthenticated, &label("unsigned"));
@@ -187,7 +187,7 @@ impl serde::Serialize for TruncatedFrame<'_> {
 #[test]
 fn reordered_frames_are_refused() {
     for kind in LINKS {
-        let key = host_sim::keys::random_key();
+        let key = rcm_host::keys::random_key();
         let (mut s, _) = session_in(kind, State::Armed, &key);
         let mut ahead = Authenticator::new(Some(key.clone()), u64::MAX / 2);
         let first = ahead.seal_host(HostMessage::Heartbeat);
@@ -210,11 +210,11 @@ fn reordered_frames_are_refused() {
 /// A forged `Twist` never reaches the host's session: replies are authenticated too.
 #[test]
 fn the_host_drops_a_forged_twist() {
-    let key = host_sim::keys::random_key();
-    let mut host = host_sim::keys::HostAuth::new(key.clone());
+    let key = rcm_host::keys::random_key();
+    let mut host = rcm_host::keys::HostAuth::new(key.clone());
     let twist = DeviceMessage::Twist(protocol::TwistMsg { seq: 1, t_us: 0, v_ee: [0.05, 0.0, 0.0], w_ee: [0.0; 3] });
     assert_eq!(host.open(&protocol::DeviceFrame::Plain(twist)), None);
-    let mut stranger = Authenticator::new(Some(host_sim::keys::random_key()), 1);
+    let mut stranger = Authenticator::new(Some(rcm_host::keys::random_key()), 1);
     assert_eq!(host.open(&stranger.seal_device(twist)), None);
     let mut device = Authenticator::new(Some(key), 1);
     let genuine = device.seal_device(twist);

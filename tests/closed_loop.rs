@@ -1,7 +1,7 @@
 //! The closed loop on the paper's scenario: the accuracy claims of the README.
 
 use controller_core::Method;
-use host_sim::report::{GRID_PERIODS_S, GRID_SPEEDS_M_S, PAPER_PATH_STD_MM, PAPER_RCM_STD_MM};
+use host_sim::analysis::report::{GRID_PERIODS_S, GRID_SPEEDS_M_S, PAPER_PATH_STD_MM, PAPER_RCM_STD_MM};
 use integration_tests::paper_run;
 
 /// `--method paper`: the approach converges, insertion reaches the end of the path, and
@@ -39,9 +39,9 @@ fn precise_method_default_scenario() {
 /// curvature) and nothing else.
 #[test]
 fn precise_method_on_the_polyline_has_the_chord_error() {
-    let mut s = host_sim::scenario::Scenario::paper();
+    let mut s = host_sim::scenarios::scenario::Scenario::paper();
     s.config.path_shape = controller_core::PathShape::Polyline;
-    let r = host_sim::sim::run(&s).unwrap();
+    let r = host_sim::closed_loop::sim::run(&s).unwrap();
     assert!(r.reached_end && r.fault.is_none());
     assert!(r.path_error_mm.rms <= 1e-4, "{:?}", r.path_error_mm);
     let rho_mm = (25.0 + (2.0 / std::f64::consts::TAU).powi(2)) / 5.0;
@@ -54,8 +54,8 @@ fn precise_method_on_the_polyline_has_the_chord_error() {
 /// away from the path's one corner (the paper's line meets the helix at 86°, so there
 /// the tip's velocity must turn), m/s and rad/s, and the same at the corner (rad/s).
 fn twist_change_away_from_the_corner(ts: f32, v: f32) -> (f64, f64, f64) {
-    let s = host_sim::scenario::Scenario::paper().with(Some(Method::Precise), Some(ts), Some(v));
-    let out = host_sim::sim::simulate(&s, host_sim::session::LinkKind::Direct, true).unwrap();
+    let s = host_sim::scenarios::scenario::Scenario::paper().with(Some(Method::Precise), Some(ts), Some(v));
+    let out = host_sim::closed_loop::sim::simulate(&s, rcm_host::session::LinkKind::Direct, true).unwrap();
     let r = &out.report;
     assert!(r.reached_end && r.fault.is_none());
     assert!(

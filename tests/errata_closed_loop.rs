@@ -1,7 +1,7 @@
 //! Errata whose check is a closed-loop property (ERRATA.md items 1, 7 and 10).
 
 use controller_core::{Config, ConfigError, Controller, ControllerError, Method, PaperPath, Phase};
-use host_sim::robot::{Robot, RobotPose};
+use host_sim::plant::robot::{Robot, RobotPose};
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
 fn controller(config: Config) -> Result<Controller<512>, ControllerError> {

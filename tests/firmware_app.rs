@@ -2,14 +2,14 @@
 //! uploads good and bad, Hold, EStop, Fault, free-running mode.
 
 use controller_core::Config;
-use host_sim::scenario::paper_initial_pose;
-use host_sim::session::{LinkKind, Session, SessionError, Supervision, configure_message};
+use host_sim::scenarios::scenario::paper_initial_pose;
 use integration_tests::{aligned_pose, straight_path};
 use nalgebra::Vector3;
 use protocol::{
     DeviceMessage, FailsafeAction, FaultCode, HELLO, Hello, HostMessage, Mode, NackReason, PROTOCOL_VERSION,
     PathPoints, PathProblem, PoseMsg, SCHEMA_HASH, State, Trigger, What,
 };
+use rcm_host::session::{LinkKind, Session, SessionError, Supervision, configure_message};
 
 const LINKS: [LinkKind; 3] = [LinkKind::Serial, LinkKind::Can, LinkKind::CanFd];
 
@@ -62,7 +62,7 @@ fn handshake_with_another_schema_or_version_is_refused() {
 /// The host refuses a device built from other definitions, with both hashes named.
 #[test]
 fn the_host_refuses_a_device_from_another_build() {
-    use host_sim::session::check_ready;
+    use rcm_host::session::check_ready;
     assert_eq!(check_ready(&[DeviceMessage::Ready(HELLO)]), Ok(()));
     let other = Hello { schema_hash: SCHEMA_HASH.rotate_left(7), ..HELLO };
     let err = check_ready(&[DeviceMessage::Ready(other)]).unwrap_err();

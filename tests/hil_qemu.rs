@@ -22,12 +22,13 @@ use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use host_sim::hil::{HilError, HilOptions, build_qemu_firmware, finish_qemu, run_qemu, start_qemu, workspace_root};
-use host_sim::remote::{REPLY_TIMEOUT, RemoteWire};
-use host_sim::scenario::Scenario;
-use host_sim::session::{LinkKind, Session, Supervision, configure_message};
-use host_sim::sim::run_with;
+use host_sim::closed_loop::hil::{HilError, HilOptions, run_qemu};
+use host_sim::closed_loop::sim::run_with;
+use host_sim::scenarios::scenario::Scenario;
 use protocol::{DeviceMessage, HostMessage, Mode, NackReason, PoseMsg, What};
+use rcm_host::qemu::{build_qemu_firmware, finish_qemu, start_qemu, workspace_root};
+use rcm_host::remote::{REPLY_TIMEOUT, RemoteWire};
+use rcm_host::session::{LinkKind, Session, Supervision, configure_message};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -110,7 +111,7 @@ fn lockstep_computes_the_host_bits_even_when_the_host_connects_late_and_a_panic_
     // A board up for 5 s before the host says Hello: the same bits (the device never
     // compares the host's clock with its own).
     // With a key given (as `hil --qemu --key-file K` does), written to the key page.
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let late = HilOptions { connect_after: Duration::from_secs(5), key: Some(key), ..HilOptions::default() };
     let hil = run_qemu(&scenario, &elf, late).unwrap();
     assert!(hil.run.reached_end && hil.run.fault.is_none());
@@ -159,7 +160,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     }
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let elf = firmware("board-mps2-an386");
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
     let scenario = Scenario::paper().with(None, Some(0.01), None);
@@ -169,7 +170,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     let (position_m, orientation_wxyz) = scenario.initial_pose.measured_raw();
     let started = Instant::now();
     let mut seq = 0;
-    let mut pose = |wire: &mut dyn host_sim::session::Exchange| {
+    let mut pose = |wire: &mut dyn rcm_host::session::Exchange| {
         seq += 1;
         let t_us = started.elapsed().as_micros() as u64;
         assert!(wire.send_only(&HostMessage::Pose(PoseMsg {
@@ -260,7 +261,7 @@ fn no_new_approach_from_inside_on_the_board() {
     let config = controller_core::Config::default();
     let configure = configure_message(&config, &Supervision::default());
     for case in ["inside", "done", "retracted"] {
-        let key = host_sim::keys::random_key();
+        let key = rcm_host::keys::random_key();
         let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
         let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
         session.open(&configure, &integration_tests::straight_path(40)).unwrap();
@@ -290,12 +291,12 @@ fn the_board_authenticates_every_frame() {
     }
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let elf = firmware("board-mps2-an386");
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut s = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key.clone()))).unwrap();
     let configure = configure_message(&controller_core::Config::default(), &Supervision::default());
     s.open(&configure, &integration_tests::straight_path(40)).unwrap();
-    let mut stranger = Authenticator::new(Some(host_sim::keys::random_key()), u64::MAX / 2);
+    let mut stranger = Authenticator::new(Some(rcm_host::keys::random_key()), u64::MAX / 2);
     let mut old = Authenticator::new(Some(key.clone()), 1);
     let pose = integration_tests::aligned_pose(1, 100_000, -2e-3, 0.0);
     let attacks = [
@@ -327,12 +328,12 @@ fn the_board_authenticates_every_frame() {
     // A host with another key: told so at Hello.
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut s =
-        Session::attach(Box::new(RemoteWire::new(stream, Duration::from_millis(500), host_sim::keys::random_key())))
+        Session::attach(Box::new(RemoteWire::new(stream, Duration::from_millis(500), rcm_host::keys::random_key())))
             .unwrap();
     s.retries = 1;
     assert_eq!(
         s.request(&HostMessage::Hello(HELLO), What::Hello).map(|_| ()),
-        Err(host_sim::session::SessionError::KeyMismatch { what: What::Hello })
+        Err(rcm_host::session::SessionError::KeyMismatch { what: What::Hello })
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
@@ -342,7 +343,7 @@ fn the_board_authenticates_every_frame() {
     let mut s = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
     assert_eq!(
         s.request(&HostMessage::Hello(HELLO), What::Hello).map(|_| ()),
-        Err(host_sim::session::SessionError::Nack { what: What::Hello, reason: NackReason::NoKey })
+        Err(rcm_host::session::SessionError::Nack { what: What::Hello, reason: NackReason::NoKey })
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
@@ -355,9 +356,9 @@ fn the_board_authenticates_every_frame() {
 /// record it keeps in `.uninit` RAM.
 #[test]
 fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
-    use host_sim::session::SessionError;
-    use host_sim::sim::SimError;
+    use host_sim::closed_loop::sim::SimError;
     use nalgebra::{UnitQuaternion, Vector3};
+    use rcm_host::session::SessionError;
     if !qemu_present() {
         return;
     }
@@ -367,15 +368,15 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     let axis_down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
     let r = scenario.incision_point();
     let tool = f64::from(scenario.config.tool_length_m);
-    scenario.initial_pose = host_sim::robot::RobotPose {
+    scenario.initial_pose = host_sim::plant::robot::RobotPose {
         position_world_m: r - (axis_down * Vector3::y()) * tool,
         orientation_world: axis_down,
     };
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let after_reset = stream.try_clone().unwrap();
     let session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key.clone()))).unwrap();
-    match host_sim::realtime::run_free_running(&scenario, session, "qemu") {
+    match host_sim::closed_loop::realtime::run_free_running(&scenario, session, "qemu") {
         Err(SimError::Session(SessionError::DeviceRebooted { .. })) => {}
         other => panic!("expected a watchdog reboot, got {:?}", other.map(|(r, ..)| r.fault)),
     }
@@ -385,7 +386,7 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     // Until half a second of silence (at most 10 s): under load the last replies come
     // late, and one arriving during `attach` would read as an unexpected boot message.
     for _ in 0..20 {
-        if host_sim::session::Exchange::poll(&mut wire, Duration::from_millis(500)).is_empty() {
+        if rcm_host::session::Exchange::poll(&mut wire, Duration::from_millis(500)).is_empty() {
             break;
         }
     }

@@ -7,12 +7,12 @@ use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
 use firmware::{Clock, Firmware, SerialLink};
-use host_sim::hil::{HilError, run_on_stream};
-use host_sim::keys::random_key;
-use host_sim::scenario::Scenario;
-use host_sim::session::{LinkKind, SessionError};
-use host_sim::sim::{SimError, run_with};
+use host_sim::closed_loop::hil::{HilError, run_on_stream};
+use host_sim::closed_loop::sim::{SimError, run_with};
+use host_sim::scenarios::scenario::Scenario;
 use protocol::{LinkKey, NackReason, What};
+use rcm_host::keys::random_key;
+use rcm_host::session::{LinkKind, SessionError};
 use serialport::{SerialPort, TTYPort};
 
 /// The device's end of the pseudo-terminal, as `embedded-io`.

@@ -1,8 +1,8 @@
 //! Helpers shared by the integration tests.
 
 use controller_core::Method;
-use host_sim::scenario::Scenario;
-use host_sim::sim::{RunReport, run};
+use host_sim::closed_loop::sim::{RunReport, run};
+use host_sim::scenarios::scenario::Scenario;
 
 /// Runs the paper scenario with the given method, period (s) and tissue speed (m/s).
 ///
@@ -57,15 +57,15 @@ pub fn straight_path(n: usize) -> Vec<nalgebra::Vector3<f32>> {
 ///
 /// # Panics
 /// When the device breaks the rule: this is a test.
-pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Session, another: &protocol::Configure) {
+pub fn check_no_new_approach_from_inside(session: &mut rcm_host::session::Session, another: &protocol::Configure) {
     use protocol::{DeviceMessage, HostMessage, NackReason, Phase, State, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     let mut seq = 0u32;
-    let mut pose = |s: &mut host_sim::session::Session, depth: f32| {
+    let mut pose = |s: &mut rcm_host::session::Session, depth: f32| {
         seq += 1;
         s.pose(aligned_pose(seq, u64::from(seq) * 100_000, depth, 0.0)).expect("one twist per pose")
     };
-    let refused = Err(host_sim::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision });
+    let refused = Err(rcm_host::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision });
     // Outside: Stop and Start restart the approach, as before.
     let r = pose(session, -2e-3);
     assert_eq!(r.telemetry.map(|t| t.phase), Some(Phase::Approach), "{r:?}");
@@ -113,7 +113,7 @@ pub fn check_no_new_approach_from_inside(session: &mut host_sim::session::Sessio
 ///
 /// # Panics
 /// When the device breaks the rule.
-pub fn check_no_new_approach_from_done(session: &mut host_sim::session::Session) {
+pub fn check_no_new_approach_from_done(session: &mut rcm_host::session::Session) {
     use protocol::{HostMessage, NackReason, State, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     // Along the path in steps shorter than the projection's window, to past its end.
@@ -129,7 +129,7 @@ pub fn check_no_new_approach_from_done(session: &mut host_sim::session::Session)
     assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
     assert_eq!(
         session.request(&HostMessage::Start, What::Start).map(|_| ()),
-        Err(host_sim::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
+        Err(rcm_host::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
     );
     assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
     assert!(zero(&session.pose(aligned_pose(seq + 1, u64::from(seq + 1) * 100_000, 25e-3, 0.0)).expect("zero").twist));
@@ -142,7 +142,7 @@ pub fn check_no_new_approach_from_done(session: &mut host_sim::session::Session)
 ///
 /// # Panics
 /// When the device breaks the rule.
-pub fn check_retraction_lets_a_new_approach_begin(session: &mut host_sim::session::Session) {
+pub fn check_retraction_lets_a_new_approach_begin(session: &mut rcm_host::session::Session) {
     use protocol::{HostMessage, Phase, State, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     let mut seq = 0;

@@ -3,9 +3,9 @@
 //! bit for bit, as the controller called in process.
 
 use controller_core::Method;
-use host_sim::scenario::Scenario;
-use host_sim::session::{DeviceClock, LinkKind};
-use host_sim::sim::run_with;
+use host_sim::closed_loop::sim::run_with;
+use host_sim::scenarios::scenario::Scenario;
+use rcm_host::session::{DeviceClock, LinkKind};
 
 #[test]
 fn every_link_gives_the_direct_digest_and_metrics() {

@@ -16,13 +16,13 @@ use std::rc::Rc;
 use controller_core::Config;
 use embedded_hal::digital::{ErrorType, InputPin, OutputPin};
 use firmware::{Clock, EStopPolarity, Firmware, SafetyLines, SerialLink};
-use host_sim::keys::{HostAuth, random_key};
-use host_sim::link::{HostEnd, PipeEnd, SerialHost, pipe_pair};
-use host_sim::scenario::paper_initial_pose;
-use host_sim::session::{DeviceClock, LinkKind, Session, Supervision, configure_message};
+use host_sim::scenarios::scenario::paper_initial_pose;
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use protocol::{DeviceMessage, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PathPoints, PoseMsg, State, path_crc};
+use rcm_host::keys::{HostAuth, random_key};
+use rcm_host::link::{HostEnd, PipeEnd, SerialHost, pipe_pair};
+use rcm_host::session::{DeviceClock, LinkKind, Session, Supervision, configure_message};
 
 #[derive(Clone, Default)]
 struct Wire(Rc<Cell<bool>>);

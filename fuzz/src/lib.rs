@@ -29,7 +29,7 @@ pub fn same_bits<T: Serialize>(a: &T, b: &T) -> bool {
 }
 
 /// The paper scenario's initial pose for the default incision point, as wire numbers
-/// (position, `[w, x, y, z]`). Same construction as `host_sim::scenario::paper_initial_pose`.
+/// (position, `[w, x, y, z]`). Same construction as `host_sim::scenarios::scenario::paper_initial_pose`.
 #[must_use]
 pub fn paper_initial_pose() -> ([f32; 3], [f32; 4]) {
     let r: Vector3<f64> = Config::default().incision_point_world_m.cast();

@@ -5,13 +5,14 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use controller_core::Method;
-use host_sim::hil;
-use host_sim::report::{grid, grid_markdown, table};
-use host_sim::scenario::{BUILT_IN, Scenario};
-use host_sim::scenario_file;
-use host_sim::session::LinkKind;
-use host_sim::sim::simulate;
-use host_sim::sweep::{Axis, Metric, sweep, write as write_sweep};
+use host_sim::analysis::report::{grid, grid_markdown, table};
+use host_sim::analysis::sweep::{Axis, Metric, sweep, write as write_sweep};
+use host_sim::closed_loop::hil;
+use host_sim::closed_loop::sim::simulate;
+use host_sim::scenarios::scenario::{BUILT_IN, Scenario};
+use host_sim::scenarios::scenario_file;
+use rcm_host::qemu;
+use rcm_host::session::LinkKind;
 
 /// Closed-loop simulator for the RCM-constrained path-following controller.
 #[derive(Debug, Parser)]
@@ -82,18 +83,18 @@ struct SoakArgs {
 }
 
 fn run_soak(args: &SoakArgs) -> Result<(), Failure> {
-    let each = host_sim::faults::DirectionFaults {
+    let each = rcm_host::faults::DirectionFaults {
         loss_probability: args.fault_probability,
         corrupt_probability: args.fault_probability,
         duplicate_probability: args.duplicate_probability,
     };
-    let faults = host_sim::faults::LinkFaults::symmetric(each, args.retries);
+    let faults = rcm_host::faults::LinkFaults::symmetric(each, args.retries);
     faults.validate().map_err(|(field, what)| format!("{field}: {what}"))?;
     if !(0.0..0.1).contains(&args.event_probability) {
         return Err(format!("--event-probability {} must be in [0, 0.1)", args.event_probability).into());
     }
     let started = std::time::Instant::now();
-    let r = host_sim::soak::soak(&host_sim::soak::SoakOptions {
+    let r = host_sim::checks::soak::soak(&host_sim::checks::soak::SoakOptions {
         periods: args.periods,
         seed: args.seed,
         faults,
@@ -159,11 +160,11 @@ enum KeyCommand {
 fn run_key(command: &KeyCommand) -> Result<(), String> {
     match command {
         KeyCommand::New => {
-            println!("{}", host_sim::keys::to_hex(&host_sim::keys::random_key()));
+            println!("{}", rcm_host::keys::to_hex(&rcm_host::keys::random_key()));
             Ok(())
         }
         KeyCommand::Bin { key_file, out } => {
-            let key = host_sim::keys::read_key_file(key_file)?;
+            let key = rcm_host::keys::read_key_file(key_file)?;
             let io = |e: std::io::Error| format!("{}: {e}", out.display());
             let mut options = std::fs::OpenOptions::new();
             options.write(true).create(true).truncate(true);
@@ -204,7 +205,7 @@ fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
     if args.seeds == 0 || args.seeds > 10_000 {
         return Err(format!("--seeds {} must be between 1 and 10,000", args.seeds).into());
     }
-    let campaign = host_sim::campaign::Campaign {
+    let campaign = host_sim::checks::campaign::Campaign {
         scenario,
         links: vec![LinkKind::Serial, LinkKind::Can],
         levels: args.levels.clone(),
@@ -214,20 +215,20 @@ fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
     };
     // Every level checked as the scenario file would.
     for &p in args.levels.iter().chain([&args.duplicate_probability]) {
-        let d = host_sim::faults::DirectionFaults {
+        let d = rcm_host::faults::DirectionFaults {
             loss_probability: p,
             corrupt_probability: p,
             duplicate_probability: 0.0,
         };
-        host_sim::faults::LinkFaults::symmetric(d, args.retries)
+        rcm_host::faults::LinkFaults::symmetric(d, args.retries)
             .validate()
             .map_err(|(field, what)| format!("{p} as {field}: {what}"))?;
     }
-    let cells = host_sim::campaign::run(&campaign)?;
+    let cells = host_sim::checks::campaign::run(&campaign)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&cells).map_err(|e| e.to_string())?);
     } else {
-        print!("{}", host_sim::campaign::markdown(&cells));
+        print!("{}", host_sim::checks::campaign::markdown(&cells));
     }
     let bad: u64 = cells.iter().map(|c| c.motion_on_bad_data + c.crc_escapes).sum();
     if bad > 0 {
@@ -284,7 +285,7 @@ fn load_scenario(name_or_file: &str) -> Result<Scenario, String> {
 
 fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     let base = load_scenario(&args.scenario)?;
-    host_sim::sweep::check_grid(&base, &args.x, &args.y)?;
+    host_sim::analysis::sweep::check_grid(&base, &args.x, &args.y)?;
     let result = sweep(&base, &args.x, &args.y, args.metric, !args.quiet);
     let files = write_sweep(&args.out, &result)?;
     let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
@@ -409,11 +410,11 @@ impl ScenarioArgs {
         if !(-1e4..=1e4).contains(&self.device_clock_drift_ppm) {
             return Err(format!("--device-clock-drift-ppm {} must be within ±10,000 ppm", self.device_clock_drift_ppm));
         }
-        s.device_clock = host_sim::session::DeviceClock {
+        s.device_clock = rcm_host::session::DeviceClock {
             offset_us: (self.device_clock_offset_s * 1e6).round() as u64,
             drift_ppm: self.device_clock_drift_ppm,
         };
-        s.link_key = host_sim::keys::given_key(self.key_file.as_deref())?;
+        s.link_key = rcm_host::keys::given_key(self.key_file.as_deref())?;
         // The options checked with the scenario, before anything is built or run (a
         // `hil --qemu --ts 0` used to build and boot the firmware first).
         s.config.validate().map_err(|e| format!("invalid configuration: {e}"))?;
@@ -442,7 +443,7 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
                 return Err(Failure::Input(format!("--elf {}: no such file", p.display())));
             }
             Some(p) => p.clone(),
-            None => hil::build_qemu_firmware("board-mps2-an386", &hil::workspace_root().join("target"))
+            None => qemu::build_qemu_firmware("board-mps2-an386", &qemu::workspace_root().join("target"))
                 .map_err(|e| e.to_string())?,
         };
         hil::run_qemu(&scenario, &elf, options)
@@ -559,8 +560,8 @@ impl Failure {
 }
 
 /// The failure a finished run's outcome is, if any.
-fn outcome(run: &host_sim::sim::RunReport, max_duration_s: f64) -> Result<(), Failure> {
-    use host_sim::sim::Outcome;
+fn outcome(run: &host_sim::closed_loop::sim::RunReport, max_duration_s: f64) -> Result<(), Failure> {
+    use host_sim::closed_loop::sim::Outcome;
     match run.outcome {
         Outcome::Reached => Ok(()),
         Outcome::Unfinished => Err(Failure::Unfinished(format!(
@@ -600,7 +601,7 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
         print!("{}", table(report));
     }
     if let Some(dir) = &args.out {
-        for f in host_sim::output::write_run(dir, &out)? {
+        for f in host_sim::analysis::output::write_run(dir, &out)? {
             eprintln!("wrote {}", f.display());
         }
     }

@@ -52,7 +52,7 @@ fn every_built_in_prints_and_runs_from_its_file() {
     let dir = temp_dir("builtins");
     let list = host_sim(&["scenario", "list"]);
     let names = String::from_utf8(list.stdout).unwrap();
-    assert_eq!(names.lines().count(), host_sim::scenario::BUILT_IN.len());
+    assert_eq!(names.lines().count(), host_sim::scenarios::scenario::BUILT_IN.len());
     for name in names.lines() {
         let text = host_sim(&["scenario", "print", name]).stdout;
         let file = dir.join(format!("{name}.toml"));

@@ -12,10 +12,10 @@
 //! - RCM error limit: the `noisy-tracker` scenario with a limit of 1 µm, below its
 //!   estimator's RCM error, so that it trips where insertion begins (70.3 s, seed 1).
 
-use host_sim::scenario::Scenario;
-use host_sim::session::{LinkKind, Supervision};
-use host_sim::sim::{RunReport, run_with};
+use host_sim::closed_loop::sim::{RunReport, run_with};
+use host_sim::scenarios::scenario::Scenario;
 use protocol::FailsafeAction;
+use rcm_host::session::{LinkKind, Supervision};
 
 const LINKS: [LinkKind; 2] = [LinkKind::Serial, LinkKind::Can];
 

@@ -2,9 +2,9 @@
 //! feeds its velocity forward; metrics are against the true moving R and the path in
 //! the frame that translates with it.
 
-use host_sim::scenario::Scenario;
-use host_sim::session::LinkKind;
-use host_sim::sim::{run, run_with};
+use host_sim::closed_loop::sim::{run, run_with};
+use host_sim::scenarios::scenario::Scenario;
+use rcm_host::session::LinkKind;
 
 fn breathing() -> Scenario {
     Scenario::built_in("breathing").unwrap()

@@ -2,9 +2,9 @@
 //! from there (no new approach), and the resumed run stays within the bounds of an
 //! uninterrupted one.
 
-use host_sim::scenario::Scenario;
-use host_sim::session::LinkKind;
-use host_sim::sim::{run, run_with, simulate};
+use host_sim::closed_loop::sim::{run, run_with, simulate};
+use host_sim::scenarios::scenario::Scenario;
+use rcm_host::session::LinkKind;
 
 fn paused(s: Scenario) -> Scenario {
     // 120 s is in the middle of the helix (the approach ends at 70 s).

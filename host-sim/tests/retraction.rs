@@ -2,9 +2,9 @@
 //! keeping the RCM; the same bits in process and behind the links.
 
 use controller_core::Method;
-use host_sim::scenario::Scenario;
-use host_sim::session::LinkKind;
-use host_sim::sim::{RunReport, run, run_with};
+use host_sim::closed_loop::sim::{RunReport, run, run_with};
+use host_sim::scenarios::scenario::Scenario;
+use rcm_host::session::LinkKind;
 
 fn retracting_at(s: Scenario, at_s: f64) -> Scenario {
     Scenario { retract_at_s: Some(at_s), ..s }

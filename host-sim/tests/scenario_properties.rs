@@ -7,9 +7,9 @@
 
 use std::path::Path;
 
-use host_sim::scenario::{BUILT_IN, Scenario};
-use host_sim::scenario_file::{parse, to_toml};
-use host_sim::sim::run;
+use host_sim::closed_loop::sim::run;
+use host_sim::scenarios::scenario::{BUILT_IN, Scenario};
+use host_sim::scenarios::scenario_file::{parse, to_toml};
 use proptest::prelude::*;
 
 /// A TOML value of any type, many of them wrong for the field they replace.

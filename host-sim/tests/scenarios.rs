@@ -1,8 +1,8 @@
 //! The built-in scenarios, run to the end; the noisy tracker's accuracy bounds; seeds.
 
-use host_sim::scenario::{BUILT_IN, Scenario};
-use host_sim::session::LinkKind;
-use host_sim::sim::{run, run_with};
+use host_sim::closed_loop::sim::{run, run_with};
+use host_sim::scenarios::scenario::{BUILT_IN, Scenario};
+use rcm_host::session::LinkKind;
 
 #[test]
 fn every_built_in_scenario_runs_to_the_end() {
@@ -67,7 +67,7 @@ fn noisy_tracker_over_serial_gives_the_direct_bits() {
 #[test]
 fn a_real_robot_costs_accuracy_but_not_the_path() {
     let mut s = Scenario::paper();
-    s.robot = host_sim::robot::RobotModel {
+    s.robot = host_sim::plant::robot::RobotModel {
         command_latency_s: 0.01,
         lag_time_constant_s: 0.02,
         max_linear_speed_m_s: Some(0.05),
@@ -95,9 +95,9 @@ fn a_real_robot_costs_accuracy_but_not_the_path() {
 /// error, and every twist commanded until then was the fault-free one.
 #[test]
 fn faults_in_both_directions_are_recovered_without_a_changed_bit() {
-    use host_sim::faults::{DirectionFaults, LinkFaults};
-    use host_sim::session::SessionError;
-    use host_sim::sim::SimError;
+    use host_sim::closed_loop::sim::SimError;
+    use rcm_host::faults::{DirectionFaults, LinkFaults};
+    use rcm_host::session::SessionError;
     let each = DirectionFaults { loss_probability: 0.1, corrupt_probability: 0.1, duplicate_probability: 0.05 };
     for method in [controller_core::Method::Precise, controller_core::Method::Paper] {
         let paper = Scenario::paper().with(Some(method), None, None);

@@ -16,10 +16,10 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::faults::{DirectionFaults, LinkFaults};
-use crate::scenario::Scenario;
-use crate::session::{LinkKind, SessionError};
-use crate::sim::{RunReport, SimError, run_with};
+use crate::closed_loop::sim::{RunReport, SimError, run_with};
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::{DirectionFaults, LinkFaults};
+use rcm_host::session::{LinkKind, SessionError};
 
 /// What a campaign runs.
 #[derive(Debug, Clone)]

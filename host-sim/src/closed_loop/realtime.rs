@@ -13,13 +13,13 @@ use std::time::{Duration, Instant};
 use controller_core::{Phase, Twist};
 use protocol::{DeviceMessage, HostMessage, Mode, PoseMsg, What};
 
-use crate::faults::FaultCounts;
-use crate::paths::PathSpecError;
-use crate::robot::Robot;
-use crate::scenario::Scenario;
-use crate::session::{Session, SessionError, Supervision, configure_message};
-use crate::sim::{DeviceFigures, Recorder, RunReport, SimError, StepOutcome};
-use crate::tracker::Tracker;
+use crate::closed_loop::sim::{DeviceFigures, Recorder, RunReport, SimError, StepOutcome};
+use crate::plant::robot::Robot;
+use crate::plant::tracker::Tracker;
+use crate::scenarios::paths::PathSpecError;
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::FaultCounts;
+use rcm_host::session::{Session, SessionError, Supervision, configure_message};
 
 /// The device is lost when no twist arrives for this long while running.
 const SILENCE: Duration = Duration::from_secs(5);
@@ -55,7 +55,7 @@ pub fn run_free_running(
     link_name: &'static str,
 ) -> Result<(RunReport, DeviceFigures, Session), SimError> {
     let points = scenario.path.points().map_err(SimError::Path)?;
-    let path = controller_core::Path::<{ crate::sim::PATH_CAPACITY }>::from_points(&points)
+    let path = controller_core::Path::<{ crate::scenarios::paths::PATH_CAPACITY }>::from_points(&points)
         .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     controller_core::Controller::check(&scenario.config, &path).map_err(SimError::Controller)?;
     let supervision = Supervision { mode: Mode::FreeRunning, telemetry_every: 1, ..scenario.supervision };

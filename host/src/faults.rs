@@ -29,14 +29,22 @@
 use std::cell::Cell;
 use std::rc::Rc;
 
+use crate::session::Exchange;
 use nalgebra::Vector3;
 use protocol::{
     DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostFrame, HostMessage, State,
 };
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
-use crate::session::Exchange;
+/// Where the faults' chances come from. A simulation gives a seeded generator, so that a
+/// run is reproducible; this crate has none of its own (a real host injects no faults).
+pub trait Dice {
+    /// `true` with probability `p`, in (0, 1).
+    fn chance(&mut self, p: f64) -> bool;
+    /// An index in `1..len - 1` (a byte between a frame's delimiters), `len` > 2.
+    fn inner_index(&mut self, len: usize) -> usize;
+    /// A bit of a byte, 0 to 7.
+    fn bit(&mut self) -> u8;
+}
 
 /// What the link does to the messages of one direction, per message.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,7 +176,7 @@ pub struct Faulty {
     inner: Box<dyn Exchange>,
     faults: LinkFaults,
     serial: bool,
-    rng: ChaCha8Rng,
+    dice: Box<dyn Dice>,
     counts: Rc<Cell<FaultCounts>>,
 }
 
@@ -179,14 +187,17 @@ impl std::fmt::Debug for Faulty {
 }
 
 impl Faulty {
-    /// Wraps `inner` (a serial link if `serial`, else CAN); the faults are drawn from
-    /// `seed`. Returns it and a handle on its counts.
+    /// Wraps `inner` (a serial link if `serial`, else CAN); the faults are drawn with
+    /// `dice`. Returns it and a handle on its counts.
     #[must_use]
-    pub fn new(inner: Box<dyn Exchange>, faults: LinkFaults, serial: bool, seed: u64) -> (Self, Rc<Cell<FaultCounts>>) {
+    pub fn new(
+        inner: Box<dyn Exchange>,
+        faults: LinkFaults,
+        serial: bool,
+        dice: Box<dyn Dice>,
+    ) -> (Self, Rc<Cell<FaultCounts>>) {
         let counts = Rc::new(Cell::new(FaultCounts::default()));
-        // Another stream than the tracker's, from the same seed.
-        let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6c69_6e6b);
-        (Self { inner, faults, serial, rng, counts: counts.clone() }, counts)
+        (Self { inner, faults, serial, dice, counts: counts.clone() }, counts)
     }
 
     fn count(&self, f: impl FnOnce(&mut FaultCounts)) {
@@ -196,7 +207,7 @@ impl Faulty {
     }
 
     fn fate(&mut self, f: DirectionFaults) -> Fate {
-        let mut draw = |p: f64| p > 0.0 && self.rng.random_bool(p);
+        let mut draw = |p: f64| p > 0.0 && self.dice.chance(p);
         if draw(f.loss_probability) {
             Fate::Lost
         } else if draw(f.corrupt_probability) {
@@ -211,8 +222,8 @@ impl Faulty {
     /// `frame` with one bit between its delimiters flipped.
     fn flip_a_bit(&mut self, frame: &mut [u8]) {
         if frame.len() > 2 {
-            let i = self.rng.random_range(1..frame.len() - 1);
-            frame[i] ^= 1 << self.rng.random_range(0..8);
+            let i = self.dice.inner_index(frame.len());
+            frame[i] ^= 1 << self.dice.bit();
         }
     }
 

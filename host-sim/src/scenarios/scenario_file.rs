@@ -30,12 +30,12 @@ use serde::{Deserialize, Serialize};
 
 use controller_core::{Config, EstimatorConfig, Method, PaperPath, PathShape};
 
-use crate::faults::{DirectionFaults, LinkFaults};
-use crate::paths::{PathSpec, read_csv_points};
-use crate::robot::{RobotModel, RobotPose};
-use crate::scenario::Scenario;
-use crate::session::LinkKind;
-use crate::tracker::TrackerModel;
+use crate::plant::robot::{RobotModel, RobotPose};
+use crate::plant::tracker::TrackerModel;
+use crate::scenarios::paths::{PathSpec, read_csv_points};
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::{DirectionFaults, LinkFaults};
+use rcm_host::session::LinkKind;
 
 /// Why a scenario file was refused. The message names the field.
 #[derive(Debug, Clone, PartialEq)]
@@ -326,7 +326,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     if !(f.max_duration_s.is_finite() && f.max_duration_s > 0.0 && f.max_duration_s <= 1e6) {
         return Err(err("max_duration_s", "must be a number of seconds in (0, 1e6]"));
     }
-    let stall_after_s = f.stall_after_s.unwrap_or(crate::scenario::DEFAULT_STALL_AFTER_S);
+    let stall_after_s = f.stall_after_s.unwrap_or(crate::scenarios::scenario::DEFAULT_STALL_AFTER_S);
     if !(stall_after_s.is_finite() && stall_after_s > 0.0 && stall_after_s <= 1e6) {
         return Err(err("stall_after_s", format!("must be a number of seconds in (0, 1e6] (it is {stall_after_s})")));
     }
@@ -352,7 +352,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             let helix_m =
                 helix_turns * (TAU * TAU * helix_radius_m * helix_radius_m + helix_pitch_m * helix_pitch_m).sqrt();
             let points = ((line_length_m + helix_m) / sample_step_m).ceil() + 2.0;
-            let capacity = crate::sim::PATH_CAPACITY;
+            let capacity = crate::scenarios::paths::PATH_CAPACITY;
             if points > capacity as f64 {
                 return Err(err(
                     "path.sample_step_m",
@@ -411,12 +411,12 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
                     let full = if file.is_absolute() { file.clone() } else { base.join(file) };
                     let text = std::fs::read_to_string(&full)
                         .map_err(|e| err("incision_motion.file", format!("cannot read {}: {e}", full.display())))?;
-                    let tr = crate::incision_motion::parse_trajectory_csv(&text)
+                    let tr = crate::plant::incision_motion::parse_trajectory_csv(&text)
                         .map_err(|e| err("incision_motion.file", format!("{}: {e}", full.display())))?;
                     (tr, Some(file.display().to_string()))
                 }
             };
-            let motion = crate::incision_motion::IncisionMotion {
+            let motion = crate::plant::incision_motion::IncisionMotion {
                 amplitude_m: m.amplitude_m,
                 frequency_hz: m.frequency_hz,
                 phase_rad: m.phase_rad,
@@ -437,7 +437,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     let incision = incision_motion.as_ref().map(|m| {
         let given = f.controller.incision.clone();
         let d = controller_core::IncisionConfig::DEFAULT;
-        let default_noise = crate::incision_motion::per_axis_noise_m(m.observation_noise_rms_m);
+        let default_noise = crate::plant::incision_motion::per_axis_noise_m(m.observation_noise_rms_m);
         controller_core::IncisionConfig {
             predict: given.as_ref().is_none_or(|g| g.predict),
             observation_noise_m: given.as_ref().and_then(|g| g.observation_noise_m).map_or(default_noise, |v| v as f32),
@@ -563,14 +563,14 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         link,
         link_faults,
         seed: f.seed,
-        device_clock: crate::session::DeviceClock::default(),
+        device_clock: rcm_host::session::DeviceClock::default(),
         link_key: None,
         incision_motion,
         retract_at_s,
         pause,
         tracking_gap: None,
         link_silence: None,
-        supervision: crate::session::Supervision::default(),
+        supervision: rcm_host::session::Supervision::default(),
     })
 }
 
@@ -849,7 +849,7 @@ mod tests {
 
     #[test]
     fn every_built_in_round_trips_through_its_file() {
-        for name in crate::scenario::BUILT_IN {
+        for name in crate::scenarios::scenario::BUILT_IN {
             let s = Scenario::built_in(name).unwrap();
             let text = to_toml(&s);
             let back = parse(&text, FsPath::new(".")).unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));

@@ -4,11 +4,11 @@
 //!   unit; world frame; the twist in the E frame).
 //! - `report.json`: the summary, as `--json` prints it.
 //! - `path.csv`: the controller's path points in the world frame.
-//! - the figures of [`crate::plots`].
+//! - the figures of [`crate::analysis::plots`].
 
 use std::path::Path;
 
-use crate::sim::{Row, RunOutput};
+use crate::closed_loop::sim::{Row, RunOutput};
 
 /// Columns of `timeseries.csv`.
 pub const TIMESERIES_HEADER: [&str; 29] = [
@@ -99,6 +99,6 @@ pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>,
     let text = serde_json::to_string_pretty(&out.report).map_err(|e| e.to_string())?;
     std::fs::write(&json, text + "\n").map_err(|e| format!("{}: {e}", json.display()))?;
     files.push(json);
-    files.extend(crate::plots::run_figures(dir, out)?);
+    files.extend(crate::analysis::plots::run_figures(dir, out)?);
     Ok(files)
 }

@@ -4,7 +4,7 @@
 //!   incision point, in mm from R (the paper's Figure 3);
 //! - `errors`: RCM error and path error (tip to R in the approach) over time, log scale,
 //!   per phase (its Figure 4);
-//! - `heatmap_*` of a sweep ([`crate::sweep`]; its Figure 5).
+//! - `heatmap_*` of a sweep ([`crate::analysis::sweep`]; its Figure 5).
 //!
 //! Text is drawn with a TrueType font found on the system (`RCM_FONT` or the usual
 //! DejaVu/Liberation paths; Debian: `apt-get install fonts-dejavu-core`). Without one
@@ -17,7 +17,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use crate::sim::RunOutput;
+use crate::closed_loop::sim::RunOutput;
 
 /// Font files tried, in order, after `$RCM_FONT`.
 const FONT_CANDIDATES: [&str; 4] = [
@@ -168,7 +168,7 @@ impl Figure for TipPath3d<'_> {
 }
 
 /// One line of a panel: the phase its rows come from, its label, its value (m).
-type Line = (&'static str, &'static str, fn(&crate::sim::Row) -> f64);
+type Line = (&'static str, &'static str, fn(&crate::closed_loop::sim::Row) -> f64);
 
 /// Figure 4: errors over time per phase, log scale.
 #[derive(Debug)]
@@ -192,7 +192,7 @@ impl Figure for Errors<'_> {
         let t_end = rows.last().map_or(1.0, |r| r.t_s).max(1e-3);
         let panels = root.split_evenly((2, 1));
         let floor = 1e-7;
-        let series = |phase: &str, f: fn(&crate::sim::Row) -> f64| -> Vec<(f64, f64)> {
+        let series = |phase: &str, f: fn(&crate::closed_loop::sim::Row) -> f64| -> Vec<(f64, f64)> {
             rows.iter()
                 .filter(|r| r.phase == phase && f(r).is_finite())
                 .map(|r| (r.t_s, (f(r) * 1e3).max(floor)))

@@ -5,9 +5,9 @@ use std::fmt::Write as _;
 
 use controller_core::Method;
 
-use crate::metrics::Summary;
-use crate::scenario::Scenario;
-use crate::sim::{RunReport, SimError, run};
+use crate::closed_loop::metrics::Summary;
+use crate::closed_loop::sim::{RunReport, SimError, run};
+use crate::scenarios::scenario::Scenario;
 
 /// The paper's reported standard deviation of the RCM error in insertion, mm.
 pub const PAPER_RCM_STD_MM: f64 = 0.004;

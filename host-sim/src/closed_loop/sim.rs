@@ -16,17 +16,14 @@ use controller_core::{Controller, ControllerError, Method, Phase, Pose, Twist};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::PoseMsg;
 
-use crate::faults::{FaultCounts, Faulty};
-use crate::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
-use crate::paths::PathSpecError;
-use crate::robot::{Robot, RobotPose};
-use crate::scenario::Scenario;
-use crate::session::{LinkKind, Session, SessionError, configure_message};
-use crate::tracker::{Sample, Tracker};
-
-/// Path capacity of the simulated controller, points: the device's, so that a path
-/// that runs in process runs on every link and on a board.
-pub const PATH_CAPACITY: usize = firmware::PATH_CAPACITY;
+use crate::closed_loop::dice::SeededDice;
+use crate::closed_loop::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
+use crate::plant::robot::{Robot, RobotPose};
+use crate::plant::tracker::{Sample, Tracker};
+use crate::scenarios::paths::{PATH_CAPACITY, PathSpecError};
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::{FaultCounts, Faulty};
+use rcm_host::session::{LinkKind, Session, SessionError, configure_message};
 
 /// Everything a run measured. Errors in mm, times in s.
 #[derive(Debug, Clone, Serialize)]
@@ -599,7 +596,8 @@ fn run_loop(
     let (mut stepper, fault_counts) = match stepper {
         Stepper::Link(session) if !scenario.link_faults.is_none() => {
             let serial = !matches!(link_name, "can" | "canfd");
-            let (faulty, counts) = Faulty::new(session.wire, scenario.link_faults, serial, scenario.seed);
+            let (faulty, counts) =
+                Faulty::new(session.wire, scenario.link_faults, serial, Box::new(SeededDice::new(scenario.seed)));
             (Stepper::Link(Box::new(Session { wire: Box::new(faulty), retries: session.retries })), Some(counts))
         }
         other => (other, None),
@@ -755,7 +753,7 @@ pub(crate) struct Recorder {
     /// The nominal incision point, world, m.
     r: Vector3<f64>,
     /// How it moves (`None`: it does not).
-    incision_motion: Option<crate::incision_motion::IncisionMotion>,
+    incision_motion: Option<crate::plant::incision_motion::IncisionMotion>,
     /// R − R₀ when the ground truth's frame was fixed (insertion began), m.
     truth_offset: Vector3<f64>,
     tool: f64,
@@ -865,7 +863,7 @@ impl Recorder {
         let r_offset = self.incision_motion.as_ref().map_or_else(Vector3::zeros, |m| m.offset_at(t_s));
         let r = self.r + r_offset;
         let axis = pose.tool_axis_world();
-        let rcm_m = crate::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
+        let rcm_m = crate::closed_loop::metrics::distance_to_line(&r, &pose.position_world_m, &axis);
         let tip = pose.position_world_m + axis * self.tool;
         let mut path_error_m = f64::NAN;
         match out.phase {

@@ -15,10 +15,10 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use rayon::prelude::*;
 
-use crate::paths::PathSpecError;
-use crate::plots::{Figure, render, viridis};
-use crate::scenario::Scenario;
-use crate::sim::{RunReport, SimError, simulate_with_points};
+use crate::analysis::plots::{Figure, render, viridis};
+use crate::closed_loop::sim::{RunReport, SimError, simulate_with_points};
+use crate::scenarios::paths::PathSpecError;
+use crate::scenarios::scenario::Scenario;
 
 /// A parameter a sweep can vary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

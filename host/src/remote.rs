@@ -190,6 +190,15 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
     }
 }
 
+/// Opens a board's serial port (`/dev/ttyACM0`, `COM3`) at `baud`, its reads timing
+/// out after 1 ms as [`RemoteWire`] wants: `RemoteWire::new(open_port(..)?, ..)`.
+///
+/// # Errors
+/// The port cannot be opened.
+pub fn open_port(port: &str, baud: u32) -> Result<Box<dyn serialport::SerialPort>, serialport::Error> {
+    serialport::new(port, baud).timeout(Duration::from_millis(1)).open()
+}
+
 fn board_report(replies: &[DeviceMessage]) -> Option<BoardReport> {
     replies.iter().find_map(|m| match m {
         DeviceMessage::Report(r) => Some(*r),

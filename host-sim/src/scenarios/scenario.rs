@@ -19,21 +19,21 @@
 //!   the controller filters and predicts R and feeds its velocity forward
 //!   ([`controller_core::incision`]).
 //!
-//! Files: see [`crate::scenario_file`].
+//! Files: see [`crate::scenarios::scenario_file`].
 
 use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
 
 use controller_core::{Config, EstimatorConfig, IncisionConfig, Method, PaperPath};
 
-use crate::faults::LinkFaults;
-use crate::incision_motion::IncisionMotion;
-use crate::paths::{PathSpec, parse_csv_points};
-use crate::robot::{RobotModel, RobotPose};
-use crate::session::{DeviceClock, LinkKind};
-use crate::tracker::TrackerModel;
+use crate::plant::incision_motion::IncisionMotion;
+use crate::plant::robot::{RobotModel, RobotPose};
+use crate::plant::tracker::TrackerModel;
+use crate::scenarios::paths::{PathSpec, parse_csv_points};
+use rcm_host::faults::LinkFaults;
+use rcm_host::session::{DeviceClock, LinkKind};
 
 /// The shipped polyline of the `polyline` scenario.
-pub const POLYLINE_CSV: &str = include_str!("../../scenarios/polyline.csv");
+pub const POLYLINE_CSV: &str = include_str!("../../../scenarios/polyline.csv");
 
 /// Where the shipped polyline is in the source tree (for `scenario print polyline`).
 pub const POLYLINE_CSV_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/polyline.csv");
@@ -93,7 +93,7 @@ pub struct Scenario {
     /// than `Direct`, not a remote device).
     pub link_silence: Option<(f64, f64)>,
     /// The device's supervisor limits and failsafe ladder (links other than `Direct`).
-    pub supervision: crate::session::Supervision,
+    pub supervision: rcm_host::session::Supervision,
 }
 
 /// The default [`Scenario::stall_after_s`], s: longer than any hold a failsafe or a
@@ -125,7 +125,7 @@ impl Scenario {
             pause: None,
             tracking_gap: None,
             link_silence: None,
-            supervision: crate::session::Supervision::default(),
+            supervision: rcm_host::session::Supervision::default(),
         }
     }
 
@@ -148,7 +148,9 @@ impl Scenario {
             "breathing" => {
                 let motion = IncisionMotion::breathing();
                 let incision = IncisionConfig {
-                    observation_noise_m: crate::incision_motion::per_axis_noise_m(motion.observation_noise_rms_m),
+                    observation_noise_m: crate::plant::incision_motion::per_axis_noise_m(
+                        motion.observation_noise_rms_m,
+                    ),
                     ..IncisionConfig::DEFAULT
                 };
                 let config = Config {
@@ -202,9 +204,9 @@ impl Scenario {
     }
 
     /// What the tracker sees of R in a frame acquired at `t_s` (see
-    /// [`crate::incision_motion`]): nothing when R does not move.
+    /// [`crate::plant::incision_motion`]): nothing when R does not move.
     #[must_use]
-    pub fn incision_seen(&self, t_s: f64) -> crate::tracker::IncisionSeen {
+    pub fn incision_seen(&self, t_s: f64) -> crate::plant::tracker::IncisionSeen {
         let m = self.incision_motion.as_ref()?;
         let extra = m.extra_latency_s(self.tracker.latency_s);
         Some((self.incision_at(t_s - extra), m.observation_noise_rms_m))

@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::robot::RobotPose;
+use crate::plant::robot::RobotPose;
 
 /// The tracker's parameters. SI units.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,7 +115,7 @@ pub struct Sample {
     /// See `position_m`.
     pub orientation_wxyz: [f32; 4],
     /// The incision point R seen in the same frame (world, m, rounded to f32), if the
-    /// scenario's R moves ([`crate::incision_motion`]).
+    /// scenario's R moves ([`crate::plant::incision_motion`]).
     pub incision_m: Option<[f32; 3]>,
 }
 

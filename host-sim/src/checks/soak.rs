@@ -26,10 +26,11 @@ use serde::Serialize;
 use controller_core::Twist;
 use protocol::{HostMessage, LinkKey, NackReason, PoseMsg, State, What};
 
-use crate::faults::{FaultCounts, Faulty, LinkFaults};
-use crate::robot::Robot;
-use crate::scenario::Scenario;
-use crate::session::{DeviceClock, LinkKind, Session, SessionError, Supervision, configure_message, connect_keyed};
+use crate::closed_loop::dice::SeededDice;
+use crate::plant::robot::Robot;
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::{FaultCounts, Faulty, LinkFaults};
+use rcm_host::session::{DeviceClock, LinkKind, Session, SessionError, Supervision, configure_message, connect_keyed};
 
 /// What a soak runs.
 #[derive(Debug, Clone)]
@@ -138,7 +139,8 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
                 report.device_boots += 1;
                 let wire = connect_keyed(kind, DeviceClock::default(), Some(key.clone()), key.clone());
                 let serial = kind == LinkKind::Serial;
-                let (faulty, counts) = Faulty::new(wire, options.faults, serial, rng.random());
+                let (faulty, counts) =
+                    Faulty::new(wire, options.faults, serial, Box::new(SeededDice::new(rng.random())));
                 let mut session = Session::attach_booting(Box::new(faulty)).map_err(|e| e.to_string())?;
                 session.retries = options.faults.retries;
                 // A reboot: the tool was withdrawn by hand, the robot starts over.
@@ -273,7 +275,7 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::faults::DirectionFaults;
+    use rcm_host::faults::DirectionFaults;
 
     /// A short soak with every kind of event: the runs finish, the events happen, and
     /// no invariant breaks.

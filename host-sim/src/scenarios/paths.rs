@@ -9,6 +9,10 @@ use nalgebra::Vector3;
 
 use controller_core::{PaperPath, Path, PathError};
 
+/// Path capacity of the simulated controller, points: the device's, so that a path
+/// that runs in process runs on every link and on a board.
+pub const PATH_CAPACITY: usize = firmware::PATH_CAPACITY;
+
 /// How far the first point may be from R (the insertion frame's origin), m: the
 /// approach ends with the tip at R, so a path must start there.
 pub const START_TOLERANCE_M: f64 = 1e-6;
@@ -94,7 +98,7 @@ impl PathSpec {
     pub fn points(&self) -> Result<Vec<Vector3<f32>>, PathSpecError> {
         let points: Vec<Vector3<f32>> = match self {
             Self::LineHelix(p) => {
-                let path = p.build::<{ crate::sim::PATH_CAPACITY }>().map_err(PathSpecError::Path)?;
+                let path = p.build::<{ PATH_CAPACITY }>().map_err(PathSpecError::Path)?;
                 path.points().collect()
             }
             Self::Polyline { points_m, .. } => points_m.iter().map(|p| p.cast()).collect(),
@@ -106,12 +110,12 @@ impl PathSpec {
         if first > START_TOLERANCE_M {
             return Err(PathSpecError::DoesNotStartAtIncision { distance_m: first });
         }
-        Path::<{ crate::sim::PATH_CAPACITY }>::check_points(&points).map_err(PathSpecError::Path)?;
+        Path::<{ PATH_CAPACITY }>::check_points(&points).map_err(PathSpecError::Path)?;
         Ok(points)
     }
 
     /// The continuous curve the metrics measure against: the line and helix themselves
-    /// (`None`: [`crate::metrics::PathTruth`] has them in closed form), the polyline
+    /// (`None`: [`crate::closed_loop::metrics::PathTruth`] has them in closed form), the polyline
     /// itself, or the curve through the waypoints sampled densely.
     #[must_use]
     pub fn continuous(&self) -> Option<Vec<Vector3<f64>>> {
@@ -161,10 +165,10 @@ pub fn parse_csv_points(text: &str) -> Result<Vec<Vector3<f64>>, PathSpecError> 
         let line = record.position().map_or(i as u64 + 1, csv::Position::line);
         let values: Result<Vec<f64>, _> = record.iter().map(str::parse::<f64>).collect();
         match values {
-            Ok(_) if points.len() == crate::sim::PATH_CAPACITY => {
+            Ok(_) if points.len() == PATH_CAPACITY => {
                 return Err(PathSpecError::Csv(format!(
                     "CSV line {line}: more than {} points, the device's capacity",
-                    crate::sim::PATH_CAPACITY
+                    PATH_CAPACITY
                 )));
             }
             Ok(v) if v.len() == 3 => points.push(Vector3::new(v[0], v[1], v[2])),
@@ -240,7 +244,7 @@ fn resample(dense: &[Vector3<f64>], step_m: f64) -> Result<Vec<Vector3<f64>>, Pa
     }
     // Counted before anything is sampled: a tiny step must not allocate a huge path.
     let length_m: f64 = dense.windows(2).map(|s| (s[1] - s[0]).norm()).sum();
-    let capacity = crate::sim::PATH_CAPACITY;
+    let capacity = PATH_CAPACITY;
     if length_m / step_m + 2.0 > capacity as f64 {
         return Err(PathSpecError::TooManyPoints { about: length_m / step_m + 2.0, capacity, length_m });
     }
@@ -310,7 +314,7 @@ mod tests {
         assert!(e.to_string().contains("sample more coarsely"), "{e}");
         assert!(started.elapsed().as_secs() < 5, "refused before sampling");
         let fits = PathSpec::Waypoints { waypoints_m: w, step_m: 1e-4 }.points().unwrap();
-        assert!(fits.len() <= crate::sim::PATH_CAPACITY);
+        assert!(fits.len() <= PATH_CAPACITY);
         let many: String = (0..600).map(|k| format!("0,{},0\n", f64::from(k) * 1e-4)).collect();
         let e = parse_csv_points(&many).unwrap_err().to_string();
         assert!(e.contains("line 513") && e.contains("capacity"), "{e}");
