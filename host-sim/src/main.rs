@@ -2,13 +2,14 @@
 
 use std::process::ExitCode;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 
 use controller_core::Method;
 use host_sim::analysis::report::{grid, grid_markdown, table};
 use host_sim::analysis::sweep::{Axis, Metric, sweep, write as write_sweep};
 use host_sim::closed_loop::hil;
 use host_sim::closed_loop::sim::simulate;
+use host_sim::scenarios::names::Named;
 use host_sim::scenarios::scenario::{BUILT_IN, Scenario};
 use host_sim::scenarios::scenario_file;
 use rcm_host::qemu;
@@ -308,14 +309,6 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     Ok(())
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum MethodArg {
-    /// The paper's laws with the errata fixed.
-    Paper,
-    /// Ours: exact pose increments (default).
-    Precise,
-}
-
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("target").required(true).args(["qemu", "serial"])))]
 struct HilArgs {
@@ -333,8 +326,8 @@ struct HilArgs {
     baud: u32,
     /// lockstep: one twist per pose, bit for bit; free-running: the device's own timer
     /// paces the control steps and the host runs the plant in real time.
-    #[arg(long, value_enum, default_value = "lockstep")]
-    mode: ModeArg,
+    #[arg(long, value_parser = by_name::<protocol::Mode>(), default_value = "lockstep")]
+    mode: protocol::Mode,
     /// Wait this long after the device is up before saying `Hello`, s (a board powered
     /// long before the host connects).
     #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
@@ -352,8 +345,8 @@ struct ScenarioArgs {
     #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
     scenario: String,
     /// Control laws (default: the scenario's).
-    #[arg(long, value_enum)]
-    method: Option<MethodArg>,
+    #[arg(long, value_parser = by_name::<Method>())]
+    method: Option<Method>,
     /// Seed of the tracker's noise (default: the scenario's), 0 to 2^64 − 1.
     #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
@@ -387,11 +380,7 @@ struct ScenarioArgs {
 
 impl ScenarioArgs {
     fn scenario(&self) -> Result<Scenario, String> {
-        let method = self.method.map(|m| match m {
-            MethodArg::Paper => Method::Paper,
-            MethodArg::Precise => Method::Precise,
-        });
-        let mut s = load_scenario(&self.scenario)?.with(method, self.ts, self.v_tissue);
+        let mut s = load_scenario(&self.scenario)?.with(self.method, self.ts, self.v_tissue);
         if let Some(seed) = self.seed {
             s.seed = seed;
         }
@@ -428,10 +417,7 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
         return Err(format!("--connect-after-s {} must be between 0 and 3600 s", args.connect_after_s).into());
     }
     let options = hil::HilOptions {
-        mode: match args.mode {
-            ModeArg::Lockstep => protocol::Mode::Lockstep,
-            ModeArg::FreeRunning => protocol::Mode::FreeRunning,
-        },
+        mode: args.mode,
         connect_after: std::time::Duration::from_secs_f64(args.connect_after_s),
         key: scenario.link_key.clone(),
     };
@@ -491,36 +477,24 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
     outcome(&report.run, scenario.max_duration_s)
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum ModeArg {
-    /// One twist for each pose, computed when it arrives.
-    Lockstep,
-    /// The device's control timer; the host in real time.
-    FreeRunning,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum LinkArg {
-    /// In-process controller, no firmware.
-    Direct,
-    /// The firmware over a virtual serial link (CRC-32 + COBS frames).
-    Serial,
-    /// The firmware over a virtual classic CAN bus.
-    Can,
-    /// The firmware over a virtual CAN FD bus.
-    Canfd,
-}
-
 #[derive(Debug, Args)]
 struct RunArgs {
     /// How the controller is reached (default: the scenario's).
-    #[arg(long, value_enum)]
-    link: Option<LinkArg>,
+    #[arg(long, value_parser = by_name::<LinkKind>())]
+    link: Option<LinkKind>,
     /// Write the time series (CSV), the report (JSON) and the figures (SVG, PNG) here.
     #[arg(long, value_name = "DIR")]
     out: Option<std::path::PathBuf>,
     #[command(flatten)]
     scenario: ScenarioArgs,
+}
+
+/// A parser of the names of a [`Named`] choice, each with its line of help.
+fn by_name<T: Named + Send + Sync>() -> impl clap::builder::TypedValueParser<Value = T> {
+    let values = T::NAMES.iter().map(|(_, name, help)| clap::builder::PossibleValue::new(*name).help(*help));
+    clap::builder::TypedValueParser::map(clap::builder::PossibleValuesParser::new(values), |name| {
+        T::from_name(&name).unwrap_or_else(|| unreachable!("clap took only these names"))
+    })
 }
 
 /// Why a command failed, and the exit status it gives (README, "Exit status").
@@ -576,13 +550,7 @@ fn outcome(run: &host_sim::closed_loop::sim::RunReport, max_duration_s: f64) -> 
 
 fn run_once(args: &RunArgs) -> Result<(), Failure> {
     let scenario = args.scenario.scenario()?;
-    let link = match args.link {
-        None => scenario.link,
-        Some(LinkArg::Direct) => LinkKind::Direct,
-        Some(LinkArg::Serial) => LinkKind::Serial,
-        Some(LinkArg::Can) => LinkKind::Can,
-        Some(LinkArg::Canfd) => LinkKind::CanFd,
-    };
+    let link = args.link.unwrap_or(scenario.link);
     if link == LinkKind::Direct && !scenario.link_faults.is_none() {
         return Err(Failure::Input(format!(
             "scenario `{}` injects link faults, which need a device behind a link: --link serial, can or canfd",

@@ -34,9 +34,9 @@ pub enum LinkKind {
 }
 
 impl LinkKind {
-    /// The CLI name.
+    /// Its name, in logs, in scenario files and on host-sim's command line.
     #[must_use]
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Self::Direct => "direct",
             Self::Serial => "serial",

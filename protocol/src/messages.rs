@@ -10,6 +10,12 @@ use serde::{Deserialize, Serialize};
 pub const PATH_CHUNK: usize = 4;
 
 /// Control laws, as in `controller_core::Method`.
+///
+/// The wire's own type, not the controller's: the wire's definitions are what
+/// [`crate::SCHEMA_HASH`] hashes and what postcard encodes (by variant index), so they
+/// change only with the protocol, never with the controller crate, which this crate does
+/// not depend on. `firmware::wire` maps the two, one `match` each way; hosts name them
+/// by the controller's type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum Method {
     /// The paper's laws with the errata fixed.
@@ -19,7 +25,8 @@ pub enum Method {
 }
 
 /// How the precise method joins the path's points, as in `controller_core::PathShape`
-/// (the paper's method always follows the polyline).
+/// (the paper's method always follows the polyline). The wire's own type, as
+/// [`Method`] is, for the same reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum PathShape {
     /// Straight segments between the points.

@@ -21,6 +21,7 @@ use rcm_host::session::{Exchange, Session, SessionError};
 use serde::Serialize;
 
 use crate::closed_loop::sim::{DeviceFigures, RunReport, SimError, run_on_device};
+use crate::scenarios::names::Named;
 use crate::scenarios::scenario::Scenario;
 
 /// How a host-in-the-loop run is driven.
@@ -197,10 +198,7 @@ fn drive(scenario: &Scenario, wire: Box<dyn Exchange>, link: &'static str, mode:
         device,
         stack_used_bytes: board.map(|r| r.stack_used_bytes),
         stack_size_bytes: board.map(|r| r.stack_size_bytes),
-        mode: match mode {
-            Mode::Lockstep => "lockstep",
-            Mode::FreeRunning => "free-running",
-        },
+        mode: mode.name(),
         device_period_us: board.and_then(|b| MeanMaxUs::from(b.period)),
         pose_to_twist_us: board.and_then(|b| MeanMaxUs::from(b.pose_to_twist)),
         board,

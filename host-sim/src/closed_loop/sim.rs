@@ -20,6 +20,7 @@ use crate::closed_loop::dice::SeededDice;
 use crate::closed_loop::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
 use crate::plant::robot::{Robot, RobotPose};
 use crate::plant::tracker::{Sample, Tracker};
+use crate::scenarios::names::Named;
 use crate::scenarios::paths::{PATH_CAPACITY, PathSpecError};
 use crate::scenarios::scenario::Scenario;
 use rcm_host::faults::{FaultCounts, Faulty};
@@ -976,7 +977,7 @@ impl Recorder {
     ) -> (RunReport, Vec<Row>, Vec<Vector3<f64>>) {
         let report = RunReport {
             scenario: self.scenario_name,
-            method: method_name(self.method),
+            method: self.method.name(),
             link: link_name,
             seed: self.seed,
             path_kind: self.path_kind,
@@ -1051,15 +1052,6 @@ pub fn phase_name(p: Phase) -> &'static str {
         Phase::Done => "done",
         Phase::Retraction => "retraction",
         Phase::Retracted => "retracted",
-    }
-}
-
-/// The CLI name of a method.
-#[must_use]
-pub fn method_name(m: Method) -> &'static str {
-    match m {
-        Method::Paper => "paper",
-        Method::Precise => "precise",
     }
 }
 

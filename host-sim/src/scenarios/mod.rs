@@ -8,7 +8,9 @@
 //! | [`scenario`] | the scenario type and the built-in scenarios |
 //! | [`scenario_file`] | scenario files (TOML): parse with named errors, print |
 //! | [`paths`] | line-helix, CSV polyline, smooth curve through waypoints |
+//! | [`names`] | the names of methods, path shapes, links and modes, in files and on the command line |
 
+pub mod names;
 pub mod paths;
 pub mod scenario;
 pub mod scenario_file;

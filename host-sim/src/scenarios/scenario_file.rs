@@ -32,6 +32,7 @@ use controller_core::{Config, EstimatorConfig, Method, PaperPath, PathShape};
 
 use crate::plant::robot::{RobotModel, RobotPose};
 use crate::plant::tracker::TrackerModel;
+use crate::scenarios::names::{Named, by_name};
 use crate::scenarios::paths::{PathSpec, read_csv_points};
 use crate::scenarios::scenario::Scenario;
 use rcm_host::faults::{DirectionFaults, LinkFaults};
@@ -140,28 +141,14 @@ enum PathFile {
     Waypoints { waypoints_m: Vec<[f64; 3]>, step_m: f64 },
 }
 
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum MethodFile {
-    Paper,
-    Precise,
-}
-
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum ShapeFile {
-    Polyline,
-    #[default]
-    Smooth,
-}
-
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Controller {
-    method: MethodFile,
+    #[serde(with = "by_name")]
+    method: Method,
     /// How the precise method joins the path's points (default: smooth).
-    #[serde(default)]
-    path_shape: ShapeFile,
+    #[serde(with = "by_name", default = "smooth")]
+    path_shape: PathShape,
     lambda_per_s: f64,
     gamma: f64,
     beta_per_s: f64,
@@ -252,19 +239,11 @@ struct Robot {
     max_angular_accel_rad_s2: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum LinkFile {
-    Direct,
-    Serial,
-    Can,
-    Canfd,
-}
-
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Link {
-    kind: LinkFile,
+    #[serde(with = "by_name")]
+    kind: LinkKind,
     #[serde(default = "three")]
     retries: u32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -292,6 +271,10 @@ impl Direction {
             duplicate_probability: d.duplicate_probability,
         })
     }
+}
+
+fn smooth() -> PathShape {
+    PathShape::Smooth
 }
 
 fn three() -> u32 {
@@ -448,10 +431,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
 
     let c = &f.controller;
     let config = Config {
-        method: match c.method {
-            MethodFile::Paper => Method::Paper,
-            MethodFile::Precise => Method::Precise,
-        },
+        method: c.method,
         lambda_per_s: c.lambda_per_s as f32,
         gamma: c.gamma as f32,
         beta_per_s: c.beta_per_s as f32,
@@ -463,10 +443,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         max_linear_speed_m_s: c.max_linear_speed_m_s as f32,
         max_angular_speed_rad_s: c.max_angular_speed_rad_s as f32,
         min_lever_arm_m: c.min_lever_arm_m as f32,
-        path_shape: match c.path_shape {
-            ShapeFile::Polyline => PathShape::Polyline,
-            ShapeFile::Smooth => PathShape::Smooth,
-        },
+        path_shape: c.path_shape,
         estimator: c.estimator.as_ref().map(|e| EstimatorConfig {
             gain: e.gain as f32,
             gate_position_m: e.gate_position_m as f32,
@@ -536,12 +513,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         },
     };
     robot.validate().map_err(|(field, what)| err(&format!("robot.{field}"), what))?;
-    let link = match f.link.as_ref().map(|l| l.kind) {
-        None | Some(LinkFile::Direct) => LinkKind::Direct,
-        Some(LinkFile::Serial) => LinkKind::Serial,
-        Some(LinkFile::Can) => LinkKind::Can,
-        Some(LinkFile::Canfd) => LinkKind::CanFd,
-    };
+    let link = f.link.as_ref().map_or(LinkKind::Direct, |l| l.kind);
     let link_faults = f.link.as_ref().map_or(LinkFaults::NONE, |l| LinkFaults {
         host_to_device: Direction::faults(l.host_to_device),
         device_to_host: Direction::faults(l.device_to_host),
@@ -668,15 +640,9 @@ pub fn to_toml(s: &Scenario) -> String {
     }
     line(String::new());
     line("[controller]".into());
-    let method = match c.method {
-        Method::Paper => "paper",
-        Method::Precise => "precise",
-    };
+    let method = c.method.name();
     line(format!("method = \"{method}\"   # \"precise\" (ours) or \"paper\" (the paper's laws, errata fixed)"));
-    let shape = match c.path_shape {
-        PathShape::Polyline => "polyline",
-        PathShape::Smooth => "smooth",
-    };
+    let shape = c.path_shape.name();
     line(format!(
         "path_shape = \"{shape}\"   # precise method: \"smooth\" curve through the points or \"polyline\" (paper: always polyline)"
     ));
