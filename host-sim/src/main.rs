@@ -165,7 +165,7 @@ fn run_key(command: &KeyCommand) -> Result<(), String> {
             Ok(())
         }
         KeyCommand::Bin { key_file, out } => {
-            let key = rcm_host::keys::read_key_file(key_file)?;
+            let key = rcm_host::keys::read_key_file(key_file).map_err(|e| e.to_string())?;
             let io = |e: std::io::Error| format!("{}: {e}", out.display());
             let mut options = std::fs::OpenOptions::new();
             options.write(true).create(true).truncate(true);
@@ -286,9 +286,9 @@ fn load_scenario(name_or_file: &str) -> Result<Scenario, String> {
 
 fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     let base = load_scenario(&args.scenario)?;
-    host_sim::analysis::sweep::check_grid(&base, &args.x, &args.y)?;
+    host_sim::analysis::sweep::check_grid(&base, &args.x, &args.y).map_err(|e| e.to_string())?;
     let result = sweep(&base, &args.x, &args.y, args.metric, !args.quiet);
-    let files = write_sweep(&args.out, &result)?;
+    let files = write_sweep(&args.out, &result).map_err(|e| e.to_string())?;
     let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
     println!(
         "sweep of `{}`: {} runs ({} ok, {} unfinished, {} diverged, {} fault, {} invalid) in {:.2} s wall time, {} threads",
@@ -403,7 +403,7 @@ impl ScenarioArgs {
             offset_us: (self.device_clock_offset_s * 1e6).round() as u64,
             drift_ppm: self.device_clock_drift_ppm,
         };
-        s.link_key = rcm_host::keys::given_key(self.key_file.as_deref())?;
+        s.link_key = rcm_host::keys::given_key(self.key_file.as_deref()).map_err(|e| e.to_string())?;
         // The options checked with the scenario, before anything is built or run (a
         // `hil --qemu --ts 0` used to build and boot the firmware first).
         s.config.validate().map_err(|e| format!("invalid configuration: {e}"))?;
@@ -569,7 +569,7 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
         print!("{}", table(report));
     }
     if let Some(dir) = &args.out {
-        for f in host_sim::analysis::output::write_run(dir, &out)? {
+        for f in host_sim::analysis::output::write_run(dir, &out).map_err(|e| e.to_string())? {
             eprintln!("wrote {}", f.display());
         }
     }

@@ -9,32 +9,57 @@
 //!
 //! There is no built-in key anywhere.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use protocol::{AuthError, Authenticator, DeviceFrame, DeviceMessage, HostFrame, HostMessage, LinkKey, NackReason};
 
 /// The environment variable a key may come from.
 pub const KEY_ENV: &str = "RCM_LINK_KEY";
 
+/// Why no key could be had from where it was said to be.
+#[derive(Debug, thiserror::Error)]
+pub enum GivenKeyError {
+    /// The key file cannot be read.
+    #[error("--key-file {}: {source}", path.display())]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The key file does not hold a key.
+    #[error("--key-file {}: {reason}", path.display())]
+    NotAKeyFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: protocol::KeyError,
+    },
+    /// [`KEY_ENV`] does not hold a key.
+    #[error("{KEY_ENV}: {0}")]
+    NotAKeyVariable(protocol::KeyError),
+}
+
 /// Reads a key file (64 hexadecimal characters).
 ///
 /// # Errors
 /// The file cannot be read, or is not a key; the message names the file.
-pub fn read_key_file(path: &Path) -> Result<LinkKey, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("--key-file {}: {e}", path.display()))?;
-    LinkKey::from_hex(&text).map_err(|e| format!("--key-file {}: {e}", path.display()))
+pub fn read_key_file(path: &Path) -> Result<LinkKey, GivenKeyError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| GivenKeyError::Unreadable { path: path.to_path_buf(), source })?;
+    LinkKey::from_hex(&text).map_err(|reason| GivenKeyError::NotAKeyFile { path: path.to_path_buf(), reason })
 }
 
 /// The key from `--key-file` or [`KEY_ENV`], if either is given.
 ///
 /// # Errors
 /// A file or variable that does not hold a key.
-pub fn given_key(key_file: Option<&Path>) -> Result<Option<LinkKey>, String> {
+pub fn given_key(key_file: Option<&Path>) -> Result<Option<LinkKey>, GivenKeyError> {
     if let Some(path) = key_file {
         return read_key_file(path).map(Some);
     }
     match std::env::var(KEY_ENV) {
-        Ok(text) => LinkKey::from_hex(&text).map(Some).map_err(|e| format!("{KEY_ENV}: {e}")),
+        Ok(text) => LinkKey::from_hex(&text).map(Some).map_err(GivenKeyError::NotAKeyVariable),
         Err(_) => Ok(None),
     }
 }

@@ -7,7 +7,9 @@
 //! | [`output`] | `--out DIR`: the time series as CSV |
 //! | [`plots`] | the figures (PNG and SVG): 3D tip and path, errors over time, heatmaps |
 //! | [`sweep`] | parameter sweeps in parallel, as CSV and heatmaps |
+//! | [`error`] | why an output was not written |
 
+pub mod error;
 pub mod output;
 pub mod plots;
 pub mod report;

@@ -8,6 +8,7 @@
 
 use std::path::Path;
 
+use crate::analysis::error::WriteError;
 use crate::closed_loop::sim::{Row, RunOutput};
 
 /// Columns of `timeseries.csv`.
@@ -76,15 +77,15 @@ pub fn write_timeseries(path: &Path, rows: &[Row]) -> std::io::Result<()> {
 /// Writes everything of a run into `dir` (created if missing); returns the files.
 ///
 /// # Errors
-/// I/O or plotting errors, as text.
-pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+/// I/O or plotting errors.
+pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>, WriteError> {
+    std::fs::create_dir_all(dir).map_err(|source| WriteError::Directory { path: dir.to_path_buf(), source })?;
     let mut files = Vec::new();
     let ts = dir.join("timeseries.csv");
-    write_timeseries(&ts, &out.rows).map_err(|e| format!("{}: {e}", ts.display()))?;
+    write_timeseries(&ts, &out.rows).map_err(|e| WriteError::file(&ts, e))?;
     files.push(ts);
     let path_csv = dir.join("path.csv");
-    let mut w = csv::Writer::from_path(&path_csv).map_err(|e| format!("{}: {e}", path_csv.display()))?;
+    let mut w = csv::Writer::from_path(&path_csv).map_err(|e| WriteError::file(&path_csv, e))?;
     let mut write = || -> Result<(), csv::Error> {
         w.write_record(["x_m", "y_m", "z_m"])?;
         for p in &out.path_world_m {
@@ -93,11 +94,11 @@ pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>,
         w.flush()?;
         Ok(())
     };
-    write().map_err(|e| format!("{}: {e}", path_csv.display()))?;
+    write().map_err(|e| WriteError::file(&path_csv, e))?;
     files.push(path_csv);
     let json = dir.join("report.json");
-    let text = serde_json::to_string_pretty(&out.report).map_err(|e| e.to_string())?;
-    std::fs::write(&json, text + "\n").map_err(|e| format!("{}: {e}", json.display()))?;
+    let text = serde_json::to_string_pretty(&out.report).map_err(|e| WriteError::file(&json, e))?;
+    std::fs::write(&json, text + "\n").map_err(|e| WriteError::file(&json, e))?;
     files.push(json);
     files.extend(crate::analysis::plots::run_figures(dir, out)?);
     Ok(files)

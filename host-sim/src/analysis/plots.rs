@@ -17,6 +17,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
+use crate::analysis::error::WriteError;
 use crate::closed_loop::sim::RunOutput;
 
 /// Font files tried, in order, after `$RCM_FONT`.
@@ -28,25 +29,21 @@ const FONT_CANDIDATES: [&str; 4] = [
 ];
 
 /// Registers the font once; the error says how to get one.
-fn ensure_font() -> Result<(), String> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
-    FONT.get_or_init(|| {
+fn ensure_font() -> Result<(), WriteError> {
+    static FONT: OnceLock<bool> = OnceLock::new();
+    let found = *FONT.get_or_init(|| {
         let candidates = std::env::var("RCM_FONT").into_iter().chain(FONT_CANDIDATES.iter().map(|s| (*s).to_string()));
         for path in candidates {
             if let Ok(bytes) = std::fs::read(&path) {
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
                 if register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
+                    return true;
                 }
             }
         }
-        Err(format!(
-            "no TrueType font for the plots: set RCM_FONT to a .ttf file or install one \
-             (Debian: apt-get install fonts-dejavu-core); tried {}",
-            FONT_CANDIDATES.join(", ")
-        ))
-    })
-    .clone()
+        false
+    });
+    if found { Ok(()) } else { Err(WriteError::NoFont { tried: FONT_CANDIDATES.join(", ") }) }
 }
 
 /// Something drawn on any backend.
@@ -60,19 +57,19 @@ pub trait Figure {
     /// Draws on `root`.
     ///
     /// # Errors
-    /// The drawing error, as text.
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+    /// The drawing error.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), WriteError>;
 }
 
-fn e<T: std::fmt::Display>(x: T) -> String {
-    x.to_string()
+fn e<T: std::fmt::Display>(x: T) -> WriteError {
+    WriteError::draw(x)
 }
 
 /// Writes `fig` as `dir/stem.svg` and `dir/stem.png`.
 ///
 /// # Errors
-/// Font, drawing or I/O errors, as text.
-pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
+/// Font, drawing or I/O errors.
+pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, WriteError> {
     ensure_font()?;
     let (w, h) = fig.size();
     let svg = dir.join(format!("{}.svg", fig.stem()));
@@ -88,14 +85,15 @@ pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
         fig.draw(&root)?;
         root.present().map_err(e)?;
     }
-    let file = std::fs::File::create(&png_path).map_err(|x| format!("{}: {x}", png_path.display()))?;
+    let file = std::fs::File::create(&png_path).map_err(|x| WriteError::file(&png_path, x))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     enc.set_compression(png::Compression::Default);
-    let mut writer = enc.write_header().map_err(e)?;
-    writer.write_image_data(&buf).map_err(e)?;
-    writer.finish().map_err(e)?;
+    let png = |x| WriteError::file(&png_path, x);
+    let mut writer = enc.write_header().map_err(png)?;
+    writer.write_image_data(&buf).map_err(png)?;
+    writer.finish().map_err(png)?;
     Ok(vec![svg, png_path])
 }
 
@@ -103,7 +101,7 @@ pub fn render(fig: &impl Figure, dir: &Path) -> Result<Vec<PathBuf>, String> {
 ///
 /// # Errors
 /// As [`render`].
-pub fn run_figures(dir: &Path, out: &RunOutput) -> Result<Vec<PathBuf>, String> {
+pub fn run_figures(dir: &Path, out: &RunOutput) -> Result<Vec<PathBuf>, WriteError> {
     let mut files = render(&TipPath3d { out }, dir)?;
     files.extend(render(&Errors { out }, dir)?);
     Ok(files)
@@ -121,9 +119,9 @@ impl Figure for TipPath3d<'_> {
         "tip_path_3d".into()
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), WriteError> {
         root.fill(&WHITE).map_err(e)?;
-        let first = self.out.rows.first().ok_or("no samples to plot")?;
+        let first = self.out.rows.first().ok_or_else(|| WriteError::draw("no samples to plot"))?;
         // R, from the first row: tip − R has length tip_to_incision; use the path's
         // first point when there is one (it is R).
         let r = self.out.path_world_m.first().copied().unwrap_or_else(|| first.tip_m.into());
@@ -186,7 +184,7 @@ impl Figure for Errors<'_> {
         (1000, 800)
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), WriteError> {
         root.fill(&WHITE).map_err(e)?;
         let rows = &self.out.rows;
         let t_end = rows.last().map_or(1.0, |r| r.t_s).max(1e-3);

@@ -15,6 +15,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use rayon::prelude::*;
 
+use crate::analysis::error::WriteError;
 use crate::analysis::plots::{Figure, render, viridis};
 use crate::closed_loop::sim::{RunReport, SimError, simulate_with_points};
 use crate::scenarios::paths::PathSpecError;
@@ -77,7 +78,7 @@ impl Param {
         }
     }
 
-    fn apply(self, s: &mut Scenario, v: f64) -> Result<(), String> {
+    fn apply(self, s: &mut Scenario, v: f64) -> Result<(), ParamError> {
         let c = &mut s.config;
         match self {
             Self::Beta => c.beta_per_s = v as f32,
@@ -87,15 +88,15 @@ impl Param {
             Self::Ts => c.period_s = v as f32,
             Self::EstimatorGain => match &mut c.estimator {
                 Some(e) => e.gain = v as f32,
-                None => return Err("the scenario has no [controller.estimator]".into()),
+                None => return Err(ParamError::NoEstimator),
             },
             Self::PositionNoise if !(v.is_finite() && v >= 0.0) => {
-                return Err(format!("position_noise {v} m: a noise RMS is at least 0"));
+                return Err(ParamError::NegativeNoise(v));
             }
             Self::PositionNoise => s.tracker.position_noise_rms_m = v,
             Self::IncisionAmplitude | Self::IncisionFrequency => {
                 let Some(m) = &mut s.incision_motion else {
-                    return Err("the scenario has no [incision_motion]".into());
+                    return Err(ParamError::NoIncisionMotion);
                 };
                 if self == Self::IncisionFrequency {
                     m.frequency_hz = [v; 3];
@@ -106,11 +107,86 @@ impl Param {
                     m.amplitude_m = (dir * v).into();
                 }
                 let latency = s.tracker.latency_s;
-                m.validate(latency).map_err(|(field, what)| format!("incision_motion.{field}: {what}"))?;
+                m.validate(latency).map_err(|(field, what)| ParamError::IncisionMotion { field, what })?;
             }
         }
         Ok(())
     }
+}
+
+/// Why a value cannot be given to a parameter of the scenario.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    /// `estimator_gain` of a scenario without an estimator.
+    #[error("the scenario has no [controller.estimator]")]
+    NoEstimator,
+    /// A negative (or not finite) noise RMS.
+    #[error("position_noise {0} m: a noise RMS is at least 0")]
+    NegativeNoise(f64),
+    /// An incision motion parameter of a scenario whose R does not move.
+    #[error("the scenario has no [incision_motion]")]
+    NoIncisionMotion,
+    /// The incision motion refuses the value.
+    #[error("incision_motion.{field}: {what}")]
+    IncisionMotion {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+/// Why `NAME=START:END:COUNT` is not an axis.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AxisError {
+    /// No `=`.
+    #[error("`{0}`: expected NAME=START:END:COUNT")]
+    NotAnAxis(String),
+    /// No such parameter.
+    #[error("unknown parameter `{name}`: one of {names}")]
+    UnknownParameter {
+        /// The name given.
+        name: String,
+        /// The parameters there are.
+        names: String,
+    },
+    /// Not three numbers separated by `:`.
+    #[error("`{0}`: expected START:END:COUNT")]
+    NotARange(String),
+    /// START or END is not a number.
+    #[error("{what} `{text}` is not a number")]
+    NotANumber {
+        /// `START` or `END`.
+        what: &'static str,
+        /// What was given.
+        text: String,
+    },
+    /// COUNT is not a whole number.
+    #[error("COUNT `{0}` is not a whole number")]
+    NotACount(String),
+    /// START or END not finite, or COUNT not in 1..=1000.
+    #[error("START and END must be finite and COUNT in 1..=1000")]
+    OutOfRange,
+}
+
+/// Why a sweep's grid is refused before it runs.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SweepError {
+    /// Both axes sweep the same parameter.
+    #[error("--x and --y both sweep `{0}`: choose two parameters")]
+    SameParameter(&'static str),
+    /// A value of an axis the scenario cannot take.
+    #[error("{flag} {param}={value}: {error}")]
+    Value {
+        /// `--x` or `--y`.
+        flag: &'static str,
+        /// The parameter.
+        param: &'static str,
+        /// The value.
+        value: f64,
+        /// Why not.
+        error: ParamError,
+    },
 }
 
 /// One axis of a sweep.
@@ -123,23 +199,23 @@ pub struct Axis {
 }
 
 impl std::str::FromStr for Axis {
-    type Err = String;
+    type Err = AxisError;
 
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (name, range) = s.split_once('=').ok_or_else(|| format!("`{s}`: expected NAME=START:END:COUNT"))?;
+    fn from_str(s: &str) -> Result<Self, AxisError> {
+        let (name, range) = s.split_once('=').ok_or_else(|| AxisError::NotAnAxis(s.to_owned()))?;
         let param = Param::ALL.iter().find(|(n, _)| *n == name).map(|(_, p)| *p).ok_or_else(|| {
             let names: Vec<&str> = Param::ALL.iter().map(|(n, _)| *n).collect();
-            format!("unknown parameter `{name}`: one of {}", names.join(", "))
+            AxisError::UnknownParameter { name: name.to_owned(), names: names.join(", ") }
         })?;
         let parts: Vec<&str> = range.split(':').collect();
         let [a, b, n] = parts.as_slice() else {
-            return Err(format!("`{range}`: expected START:END:COUNT"));
+            return Err(AxisError::NotARange(range.to_owned()));
         };
-        let a: f64 = a.parse().map_err(|_| format!("START `{a}` is not a number"))?;
-        let b: f64 = b.parse().map_err(|_| format!("END `{b}` is not a number"))?;
-        let n: usize = n.parse().map_err(|_| format!("COUNT `{n}` is not a whole number"))?;
+        let a: f64 = a.parse().map_err(|_| AxisError::NotANumber { what: "START", text: (*a).to_owned() })?;
+        let b: f64 = b.parse().map_err(|_| AxisError::NotANumber { what: "END", text: (*b).to_owned() })?;
+        let n: usize = n.parse().map_err(|_| AxisError::NotACount((*n).to_owned()))?;
         if !(a.is_finite() && b.is_finite()) || n == 0 || n > 1000 {
-            return Err("START and END must be finite and COUNT in 1..=1000".into());
+            return Err(AxisError::OutOfRange);
         }
         let values = if n == 1 { vec![a] } else { (0..n).map(|i| a + (b - a) * i as f64 / (n - 1) as f64).collect() };
         Ok(Self { param, values })
@@ -296,13 +372,18 @@ impl SweepResult {
 ///
 /// # Errors
 /// What is wrong, with the parameter and the value.
-pub fn check_grid(base: &Scenario, x: &Axis, y: &Axis) -> Result<(), String> {
+pub fn check_grid(base: &Scenario, x: &Axis, y: &Axis) -> Result<(), SweepError> {
     if x.param == y.param {
-        return Err(format!("--x and --y both sweep `{}`: choose two parameters", x.param.name()));
+        return Err(SweepError::SameParameter(x.param.name()));
     }
     for (flag, axis) in [("--x", x), ("--y", y)] {
         for &v in &axis.values {
-            axis.param.apply(&mut base.clone(), v).map_err(|e| format!("{flag} {}={v}: {e}", axis.param.name()))?;
+            axis.param.apply(&mut base.clone(), v).map_err(|error| SweepError::Value {
+                flag,
+                param: axis.param.name(),
+                value: v,
+                error,
+            })?;
         }
     }
     Ok(())
@@ -347,7 +428,7 @@ fn run_cell(
     let mut s = base.clone();
     let cell = |value, status, steps| Cell { x: xv, y: yv, value, status, steps };
     if let Err(e) = px.apply(&mut s, xv).and_then(|()| py.apply(&mut s, yv)) {
-        return cell(f64::NAN, Status::Invalid(e), 0);
+        return cell(f64::NAN, Status::Invalid(e.to_string()), 0);
     }
     let run = match points {
         Ok(points) => simulate_with_points(&s, s.link, false, points).map(|o| o.report),
@@ -373,11 +454,11 @@ fn run_cell(
 /// Writes `sweep.csv` and the heatmap (`heatmap_<x>_<y>.svg/.png`) into `dir`.
 ///
 /// # Errors
-/// I/O or drawing errors, as text.
-pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+/// I/O or drawing errors.
+pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, WriteError> {
+    std::fs::create_dir_all(dir).map_err(|source| WriteError::Directory { path: dir.to_path_buf(), source })?;
     let csv_path = dir.join("sweep.csv");
-    let mut w = csv::Writer::from_path(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let mut w = csv::Writer::from_path(&csv_path).map_err(|e| WriteError::file(&csv_path, e))?;
     let metric_name = r.metric.name();
     let write = |w: &mut csv::Writer<std::fs::File>| -> Result<(), csv::Error> {
         w.write_record([r.x.param.name(), r.y.param.name(), metric_name, "status", "steps", "detail"])?;
@@ -399,7 +480,7 @@ pub fn write(dir: &Path, r: &SweepResult) -> Result<Vec<PathBuf>, String> {
         w.flush()?;
         Ok(())
     };
-    write(&mut w).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    write(&mut w).map_err(|e| WriteError::file(&csv_path, e))?;
     let mut files = vec![csv_path];
     files.extend(render(&Heatmap { result: r }, dir)?);
     Ok(files)
@@ -421,8 +502,8 @@ impl Figure for Heatmap<'_> {
         (1000, 800)
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), WriteError> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| WriteError::draw(x);
         let r = self.result;
         root.fill(&WHITE).map_err(e)?;
         let span = |v: &[f64]| {
@@ -518,9 +599,9 @@ mod tests {
         assert_eq!(a.param, Param::Beta);
         assert_eq!(a.values.len(), 19);
         assert_eq!((a.values[0], a.values[18]), (-19.0, -1.0));
-        assert!("beta=1:2".parse::<Axis>().unwrap_err().contains("START:END:COUNT"));
-        assert!("speed=1:2:3".parse::<Axis>().unwrap_err().contains("unknown parameter `speed`"));
-        assert!("beta=1:x:3".parse::<Axis>().unwrap_err().contains("END `x`"));
+        assert!("beta=1:2".parse::<Axis>().unwrap_err().to_string().contains("START:END:COUNT"));
+        assert!("speed=1:2:3".parse::<Axis>().unwrap_err().to_string().contains("unknown parameter `speed`"));
+        assert!("beta=1:x:3".parse::<Axis>().unwrap_err().to_string().contains("END `x`"));
     }
 
     #[test]
