@@ -219,7 +219,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     assert!(after.iter().any(|m| matches!(m, DeviceMessage::Nack { reason: NackReason::Latched, .. })));
     let start = session.wire.exchange(&HostMessage::Start);
     assert!(start.contains(&DeviceMessage::Nack { what: What::Start, reason: NackReason::Latched }), "{start:?}");
-    let board = session.wire.shutdown().expect("report");
+    let board = session.shutdown().expect("report");
     assert_eq!((board.rx_overruns, board.tx_frames_dropped), (0, 0), "{board:?}");
     assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
 }
@@ -274,7 +274,7 @@ fn no_new_approach_from_inside_on_the_board() {
             let another = configure_message(&another, &Supervision::default());
             integration_tests::check_no_new_approach_from_inside(&mut session, &another);
         }
-        assert!(session.wire.shutdown().is_some());
+        assert!(session.shutdown().is_some());
         assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
     }
 }
@@ -321,7 +321,7 @@ fn the_board_authenticates_every_frame() {
     assert!(replies.contains(&DeviceMessage::Ack { what: What::EStop }), "{replies:?}");
     let start = s.wire.exchange(&HostMessage::Start);
     assert!(start.contains(&DeviceMessage::Nack { what: What::Start, reason: NackReason::Latched }), "{start:?}");
-    let board = s.wire.shutdown().expect("report");
+    let board = s.shutdown().expect("report");
     assert_eq!(board.auth_refused, 3, "{board:?}");
     assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
 

@@ -380,11 +380,52 @@ pub fn connect_keyed(
 /// and is sent again, up to [`Session::retries`] times, when none came: the device
 /// answers a repeat as it answered the first, so a lost request and a lost reply are
 /// both recovered. Then it fails with [`SessionError::RetriesExhausted`].
+///
+/// A session ends with `Shutdown` however it ends: [`Session::shutdown`], or, when it
+/// is dropped without it (the device refused it, the run failed, the caller gave up),
+/// a best-effort `Shutdown` whose answer is not waited for beyond the wire's timeout
+/// and whose failure is ignored. A device left in a session it was never told is over
+/// holds its state (and, under QEMU, its process) until its own timeouts act.
 pub struct Session {
     /// The wired host and firmware.
     pub wire: Box<dyn Exchange>,
     /// How many times a request without a final reply is sent again.
     pub retries: u32,
+    /// `Shutdown` has been sent: none on drop.
+    shut_down: bool,
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        if !self.shut_down {
+            let _ = self.wire.shutdown();
+        }
+    }
+}
+
+/// The wire of a session whose wire has been taken ([`Session::map_wire`]): nothing.
+struct Detached;
+
+impl Exchange for Detached {
+    fn set_time(&mut self, _t_us: u64) {}
+    fn exchange(&mut self, _message: &HostMessage) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+    fn exchange_raw(&mut self, _bytes: &[u8]) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+    fn tick(&mut self) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+    fn boot(&mut self) -> Vec<DeviceMessage> {
+        Vec::new()
+    }
+    fn state(&self) -> Option<State> {
+        None
+    }
+    fn committed_path(&self) -> Option<Vec<Vector3<f32>>> {
+        None
+    }
 }
 
 /// Retries a [`Session`] makes by default.
@@ -485,9 +526,10 @@ impl Session {
     ///
     /// # Errors
     /// A device from another build, or no `Ready`.
-    pub fn attach_booting(mut wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
-        check_ready(&wire.boot())?;
-        Ok(Self { wire, retries: DEFAULT_RETRIES })
+    pub fn attach_booting(wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
+        let mut session = Self { wire, retries: DEFAULT_RETRIES, shut_down: false };
+        check_ready(&session.wire.boot())?;
+        Ok(session)
     }
 
     /// A session over an already wired device (a remote board, or QEMU): checks its
@@ -495,12 +537,29 @@ impl Session {
     ///
     /// # Errors
     /// A device from another build.
-    pub fn attach(mut wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
-        let boot = wire.boot();
+    pub fn attach(wire: Box<dyn Exchange>) -> Result<Self, SessionError> {
+        // Refused, it is dropped: the device is told `Shutdown`.
+        let mut session = Self { wire, retries: DEFAULT_RETRIES, shut_down: false };
+        let boot = session.wire.boot();
         if !boot.is_empty() {
             check_ready(&boot)?;
         }
-        Ok(Self { wire, retries: DEFAULT_RETRIES })
+        Ok(session)
+    }
+
+    /// The same session over the wire `wrap` makes of this one's (a middleware: link
+    /// faults).
+    #[must_use]
+    pub fn map_wire(mut self, wrap: impl FnOnce(Box<dyn Exchange>) -> Box<dyn Exchange>) -> Self {
+        let wire = std::mem::replace(&mut self.wire, Box::new(Detached));
+        Self { wire: wrap(wire), retries: self.retries, shut_down: self.shut_down }
+    }
+
+    /// Ends the session with `Shutdown`; a remote device answers with its `Report`. Once
+    /// only: dropped afterwards, the session sends nothing.
+    pub fn shutdown(&mut self) -> Option<protocol::BoardReport> {
+        self.shut_down = true;
+        self.wire.shutdown()
     }
 
     /// Sends `message` and expects its `Ack`.
@@ -653,5 +712,83 @@ impl Session {
         // A duplicated frame delivers the same reply twice: one is news.
         others.dedup();
         Ok(PoseReply { twist, telemetry, others })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A device that says `Ready` (with `hello`), accepts `Hello` and refuses every other
+    /// request; it counts the `Shutdown`s it is told.
+    struct Refusing {
+        hello: protocol::Hello,
+        shutdowns: Rc<Cell<u32>>,
+    }
+
+    impl Exchange for Refusing {
+        fn set_time(&mut self, _t_us: u64) {}
+        fn exchange(&mut self, message: &HostMessage) -> Vec<DeviceMessage> {
+            match message {
+                HostMessage::Hello(_) => vec![DeviceMessage::HelloAck(self.hello)],
+                other => vec![DeviceMessage::Nack { what: other.what(), reason: NackReason::NoHello }],
+            }
+        }
+        fn exchange_raw(&mut self, _bytes: &[u8]) -> Vec<DeviceMessage> {
+            Vec::new()
+        }
+        fn tick(&mut self) -> Vec<DeviceMessage> {
+            Vec::new()
+        }
+        fn boot(&mut self) -> Vec<DeviceMessage> {
+            vec![DeviceMessage::Ready(self.hello)]
+        }
+        fn state(&self) -> Option<State> {
+            None
+        }
+        fn committed_path(&self) -> Option<Vec<Vector3<f32>>> {
+            None
+        }
+        fn shutdown(&mut self) -> Option<protocol::BoardReport> {
+            self.shutdowns.set(self.shutdowns.get() + 1);
+            None
+        }
+    }
+
+    fn device(hello: protocol::Hello) -> (Box<dyn Exchange>, Rc<Cell<u32>>) {
+        let shutdowns = Rc::new(Cell::new(0));
+        (Box::new(Refusing { hello, shutdowns: shutdowns.clone() }), shutdowns)
+    }
+
+    /// A session the device refuses (`Nack` on `Configure`) still ends with `Shutdown`.
+    #[test]
+    fn a_refused_session_sends_shutdown() {
+        let (wire, shutdowns) = device(HELLO);
+        let mut session = Session::attach(wire).unwrap();
+        let configure = configure_message(&controller_core::Config::default(), &Supervision::default());
+        let err = session.open(&configure, &[Vector3::new(0.0, 0.01, 0.0)]).unwrap_err();
+        assert!(matches!(err, SessionError::Nack { what: What::Configure, .. }), "{err}");
+        drop(session);
+        assert_eq!(shutdowns.get(), 1);
+    }
+
+    /// A device from another build (its `Ready` names another schema) is told `Shutdown`.
+    #[test]
+    fn a_device_of_another_build_is_told_shutdown() {
+        let (wire, shutdowns) = device(protocol::Hello { schema_hash: HELLO.schema_hash ^ 1, ..HELLO });
+        assert!(matches!(Session::attach(wire), Err(SessionError::DeviceMismatch { .. })));
+        assert_eq!(shutdowns.get(), 1);
+    }
+
+    /// Shut down once, a session sends no second `Shutdown` when dropped; a wire taken by
+    /// a middleware is shut down once, through it.
+    #[test]
+    fn shutdown_is_sent_once() {
+        let (wire, shutdowns) = device(HELLO);
+        let mut session = Session::attach(wire).unwrap().map_wire(|w| w);
+        assert_eq!(shutdowns.get(), 0);
+        let _ = session.shutdown();
+        drop(session);
+        assert_eq!(shutdowns.get(), 1);
     }
 }

@@ -192,7 +192,7 @@ fn drive(scenario: &Scenario, wire: Box<dyn Exchange>, link: &'static str, mode:
         Mode::FreeRunning => crate::closed_loop::realtime::run_free_running(scenario, session, link),
     }
     .map_err(sim_error)?;
-    let board = session.wire.shutdown();
+    let board = session.shutdown();
     Ok(HilReport {
         run,
         device,

@@ -597,9 +597,14 @@ fn run_loop(
     let (mut stepper, fault_counts) = match stepper {
         Stepper::Link(session) if !scenario.link_faults.is_none() => {
             let serial = !matches!(link_name, "can" | "canfd");
-            let (faulty, counts) =
-                Faulty::new(session.wire, scenario.link_faults, serial, Box::new(SeededDice::new(scenario.seed)));
-            (Stepper::Link(Box::new(Session { wire: Box::new(faulty), retries: session.retries })), Some(counts))
+            let mut counts = None;
+            let session = session.map_wire(|wire| {
+                let dice = Box::new(SeededDice::new(scenario.seed));
+                let (faulty, c) = Faulty::new(wire, scenario.link_faults, serial, dice);
+                counts = Some(c);
+                Box::new(faulty)
+            });
+            (Stepper::Link(Box::new(session)), counts)
         }
         other => (other, None),
     };
