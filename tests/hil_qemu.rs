@@ -14,11 +14,15 @@
 //!   refused and counted, an unsigned EStop stops it, another key and a blank key page
 //!   are reported.
 //!
+//! - QEMU dies with the host that started it, killed (`SIGKILL`) or not.
+//!
 //! Needs `qemu-system-arm`, the thumbv7em-none-eabihf target and flip-link. Without QEMU
-//! each test says so and passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
+//! each test says so on the terminal (`SKIPPED: ...`, past the harness's capture) and
+//! passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
 //! tests take turns (a lock): the real-time ones must not share the two cores.
 
-use std::process::Command;
+use std::io::{BufRead, Write};
+use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -40,7 +44,12 @@ fn qemu_present() -> bool {
             Ok("1"),
             "REQUIRE_QEMU=1 but qemu-system-arm is not installed"
         );
-        eprintln!("qemu-system-arm not found: host-in-the-loop test not run (set REQUIRE_QEMU=1 to make this fail)");
+        // Straight to the terminal: the test harness keeps what `eprintln!` says from a
+        // test that passes, and a skip it hides reads as a pass.
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED: qemu-system-arm not found: host-in-the-loop test not run (set REQUIRE_QEMU=1 to make this fail)"
+        );
     }
     found
 }
@@ -399,4 +408,76 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
+}
+
+/// Without QEMU the skip is said on the terminal, not only in the harness's captured
+/// output (which it drops for a test that passes): this binary, run again with no
+/// `qemu-system-arm` on its `PATH`, says `SKIPPED`.
+#[test]
+fn without_qemu_the_skip_is_visible() {
+    let out = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "breathing_and_retraction_compute_the_host_bits_on_the_board", "--test-threads=1"])
+        .env("PATH", "/nonexistent")
+        .env_remove("REQUIRE_QEMU")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("SKIPPED: qemu-system-arm not found"), "stderr: {stderr}");
+}
+
+/// Set for the child of [`qemu_dies_with_its_host`]: the ELF it runs.
+const HOST_CHILD_ELF: &str = "RCM_TEST_QEMU_HOST_CHILD_ELF";
+
+/// The host process [`qemu_dies_with_its_host`] kills: starts QEMU, says its pid, and
+/// waits to be killed. Does nothing unless run so.
+#[test]
+#[ignore = "the child process of qemu_dies_with_its_host"]
+fn qemu_host_child() {
+    let Some(elf) = std::env::var_os(HOST_CHILD_ELF) else { return };
+    let key = rcm_host::keys::random_key();
+    let (child, _stream) = start_qemu(std::path::Path::new(&elf), false, Some(&key)).unwrap();
+    let _ = writeln!(std::io::stdout(), "QEMU_PID={}", child.id());
+    let _ = std::io::stdout().flush();
+    std::thread::sleep(Duration::from_secs(60));
+}
+
+/// A host killed with `SIGKILL` (no chance to clean up) takes its QEMU with it: the
+/// emulator does not go on spinning at full CPU.
+#[test]
+fn qemu_dies_with_its_host() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386");
+    let mut host = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "qemu_host_child", "--ignored", "--test-threads=1"])
+        .env(HOST_CHILD_ELF, &elf)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = std::io::BufReader::new(host.stdout.take().unwrap());
+    let pid: u32 = stdout
+        .lines()
+        .map_while(Result::ok)
+        .find_map(|l| l.split("QEMU_PID=").nth(1).map(|p| p.trim().parse().unwrap()))
+        .expect("the child started QEMU");
+    let alive = || {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .is_ok_and(|stat| stat.rsplit(')').next().is_some_and(|rest| !rest.trim_start().starts_with('Z')))
+    };
+    assert!(alive(), "QEMU {pid} runs");
+    host.kill().unwrap();
+    host.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while alive() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let survived = alive();
+    if survived {
+        // Not left behind by the test either.
+        let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+    }
+    assert!(!survived, "QEMU {pid} outlived its killed host by 3 s");
 }

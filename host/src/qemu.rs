@@ -9,6 +9,9 @@
 //! semihosting, and QEMU's exit status is the firmware's: 0, or 1 after a panic or a
 //! HardFault. QEMU's stdout (the defmt log, binary) is kept next to the ELF as
 //! `<elf>.defmt`, for `defmt-print -e <elf> < <elf>.defmt`.
+//!
+//! QEMU dies with the thread that started it (on Linux, by `PR_SET_PDEATHSIG`): a host
+//! killed in the middle of a run leaves no emulator spinning at full CPU behind it.
 
 use std::io::Read;
 use std::net::TcpListener;
@@ -136,7 +139,9 @@ pub fn start_qemu(
         }
         None => Vec::new(),
     };
-    let mut child = Command::new("qemu-system-arm")
+    let mut command = Command::new("qemu-system-arm");
+    die_with_parent(&mut command);
+    let mut child = command
         .args(["-machine", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none"])
         .args(["-semihosting-config", "enable=on,target=native"])
         .args(if count_instructions { &["-icount", "shift=0"][..] } else { &[] })
@@ -204,6 +209,35 @@ pub fn start_qemu(
     }
     Ok((child, stream))
 }
+
+/// Has the process `command` starts killed (`SIGKILL`) when the thread that started it
+/// ends: with the host that ran it, however the host ends (a `SIGKILL` included). QEMU
+/// left behind spins at full CPU on a socket no one reads.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn die_with_parent(command: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = std::process::id();
+    // SAFETY: the closure runs in the forked child before `exec`, where only
+    // async-signal-safe calls are allowed: it calls `prctl` and `getppid` (both are) and
+    // allocates nothing (`last_os_error` and `from_raw_os_error` do not allocate).
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died between the fork and `prctl`: no signal will come.
+            if u32::try_from(libc::getppid()).ok() != Some(parent) {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Elsewhere QEMU outlives a host that is killed (one that exits kills it itself).
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_command: &mut Command) {}
 
 /// The mps2-an386 board's key page (`firmware/src/bin/rcm-mps2-an386/key_page.rs`).
 pub const KEY_PAGE_MPS2: u32 = 0x003F_F000;
