@@ -14,20 +14,25 @@
 //!   refused and counted, an unsigned EStop stops it, another key and a blank key page
 //!   are reported.
 //!
+//! - QEMU dies with the host that started it, killed (`SIGKILL`) or not.
+//!
 //! Needs `qemu-system-arm`, the thumbv7em-none-eabihf target and flip-link. Without QEMU
-//! each test says so and passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
+//! each test says so on the terminal (`SKIPPED: ...`, past the harness's capture) and
+//! passes, unless `REQUIRE_QEMU=1` (as in CI), where it fails. The
 //! tests take turns (a lock): the real-time ones must not share the two cores.
 
-use std::process::Command;
+use std::io::{BufRead, Write};
+use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use host_sim::hil::{HilError, HilOptions, build_qemu_firmware, finish_qemu, run_qemu, start_qemu, workspace_root};
-use host_sim::remote::{REPLY_TIMEOUT, RemoteWire};
-use host_sim::scenario::Scenario;
-use host_sim::session::{LinkKind, Session, Supervision, configure_message};
-use host_sim::sim::run_with;
+use host_sim::closed_loop::hil::{HilError, HilOptions, run_qemu};
+use host_sim::closed_loop::sim::run_with;
+use host_sim::scenarios::scenario::Scenario;
 use protocol::{DeviceMessage, HostMessage, Mode, NackReason, PoseMsg, What};
+use rcm_host::qemu::{build_qemu_firmware, finish_qemu, start_qemu, workspace_root};
+use rcm_host::remote::{REPLY_TIMEOUT, RemoteWire};
+use rcm_host::session::{LinkKind, Session, Supervision, configure_message};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
@@ -39,7 +44,12 @@ fn qemu_present() -> bool {
             Ok("1"),
             "REQUIRE_QEMU=1 but qemu-system-arm is not installed"
         );
-        eprintln!("qemu-system-arm not found: host-in-the-loop test not run (set REQUIRE_QEMU=1 to make this fail)");
+        // Straight to the terminal: the test harness keeps what `eprintln!` says from a
+        // test that passes, and a skip it hides reads as a pass.
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED: qemu-system-arm not found: host-in-the-loop test not run (set REQUIRE_QEMU=1 to make this fail)"
+        );
     }
     found
 }
@@ -110,7 +120,7 @@ fn lockstep_computes_the_host_bits_even_when_the_host_connects_late_and_a_panic_
     // A board up for 5 s before the host says Hello: the same bits (the device never
     // compares the host's clock with its own).
     // With a key given (as `hil --qemu --key-file K` does), written to the key page.
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let late = HilOptions { connect_after: Duration::from_secs(5), key: Some(key), ..HilOptions::default() };
     let hil = run_qemu(&scenario, &elf, late).unwrap();
     assert!(hil.run.reached_end && hil.run.fault.is_none());
@@ -159,7 +169,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     }
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let elf = firmware("board-mps2-an386");
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
     let scenario = Scenario::paper().with(None, Some(0.01), None);
@@ -169,7 +179,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     let (position_m, orientation_wxyz) = scenario.initial_pose.measured_raw();
     let started = Instant::now();
     let mut seq = 0;
-    let mut pose = |wire: &mut dyn host_sim::session::Exchange| {
+    let mut pose = |wire: &mut dyn rcm_host::session::Exchange| {
         seq += 1;
         let t_us = started.elapsed().as_micros() as u64;
         assert!(wire.send_only(&HostMessage::Pose(PoseMsg {
@@ -218,7 +228,7 @@ fn estop_while_the_device_streams_telemetry_stops_at_once() {
     assert!(after.iter().any(|m| matches!(m, DeviceMessage::Nack { reason: NackReason::Latched, .. })));
     let start = session.wire.exchange(&HostMessage::Start);
     assert!(start.contains(&DeviceMessage::Nack { what: What::Start, reason: NackReason::Latched }), "{start:?}");
-    let board = session.wire.shutdown().expect("report");
+    let board = session.shutdown().expect("report");
     assert_eq!((board.rx_overruns, board.tx_frames_dropped), (0, 0), "{board:?}");
     assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
 }
@@ -260,7 +270,7 @@ fn no_new_approach_from_inside_on_the_board() {
     let config = controller_core::Config::default();
     let configure = configure_message(&config, &Supervision::default());
     for case in ["inside", "done", "retracted"] {
-        let key = host_sim::keys::random_key();
+        let key = rcm_host::keys::random_key();
         let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
         let mut session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
         session.open(&configure, &integration_tests::straight_path(40)).unwrap();
@@ -273,7 +283,7 @@ fn no_new_approach_from_inside_on_the_board() {
             let another = configure_message(&another, &Supervision::default());
             integration_tests::check_no_new_approach_from_inside(&mut session, &another);
         }
-        assert!(session.wire.shutdown().is_some());
+        assert!(session.shutdown().is_some());
         assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
     }
 }
@@ -290,12 +300,12 @@ fn the_board_authenticates_every_frame() {
     }
     let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let elf = firmware("board-mps2-an386");
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut s = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key.clone()))).unwrap();
     let configure = configure_message(&controller_core::Config::default(), &Supervision::default());
     s.open(&configure, &integration_tests::straight_path(40)).unwrap();
-    let mut stranger = Authenticator::new(Some(host_sim::keys::random_key()), u64::MAX / 2);
+    let mut stranger = Authenticator::new(Some(rcm_host::keys::random_key()), u64::MAX / 2);
     let mut old = Authenticator::new(Some(key.clone()), 1);
     let pose = integration_tests::aligned_pose(1, 100_000, -2e-3, 0.0);
     let attacks = [
@@ -320,19 +330,19 @@ fn the_board_authenticates_every_frame() {
     assert!(replies.contains(&DeviceMessage::Ack { what: What::EStop }), "{replies:?}");
     let start = s.wire.exchange(&HostMessage::Start);
     assert!(start.contains(&DeviceMessage::Nack { what: What::Start, reason: NackReason::Latched }), "{start:?}");
-    let board = s.wire.shutdown().expect("report");
+    let board = s.shutdown().expect("report");
     assert_eq!(board.auth_refused, 3, "{board:?}");
     assert_eq!(finish_qemu(child, Duration::from_secs(5)), Some(0));
 
     // A host with another key: told so at Hello.
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let mut s =
-        Session::attach(Box::new(RemoteWire::new(stream, Duration::from_millis(500), host_sim::keys::random_key())))
+        Session::attach(Box::new(RemoteWire::new(stream, Duration::from_millis(500), rcm_host::keys::random_key())))
             .unwrap();
     s.retries = 1;
     assert_eq!(
         s.request(&HostMessage::Hello(HELLO), What::Hello).map(|_| ()),
-        Err(host_sim::session::SessionError::KeyMismatch { what: What::Hello })
+        Err(rcm_host::session::SessionError::KeyMismatch { what: What::Hello })
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
@@ -342,7 +352,7 @@ fn the_board_authenticates_every_frame() {
     let mut s = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key))).unwrap();
     assert_eq!(
         s.request(&HostMessage::Hello(HELLO), What::Hello).map(|_| ()),
-        Err(host_sim::session::SessionError::Nack { what: What::Hello, reason: NackReason::NoKey })
+        Err(rcm_host::session::SessionError::Nack { what: What::Hello, reason: NackReason::NoKey })
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
@@ -355,9 +365,9 @@ fn the_board_authenticates_every_frame() {
 /// record it keeps in `.uninit` RAM.
 #[test]
 fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
-    use host_sim::session::SessionError;
-    use host_sim::sim::SimError;
+    use host_sim::closed_loop::sim::SimError;
     use nalgebra::{UnitQuaternion, Vector3};
+    use rcm_host::session::SessionError;
     if !qemu_present() {
         return;
     }
@@ -367,15 +377,15 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     let axis_down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
     let r = scenario.incision_point();
     let tool = f64::from(scenario.config.tool_length_m);
-    scenario.initial_pose = host_sim::robot::RobotPose {
+    scenario.initial_pose = host_sim::plant::robot::RobotPose {
         position_world_m: r - (axis_down * Vector3::y()) * tool,
         orientation_world: axis_down,
     };
-    let key = host_sim::keys::random_key();
+    let key = rcm_host::keys::random_key();
     let (child, stream) = start_qemu(&elf, false, Some(&key)).unwrap();
     let after_reset = stream.try_clone().unwrap();
     let session = Session::attach(Box::new(RemoteWire::new(stream, REPLY_TIMEOUT, key.clone()))).unwrap();
-    match host_sim::realtime::run_free_running(&scenario, session, "qemu") {
+    match host_sim::closed_loop::realtime::run_free_running(&scenario, session, "qemu") {
         Err(SimError::Session(SessionError::DeviceRebooted { .. })) => {}
         other => panic!("expected a watchdog reboot, got {:?}", other.map(|(r, ..)| r.fault)),
     }
@@ -385,7 +395,7 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     // Until half a second of silence (at most 10 s): under load the last replies come
     // late, and one arriving during `attach` would read as an unexpected boot message.
     for _ in 0..20 {
-        if host_sim::session::Exchange::poll(&mut wire, Duration::from_millis(500)).is_empty() {
+        if rcm_host::session::Exchange::poll(&mut wire, Duration::from_millis(500)).is_empty() {
             break;
         }
     }
@@ -398,4 +408,76 @@ fn a_watchdog_reset_inside_the_tissue_refuses_a_new_approach() {
     );
     drop(s);
     let _ = finish_qemu(child, Duration::from_millis(100));
+}
+
+/// Without QEMU the skip is said on the terminal, not only in the harness's captured
+/// output (which it drops for a test that passes): this binary, run again with no
+/// `qemu-system-arm` on its `PATH`, says `SKIPPED`.
+#[test]
+fn without_qemu_the_skip_is_visible() {
+    let out = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "breathing_and_retraction_compute_the_host_bits_on_the_board", "--test-threads=1"])
+        .env("PATH", "/nonexistent")
+        .env_remove("REQUIRE_QEMU")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("SKIPPED: qemu-system-arm not found"), "stderr: {stderr}");
+}
+
+/// Set for the child of [`qemu_dies_with_its_host`]: the ELF it runs.
+const HOST_CHILD_ELF: &str = "RCM_TEST_QEMU_HOST_CHILD_ELF";
+
+/// The host process [`qemu_dies_with_its_host`] kills: starts QEMU, says its pid, and
+/// waits to be killed. Does nothing unless run so.
+#[test]
+#[ignore = "the child process of qemu_dies_with_its_host"]
+fn qemu_host_child() {
+    let Some(elf) = std::env::var_os(HOST_CHILD_ELF) else { return };
+    let key = rcm_host::keys::random_key();
+    let (child, _stream) = start_qemu(std::path::Path::new(&elf), false, Some(&key)).unwrap();
+    let _ = writeln!(std::io::stdout(), "QEMU_PID={}", child.id());
+    let _ = std::io::stdout().flush();
+    std::thread::sleep(Duration::from_secs(60));
+}
+
+/// A host killed with `SIGKILL` (no chance to clean up) takes its QEMU with it: the
+/// emulator does not go on spinning at full CPU.
+#[test]
+fn qemu_dies_with_its_host() {
+    if !qemu_present() {
+        return;
+    }
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let elf = firmware("board-mps2-an386");
+    let mut host = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "qemu_host_child", "--ignored", "--test-threads=1"])
+        .env(HOST_CHILD_ELF, &elf)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = std::io::BufReader::new(host.stdout.take().unwrap());
+    let pid: u32 = stdout
+        .lines()
+        .map_while(Result::ok)
+        .find_map(|l| l.split("QEMU_PID=").nth(1).map(|p| p.trim().parse().unwrap()))
+        .expect("the child started QEMU");
+    let alive = || {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .is_ok_and(|stat| stat.rsplit(')').next().is_some_and(|rest| !rest.trim_start().starts_with('Z')))
+    };
+    assert!(alive(), "QEMU {pid} runs");
+    host.kill().unwrap();
+    host.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while alive() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let survived = alive();
+    if survived {
+        // Not left behind by the test either.
+        let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+    }
+    assert!(!survived, "QEMU {pid} outlived its killed host by 3 s");
 }

@@ -2,16 +2,18 @@
 
 use std::process::ExitCode;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 
 use controller_core::Method;
-use host_sim::hil;
-use host_sim::report::{grid, grid_markdown, table};
-use host_sim::scenario::{BUILT_IN, Scenario};
-use host_sim::scenario_file;
-use host_sim::session::LinkKind;
-use host_sim::sim::simulate;
-use host_sim::sweep::{Axis, Metric, sweep, write as write_sweep};
+use host_sim::analysis::report::{grid, grid_markdown, table};
+use host_sim::analysis::sweep::{Axis, Metric, sweep, write as write_sweep};
+use host_sim::closed_loop::hil;
+use host_sim::closed_loop::sim::simulate;
+use host_sim::scenarios::names::Named;
+use host_sim::scenarios::scenario::{BUILT_IN, Scenario};
+use host_sim::scenarios::scenario_file;
+use rcm_host::qemu;
+use rcm_host::session::LinkKind;
 
 /// Closed-loop simulator for the RCM-constrained path-following controller.
 #[derive(Debug, Parser)]
@@ -82,18 +84,18 @@ struct SoakArgs {
 }
 
 fn run_soak(args: &SoakArgs) -> Result<(), Failure> {
-    let each = host_sim::faults::DirectionFaults {
+    let each = rcm_host::faults::DirectionFaults {
         loss_probability: args.fault_probability,
         corrupt_probability: args.fault_probability,
         duplicate_probability: args.duplicate_probability,
     };
-    let faults = host_sim::faults::LinkFaults::symmetric(each, args.retries);
+    let faults = rcm_host::faults::LinkFaults::symmetric(each, args.retries);
     faults.validate().map_err(|(field, what)| format!("{field}: {what}"))?;
     if !(0.0..0.1).contains(&args.event_probability) {
         return Err(format!("--event-probability {} must be in [0, 0.1)", args.event_probability).into());
     }
     let started = std::time::Instant::now();
-    let r = host_sim::soak::soak(&host_sim::soak::SoakOptions {
+    let r = host_sim::checks::soak::soak(&host_sim::checks::soak::SoakOptions {
         periods: args.periods,
         seed: args.seed,
         faults,
@@ -159,11 +161,11 @@ enum KeyCommand {
 fn run_key(command: &KeyCommand) -> Result<(), String> {
     match command {
         KeyCommand::New => {
-            println!("{}", host_sim::keys::to_hex(&host_sim::keys::random_key()));
+            println!("{}", rcm_host::keys::to_hex(&rcm_host::keys::random_key()));
             Ok(())
         }
         KeyCommand::Bin { key_file, out } => {
-            let key = host_sim::keys::read_key_file(key_file)?;
+            let key = rcm_host::keys::read_key_file(key_file).map_err(|e| e.to_string())?;
             let io = |e: std::io::Error| format!("{}: {e}", out.display());
             let mut options = std::fs::OpenOptions::new();
             options.write(true).create(true).truncate(true);
@@ -204,7 +206,7 @@ fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
     if args.seeds == 0 || args.seeds > 10_000 {
         return Err(format!("--seeds {} must be between 1 and 10,000", args.seeds).into());
     }
-    let campaign = host_sim::campaign::Campaign {
+    let campaign = host_sim::checks::campaign::Campaign {
         scenario,
         links: vec![LinkKind::Serial, LinkKind::Can],
         levels: args.levels.clone(),
@@ -214,20 +216,20 @@ fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
     };
     // Every level checked as the scenario file would.
     for &p in args.levels.iter().chain([&args.duplicate_probability]) {
-        let d = host_sim::faults::DirectionFaults {
+        let d = rcm_host::faults::DirectionFaults {
             loss_probability: p,
             corrupt_probability: p,
             duplicate_probability: 0.0,
         };
-        host_sim::faults::LinkFaults::symmetric(d, args.retries)
+        rcm_host::faults::LinkFaults::symmetric(d, args.retries)
             .validate()
             .map_err(|(field, what)| format!("{p} as {field}: {what}"))?;
     }
-    let cells = host_sim::campaign::run(&campaign)?;
+    let cells = host_sim::checks::campaign::run(&campaign)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&cells).map_err(|e| e.to_string())?);
     } else {
-        print!("{}", host_sim::campaign::markdown(&cells));
+        print!("{}", host_sim::checks::campaign::markdown(&cells));
     }
     let bad: u64 = cells.iter().map(|c| c.motion_on_bad_data + c.crc_escapes).sum();
     if bad > 0 {
@@ -287,9 +289,9 @@ fn load_scenario(name_or_file: &str) -> Result<Scenario, String> {
 
 fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     let base = load_scenario(&args.scenario)?;
-    host_sim::sweep::check_grid(&base, &args.x, &args.y)?;
+    host_sim::analysis::sweep::check_grid(&base, &args.x, &args.y).map_err(|e| e.to_string())?;
     let result = sweep(&base, &args.x, &args.y, args.metric, !args.quiet);
-    let files = write_sweep(&args.out, &result)?;
+    let files = write_sweep(&args.out, &result).map_err(|e| e.to_string())?;
     let count = |w: &str| result.cells.iter().filter(|c| c.status.word() == w).count();
     println!(
         "sweep of `{}`: {} runs ({} ok, {} unfinished, {} diverged, {} fault, {} invalid) in {:.2} s wall time, {} threads",
@@ -310,14 +312,6 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
     Ok(())
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum MethodArg {
-    /// The paper's laws with the errata fixed.
-    Paper,
-    /// Ours: exact pose increments (default).
-    Precise,
-}
-
 #[derive(Debug, Args)]
 #[command(group(clap::ArgGroup::new("target").required(true).args(["qemu", "serial"])))]
 struct HilArgs {
@@ -335,8 +329,8 @@ struct HilArgs {
     baud: u32,
     /// lockstep: one twist per pose, bit for bit; free-running: the device's own timer
     /// paces the control steps and the host runs the plant in real time.
-    #[arg(long, value_enum, default_value = "lockstep")]
-    mode: ModeArg,
+    #[arg(long, value_parser = by_name::<protocol::Mode>(), default_value = "lockstep")]
+    mode: protocol::Mode,
     /// Wait this long after the device is up before saying `Hello`, s (a board powered
     /// long before the host connects).
     #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
@@ -354,8 +348,8 @@ struct ScenarioArgs {
     #[arg(long, value_name = "FILE|NAME", default_value = "paper")]
     scenario: String,
     /// Control laws (default: the scenario's).
-    #[arg(long, value_enum)]
-    method: Option<MethodArg>,
+    #[arg(long, value_parser = by_name::<Method>())]
+    method: Option<Method>,
     /// Seed of the tracker's noise (default: the scenario's), 0 to 2^64 − 1.
     #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
@@ -389,11 +383,7 @@ struct ScenarioArgs {
 
 impl ScenarioArgs {
     fn scenario(&self) -> Result<Scenario, String> {
-        let method = self.method.map(|m| match m {
-            MethodArg::Paper => Method::Paper,
-            MethodArg::Precise => Method::Precise,
-        });
-        let mut s = load_scenario(&self.scenario)?.with(method, self.ts, self.v_tissue);
+        let mut s = load_scenario(&self.scenario)?.with(self.method, self.ts, self.v_tissue);
         if let Some(seed) = self.seed {
             s.seed = seed;
         }
@@ -412,11 +402,11 @@ impl ScenarioArgs {
         if !(-1e4..=1e4).contains(&self.device_clock_drift_ppm) {
             return Err(format!("--device-clock-drift-ppm {} must be within ±10,000 ppm", self.device_clock_drift_ppm));
         }
-        s.device_clock = host_sim::session::DeviceClock {
+        s.device_clock = rcm_host::session::DeviceClock {
             offset_us: (self.device_clock_offset_s * 1e6).round() as u64,
             drift_ppm: self.device_clock_drift_ppm,
         };
-        s.link_key = host_sim::keys::given_key(self.key_file.as_deref())?;
+        s.link_key = rcm_host::keys::given_key(self.key_file.as_deref()).map_err(|e| e.to_string())?;
         // The options checked with the scenario, before anything is built or run (a
         // `hil --qemu --ts 0` used to build and boot the firmware first).
         s.config.validate().map_err(|e| format!("invalid configuration: {e}"))?;
@@ -430,10 +420,7 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
         return Err(format!("--connect-after-s {} must be between 0 and 3600 s", args.connect_after_s).into());
     }
     let options = hil::HilOptions {
-        mode: match args.mode {
-            ModeArg::Lockstep => protocol::Mode::Lockstep,
-            ModeArg::FreeRunning => protocol::Mode::FreeRunning,
-        },
+        mode: args.mode,
         connect_after: std::time::Duration::from_secs_f64(args.connect_after_s),
         key: scenario.link_key.clone(),
     };
@@ -445,7 +432,7 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
                 return Err(Failure::Input(format!("--elf {}: no such file", p.display())));
             }
             Some(p) => p.clone(),
-            None => hil::build_qemu_firmware("board-mps2-an386", &hil::workspace_root().join("target"))
+            None => qemu::build_qemu_firmware("board-mps2-an386", &qemu::workspace_root().join("target"))
                 .map_err(|e| e.to_string())?,
         };
         hil::run_qemu(&scenario, &elf, options)
@@ -493,36 +480,24 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
     outcome(&report.run, scenario.max_duration_s)
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum ModeArg {
-    /// One twist for each pose, computed when it arrives.
-    Lockstep,
-    /// The device's control timer; the host in real time.
-    FreeRunning,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum LinkArg {
-    /// In-process controller, no firmware.
-    Direct,
-    /// The firmware over a virtual serial link (CRC-32 + COBS frames).
-    Serial,
-    /// The firmware over a virtual classic CAN bus.
-    Can,
-    /// The firmware over a virtual CAN FD bus.
-    Canfd,
-}
-
 #[derive(Debug, Args)]
 struct RunArgs {
     /// How the controller is reached (default: the scenario's).
-    #[arg(long, value_enum)]
-    link: Option<LinkArg>,
+    #[arg(long, value_parser = by_name::<LinkKind>())]
+    link: Option<LinkKind>,
     /// Write the time series (CSV), the report (JSON) and the figures (SVG, PNG) here.
     #[arg(long, value_name = "DIR")]
     out: Option<std::path::PathBuf>,
     #[command(flatten)]
     scenario: ScenarioArgs,
+}
+
+/// A parser of the names of a [`Named`] choice, each with its line of help.
+fn by_name<T: Named + Send + Sync>() -> impl clap::builder::TypedValueParser<Value = T> {
+    let values = T::NAMES.iter().map(|(_, name, help)| clap::builder::PossibleValue::new(*name).help(*help));
+    clap::builder::TypedValueParser::map(clap::builder::PossibleValuesParser::new(values), |name| {
+        T::from_name(&name).unwrap_or_else(|| unreachable!("clap took only these names"))
+    })
 }
 
 /// Why a command failed, and the exit status it gives (README, "Exit status").
@@ -562,8 +537,8 @@ impl Failure {
 }
 
 /// The failure a finished run's outcome is, if any.
-fn outcome(run: &host_sim::sim::RunReport, max_duration_s: f64) -> Result<(), Failure> {
-    use host_sim::sim::Outcome;
+fn outcome(run: &host_sim::closed_loop::sim::RunReport, max_duration_s: f64) -> Result<(), Failure> {
+    use host_sim::closed_loop::sim::Outcome;
     match run.outcome {
         Outcome::Reached => Ok(()),
         Outcome::Unfinished => Err(Failure::Unfinished(format!(
@@ -578,13 +553,7 @@ fn outcome(run: &host_sim::sim::RunReport, max_duration_s: f64) -> Result<(), Fa
 
 fn run_once(args: &RunArgs) -> Result<(), Failure> {
     let scenario = args.scenario.scenario()?;
-    let link = match args.link {
-        None => scenario.link,
-        Some(LinkArg::Direct) => LinkKind::Direct,
-        Some(LinkArg::Serial) => LinkKind::Serial,
-        Some(LinkArg::Can) => LinkKind::Can,
-        Some(LinkArg::Canfd) => LinkKind::CanFd,
-    };
+    let link = args.link.unwrap_or(scenario.link);
     if link == LinkKind::Direct && !scenario.link_faults.is_none() {
         return Err(Failure::Input(format!(
             "scenario `{}` injects link faults, which need a device behind a link: --link serial, can or canfd",
@@ -603,7 +572,7 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
         print!("{}", table(report));
     }
     if let Some(dir) = &args.out {
-        for f in host_sim::output::write_run(dir, &out)? {
+        for f in host_sim::analysis::output::write_run(dir, &out).map_err(|e| e.to_string())? {
             eprintln!("wrote {}", f.display());
         }
     }

@@ -30,12 +30,13 @@ use serde::{Deserialize, Serialize};
 
 use controller_core::{Config, EstimatorConfig, Method, PaperPath, PathShape};
 
-use crate::faults::{DirectionFaults, LinkFaults};
-use crate::paths::{PathSpec, read_csv_points};
-use crate::robot::{RobotModel, RobotPose};
-use crate::scenario::Scenario;
-use crate::session::LinkKind;
-use crate::tracker::TrackerModel;
+use crate::plant::robot::{RobotModel, RobotPose};
+use crate::plant::tracker::TrackerModel;
+use crate::scenarios::names::{Named, by_name};
+use crate::scenarios::paths::{PathSpec, read_csv_points};
+use crate::scenarios::scenario::Scenario;
+use rcm_host::faults::{DirectionFaults, LinkFaults};
+use rcm_host::session::LinkKind;
 
 /// Why a scenario file was refused. The message names the field.
 #[derive(Debug, Clone, PartialEq)]
@@ -145,28 +146,14 @@ enum PathFile {
     Waypoints { waypoints_m: Vec<[f64; 3]>, step_m: f64 },
 }
 
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum MethodFile {
-    Paper,
-    Precise,
-}
-
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum ShapeFile {
-    Polyline,
-    #[default]
-    Smooth,
-}
-
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Controller {
-    method: MethodFile,
+    #[serde(with = "by_name")]
+    method: Method,
     /// How the precise method joins the path's points (default: smooth).
-    #[serde(default)]
-    path_shape: ShapeFile,
+    #[serde(with = "by_name", default = "smooth")]
+    path_shape: PathShape,
     lambda_per_s: f64,
     gamma: f64,
     beta_per_s: f64,
@@ -257,19 +244,11 @@ struct Robot {
     max_angular_accel_rad_s2: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-enum LinkFile {
-    Direct,
-    Serial,
-    Can,
-    Canfd,
-}
-
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Link {
-    kind: LinkFile,
+    #[serde(with = "by_name")]
+    kind: LinkKind,
     #[serde(default = "three")]
     retries: u32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -297,6 +276,10 @@ impl Direction {
             duplicate_probability: d.duplicate_probability,
         })
     }
+}
+
+fn smooth() -> PathShape {
+    PathShape::Smooth
 }
 
 fn three() -> u32 {
@@ -352,7 +335,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     if !(f.max_duration_s.is_finite() && f.max_duration_s > 0.0 && f.max_duration_s <= 1e6) {
         return Err(err("max_duration_s", "must be a number of seconds in (0, 1e6]"));
     }
-    let stall_after_s = f.stall_after_s.unwrap_or(crate::scenario::DEFAULT_STALL_AFTER_S);
+    let stall_after_s = f.stall_after_s.unwrap_or(crate::scenarios::scenario::DEFAULT_STALL_AFTER_S);
     if !(stall_after_s.is_finite() && stall_after_s > 0.0 && stall_after_s <= 1e6) {
         return Err(err("stall_after_s", format!("must be a number of seconds in (0, 1e6] (it is {stall_after_s})")));
     }
@@ -378,7 +361,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
             let helix_m =
                 helix_turns * (TAU * TAU * helix_radius_m * helix_radius_m + helix_pitch_m * helix_pitch_m).sqrt();
             let points = ((line_length_m + helix_m) / sample_step_m).ceil() + 2.0;
-            let capacity = crate::sim::PATH_CAPACITY;
+            let capacity = crate::scenarios::paths::PATH_CAPACITY;
             if points > capacity as f64 {
                 return Err(err(
                     "path.sample_step_m",
@@ -437,12 +420,12 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
                     let full = if file.is_absolute() { file.clone() } else { base.join(file) };
                     let text = std::fs::read_to_string(&full)
                         .map_err(|e| err("incision_motion.file", format!("cannot read {}: {e}", full.display())))?;
-                    let tr = crate::incision_motion::parse_trajectory_csv(&text)
+                    let tr = crate::plant::incision_motion::parse_trajectory_csv(&text)
                         .map_err(|e| err("incision_motion.file", format!("{}: {e}", full.display())))?;
                     (tr, Some(file.display().to_string()))
                 }
             };
-            let motion = crate::incision_motion::IncisionMotion {
+            let motion = crate::plant::incision_motion::IncisionMotion {
                 amplitude_m: m.amplitude_m,
                 frequency_hz: m.frequency_hz,
                 phase_rad: m.phase_rad,
@@ -463,7 +446,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
     let incision = incision_motion.as_ref().map(|m| {
         let given = f.controller.incision.clone();
         let d = controller_core::IncisionConfig::DEFAULT;
-        let default_noise = crate::incision_motion::per_axis_noise_m(m.observation_noise_rms_m);
+        let default_noise = crate::plant::incision_motion::per_axis_noise_m(m.observation_noise_rms_m);
         controller_core::IncisionConfig {
             predict: given.as_ref().is_none_or(|g| g.predict),
             observation_noise_m: given.as_ref().and_then(|g| g.observation_noise_m).map_or(default_noise, |v| v as f32),
@@ -474,10 +457,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
 
     let c = &f.controller;
     let config = Config {
-        method: match c.method {
-            MethodFile::Paper => Method::Paper,
-            MethodFile::Precise => Method::Precise,
-        },
+        method: c.method,
         lambda_per_s: c.lambda_per_s as f32,
         gamma: c.gamma as f32,
         beta_per_s: c.beta_per_s as f32,
@@ -489,10 +469,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         max_linear_speed_m_s: c.max_linear_speed_m_s as f32,
         max_angular_speed_rad_s: c.max_angular_speed_rad_s as f32,
         min_lever_arm_m: c.min_lever_arm_m as f32,
-        path_shape: match c.path_shape {
-            ShapeFile::Polyline => PathShape::Polyline,
-            ShapeFile::Smooth => PathShape::Smooth,
-        },
+        path_shape: c.path_shape,
         estimator: c.estimator.as_ref().map(|e| EstimatorConfig {
             gain: e.gain as f32,
             gate_position_m: e.gate_position_m as f32,
@@ -562,12 +539,7 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         },
     };
     robot.validate().map_err(|(field, what)| err(&format!("robot.{field}"), what))?;
-    let link = match f.link.as_ref().map(|l| l.kind) {
-        None | Some(LinkFile::Direct) => LinkKind::Direct,
-        Some(LinkFile::Serial) => LinkKind::Serial,
-        Some(LinkFile::Can) => LinkKind::Can,
-        Some(LinkFile::Canfd) => LinkKind::CanFd,
-    };
+    let link = f.link.as_ref().map_or(LinkKind::Direct, |l| l.kind);
     let link_faults = f.link.as_ref().map_or(LinkFaults::NONE, |l| LinkFaults {
         host_to_device: Direction::faults(l.host_to_device),
         device_to_host: Direction::faults(l.device_to_host),
@@ -589,14 +561,14 @@ pub fn parse(text: &str, base: &FsPath) -> Result<Scenario, ScenarioError> {
         link,
         link_faults,
         seed: f.seed,
-        device_clock: crate::session::DeviceClock::default(),
+        device_clock: rcm_host::session::DeviceClock::default(),
         link_key: None,
         incision_motion,
         retract_at_s,
         pause,
         tracking_gap: None,
         link_silence: None,
-        supervision: crate::session::Supervision::default(),
+        supervision: rcm_host::session::Supervision::default(),
     })
 }
 
@@ -767,15 +739,9 @@ fn write_toml(s: &Scenario, dir: Option<&FsPath>) -> String {
     }
     line(String::new());
     line("[controller]".into());
-    let method = match c.method {
-        Method::Paper => "paper",
-        Method::Precise => "precise",
-    };
+    let method = c.method.name();
     line(format!("method = \"{method}\"   # \"precise\" (ours) or \"paper\" (the paper's laws, errata fixed)"));
-    let shape = match c.path_shape {
-        PathShape::Polyline => "polyline",
-        PathShape::Smooth => "smooth",
-    };
+    let shape = c.path_shape.name();
     line(format!(
         "path_shape = \"{shape}\"   # precise method: \"smooth\" curve through the points or \"polyline\" (paper: always polyline)"
     ));
@@ -948,7 +914,7 @@ mod tests {
 
     #[test]
     fn every_built_in_round_trips_through_its_file() {
-        for name in crate::scenario::BUILT_IN {
+        for name in crate::scenarios::scenario::BUILT_IN {
             let s = Scenario::built_in(name).unwrap();
             let text = to_toml(&s);
             let back = parse(&text, FsPath::new(".")).unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
