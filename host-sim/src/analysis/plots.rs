@@ -210,7 +210,7 @@ impl Figure for TipPath3d<'_> {
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     position: SeriesLabelPosition,
-) -> Result<(), String> {
+) -> Result<(), WriteError> {
     chart
         .configure_series_labels()
         .position(position)

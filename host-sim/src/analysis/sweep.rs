@@ -689,7 +689,7 @@ mod tests {
         // The diverged run itself: out of the bound, and not at the end.
         let mut s = base.clone();
         s.config.beta_per_s = -19.0;
-        let run = crate::sim::run(&s).unwrap();
+        let run = crate::closed_loop::sim::run(&s).unwrap();
         assert!(!run.reached_end && run.fault.is_none(), "{run:?}");
         assert!(run.path_error_mm.max.max(run.rcm_error_mm.max) > DIVERGED_MM, "{run:?}");
         assert!(run.stalled.is_some(), "{run:?}");
