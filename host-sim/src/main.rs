@@ -313,7 +313,7 @@ fn run_sweep(args: &SweepArgs) -> Result<(), String> {
 }
 
 #[derive(Debug, Args)]
-#[command(group(clap::ArgGroup::new("target").required(true).args(["qemu", "serial"])))]
+#[command(group(clap::ArgGroup::new("target").required(true).args(["qemu", "serial", "can"])))]
 struct HilArgs {
     /// Run the emulated Cortex-M4F board (mps2-an386) under qemu-system-arm.
     #[arg(long)]
@@ -327,6 +327,10 @@ struct HilArgs {
     /// Baud rate of the serial port.
     #[arg(long, default_value_t = 115_200)]
     baud: u32,
+    /// A board on this Linux SocketCAN interface, e.g. can0 (classic CAN; the board's
+    /// `stm32f4-can` build). Bring it up first: `ip link set can0 up type can bitrate 500000`.
+    #[arg(long, value_name = "IFACE")]
+    can: Option<String>,
     /// lockstep: one twist per pose, bit for bit; free-running: the device's own timer
     /// paces the control steps and the host runs the plant in real time.
     #[arg(long, value_parser = by_name::<protocol::Mode>(), default_value = "lockstep")]
@@ -426,6 +430,8 @@ fn run_hil(args: &HilArgs) -> Result<(), Failure> {
     };
     let report = if let Some(port) = &args.serial {
         hil::run_serial(&scenario, port, args.baud, options)
+    } else if let Some(interface) = &args.can {
+        hil::run_socketcan(&scenario, interface, options)
     } else {
         let elf = match &args.elf {
             Some(p) if !p.is_file() => {

@@ -402,3 +402,23 @@ fn the_readable_report_shows_the_outcome_and_the_retraction() {
     let plain = String::from_utf8(host_sim(&["run"]).stdout).unwrap();
     assert!(plain.contains("  outcome: reached\n") && !plain.contains("retraction"), "{plain}");
 }
+
+/// `hil --can IFACE` names the interface it could not open and how to bring one up (this
+/// machine has no CAN interface, not even `vcan`), and runs nothing.
+#[test]
+fn hil_over_socketcan_names_a_missing_interface() {
+    let out = host_sim(&["hil", "--can", "rcmnocan0", "--key-file", "/dev/null"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    // A key file that holds no key is refused first (bad input), before the bus is opened.
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let key = temp_dir("can").join("k.key");
+    std::fs::write(&key, "11".repeat(32)).unwrap();
+    let out = host_sim(&["hil", "--can", "rcmnocan0", "--key-file", key.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(
+        err.contains("cannot open the CAN interface rcmnocan0") && err.contains("ip link set rcmnocan0 up"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+}

@@ -3,8 +3,8 @@
 //! a link, and under QEMU, computes the same bits). A digest that moves is a behaviour
 //! change: the docs must move with it.
 
-use host_sim::scenarios::scenario::Scenario;
 use host_sim::closed_loop::sim::run;
+use host_sim::scenarios::scenario::Scenario;
 
 fn digest(s: &Scenario) -> String {
     let r = run(s).unwrap();

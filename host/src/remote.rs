@@ -1,19 +1,23 @@
 //! The host's end of a link to a device outside this process: the firmware binary under
-//! QEMU (its UART on a loopback socket) or a real board (a serial port). Any blocking
-//! `Read + Write` byte stream with a read timeout will do.
+//! QEMU (its UART on a loopback socket), a real board on a serial port, or a board on a
+//! CAN bus (Linux SocketCAN, [`crate::can_bus`]). The wire is the same for all of them;
+//! only its [`Transport`] differs: a blocking `Read + Write` byte stream with a read
+//! timeout ([`ByteStream`]: COBS frames), or CAN frames ([`crate::can_bus::CanBus`]:
+//! segments).
 //!
 //! Replies are read until the message's *final* reply (the firmware sends it last): the
 //! `Twist` for a `Pose`, `HelloAck`/`Ack`/`Nack` for anything else. A device that says
 //! nothing within the timeout gives an empty answer, which the session reports as
 //! lost or hung, never as a hang here.
 
+use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use protocol::{
-    BoardReport, DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostMessage, LinkKey,
-    State, What,
+    BoardReport, DEVICE_FRAME_MAX, DeviceFrame, DeviceMessage, FrameDecoder, HOST_FRAME_MAX, HostFrame, HostMessage,
+    LinkKey, State, What,
 };
 
 use crate::keys::HostAuth;
@@ -24,15 +28,79 @@ use crate::session::Exchange;
 /// trip takes milliseconds, even under QEMU with `-icount`.
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// A device on a byte stream.
-pub struct RemoteWire<T> {
+/// What carries envelopes to a device outside this process and back.
+pub trait Transport {
+    /// Sends one envelope; `false` if the medium refused it (a closed socket, a bus off).
+    fn send_frame(&mut self, frame: &HostFrame) -> bool;
+    /// Puts raw data on the medium as it is (fault injection): bytes on a stream, frames
+    /// of them on the host-control identifier on CAN.
+    fn send_raw(&mut self, bytes: &[u8]) -> bool;
+    /// The next envelope that decodes, if one comes before `deadline`. Data after it is
+    /// kept for the next call, never dropped.
+    fn receive(&mut self, deadline: Instant) -> Option<DeviceFrame>;
+}
+
+/// A byte stream whose reads time out (a socket, a serial port): COBS frames with a CRC.
+pub struct ByteStream<T> {
     io: T,
     decoder: FrameDecoder<DeviceFrame, DEVICE_FRAME_MAX>,
+    /// Bytes read past the last envelope returned: one read can carry the end of one
+    /// answer and the start of the next message (a `Report` right after an `Ack`).
+    pending: VecDeque<u8>,
+}
+
+impl<T> std::fmt::Debug for ByteStream<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ByteStream").field("pending", &self.pending.len()).finish()
+    }
+}
+
+impl<T> ByteStream<T> {
+    /// Wraps a stream whose reads time out.
+    pub fn new(io: T) -> Self {
+        Self { io, decoder: FrameDecoder::new(), pending: VecDeque::new() }
+    }
+}
+
+impl<T: Read + Write> Transport for ByteStream<T> {
+    fn send_frame(&mut self, frame: &HostFrame) -> bool {
+        let mut buf = [0u8; HOST_FRAME_MAX];
+        match protocol::encode(frame, &mut buf) {
+            Ok(n) => self.send_raw(buf.get(..n).unwrap_or(&[])),
+            Err(_) => false,
+        }
+    }
+
+    fn send_raw(&mut self, bytes: &[u8]) -> bool {
+        self.io.write_all(bytes).and_then(|()| self.io.flush()).is_ok()
+    }
+
+    fn receive(&mut self, deadline: Instant) -> Option<DeviceFrame> {
+        let mut buf = [0u8; 256];
+        loop {
+            while let Some(b) = self.pending.pop_front() {
+                if let Some(Ok(frame)) = self.decoder.feed(b) {
+                    return Some(frame);
+                }
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            match self.io.read(&mut buf) {
+                Ok(0) => return None,
+                Ok(n) => self.pending.extend(buf.get(..n).unwrap_or(&[])),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
+                Err(_) => return None,
+            }
+        }
+    }
+}
+
+/// A device outside this process, over a [`Transport`].
+pub struct RemoteWire<T> {
+    transport: T,
     /// Seals every request, opens every reply (a forged one is dropped and counted).
     pub auth: HostAuth,
-    /// Bytes read past the last message returned: one read can carry the end of one
-    /// answer and the start of the next message (a `Report` right after an `Ack`).
-    pending: std::collections::VecDeque<u8>,
     timeout: Duration,
     /// Frames sent and answered (round trips).
     pub round_trips: u64,
@@ -57,58 +125,41 @@ fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
     }
 }
 
-impl<T: Read + Write> RemoteWire<T> {
+impl<T: Read + Write> RemoteWire<ByteStream<T>> {
     /// Wraps a stream whose reads time out (a socket or a serial port with a timeout
     /// set); `timeout` bounds the wait for each answer; `key` is the device's link key.
     pub fn new(io: T, timeout: Duration, key: LinkKey) -> Self {
-        Self {
-            io,
-            decoder: FrameDecoder::new(),
-            auth: HostAuth::new(key),
-            pending: std::collections::VecDeque::new(),
-            timeout,
-            round_trips: 0,
-        }
+        Self::over(ByteStream::new(io), timeout, key)
+    }
+}
+
+impl<T: Transport> RemoteWire<T> {
+    /// A device reached over `transport`; `timeout` bounds the wait for each answer;
+    /// `key` is the device's link key.
+    pub fn over(transport: T, timeout: Duration, key: LinkKey) -> Self {
+        Self { transport, auth: HostAuth::new(key), timeout, round_trips: 0 }
     }
 
-    /// Reads messages until `done` says so or the timeout passes. Bytes after the
-    /// message that ends the wait are kept for the next call, never dropped.
+    /// Reads messages until `done` says so or the timeout passes.
     fn read_until(&mut self, mut done: impl FnMut(&DeviceMessage) -> bool) -> Vec<DeviceMessage> {
         let deadline = Instant::now() + self.timeout;
         let mut got = Vec::new();
-        let mut buf = [0u8; 256];
-        loop {
-            while let Some(b) = self.pending.pop_front() {
-                if let Some(Ok(frame)) = self.decoder.feed(b)
-                    && let Some(m) = self.auth.open(&frame)
-                {
-                    let stop = done(&m);
-                    got.push(m);
-                    if stop {
-                        return got;
-                    }
+        while let Some(frame) = self.transport.receive(deadline) {
+            if let Some(m) = self.auth.open(&frame) {
+                let stop = done(&m);
+                got.push(m);
+                if stop {
+                    break;
                 }
             }
-            if Instant::now() >= deadline {
-                return got;
-            }
-            match self.io.read(&mut buf) {
-                Ok(0) => return got,
-                Ok(n) => self.pending.extend(&buf[..n]),
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
-                Err(_) => return got,
-            }
         }
+        got
     }
 
     /// Sends one message, sealed, without waiting.
     pub fn send(&mut self, message: &HostMessage) -> bool {
         let frame = self.auth.seal(message);
-        let mut buf = [0u8; HOST_FRAME_MAX];
-        match protocol::encode(&frame, &mut buf) {
-            Ok(n) => self.io.write_all(&buf[..n]).and_then(|()| self.io.flush()).is_ok(),
-            Err(_) => false,
-        }
+        self.transport.send_frame(&frame)
     }
 
     /// Reads whatever arrives within `wait` (for the `Report` after `Shutdown`).
@@ -121,7 +172,7 @@ impl<T: Read + Write> RemoteWire<T> {
     }
 }
 
-impl<T: Read + Write> Exchange for RemoteWire<T> {
+impl<T: Transport> Exchange for RemoteWire<T> {
     /// The device keeps its own clock.
     fn set_time(&mut self, _t_us: u64) {}
 
@@ -137,7 +188,7 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
     }
 
     fn exchange_raw(&mut self, bytes: &[u8]) -> Vec<DeviceMessage> {
-        let _ = self.io.write_all(bytes);
+        let _ = self.transport.send_raw(bytes);
         Vec::new()
     }
 
@@ -148,9 +199,7 @@ impl<T: Read + Write> Exchange for RemoteWire<T> {
     /// Writes the envelope as given and reads until its final reply or the `Nack` that
     /// refuses it.
     fn exchange_frame(&mut self, frame: &protocol::HostFrame) -> Vec<DeviceMessage> {
-        let mut buf = [0u8; HOST_FRAME_MAX];
-        let Ok(n) = protocol::encode(frame, &mut buf) else { return Vec::new() };
-        if self.io.write_all(buf.get(..n).unwrap_or(&[])).and_then(|()| self.io.flush()).is_err() {
+        if !self.transport.send_frame(frame) {
             return Vec::new();
         }
         let message = *frame.message();
@@ -207,7 +256,7 @@ fn board_report(replies: &[DeviceMessage]) -> Option<BoardReport> {
 }
 
 /// Sends `Shutdown`, returns the device's `Report` if it sends one.
-pub fn shutdown<T: Read + Write>(wire: &mut RemoteWire<T>) -> Option<BoardReport> {
+pub fn shutdown<T: Transport>(wire: &mut RemoteWire<T>) -> Option<BoardReport> {
     let replies = wire.exchange(&HostMessage::Shutdown);
     let mut report = board_report(&replies);
     if report.is_none() && replies.iter().any(|m| matches!(m, DeviceMessage::Ack { what: What::Shutdown })) {

@@ -110,6 +110,9 @@ pub enum HilError {
     /// The serial port could not be opened.
     #[error("cannot open the serial port: {0}")]
     Port(String),
+    /// The CAN interface could not be opened.
+    #[error("cannot open the CAN interface {0}")]
+    Can(String),
     /// The session or the closed loop failed.
     #[error(transparent)]
     Sim(SimError),
@@ -117,7 +120,7 @@ pub enum HilError {
     /// watchdog, or a power cycle).
     #[error("the firmware rebooted during the run ({0}): its watchdog reset it, or it lost power")]
     DeviceRebooted(String),
-    /// A board on a serial port, and no key given for it.
+    /// A board on a serial port or a CAN bus, and no key given for it.
     #[error(
         "the board's link key is needed: --key-file FILE or {} (64 hexadecimal characters)",
         rcm_host::keys::KEY_ENV
@@ -164,6 +167,29 @@ pub fn run_serial(scenario: &Scenario, port: &str, baud: u32, options: HilOption
     let key = options.key.ok_or(HilError::NoKey)?;
     std::thread::sleep(options.connect_after);
     drive(scenario, Box::new(RemoteWire::new(io, REPLY_TIMEOUT, key)), "serial-port", options.mode)
+}
+
+/// Runs `scenario` against a board on a Linux SocketCAN interface (classic CAN).
+///
+/// # Errors
+/// [`HilError`]: the interface (missing, down), the session, a lost board.
+#[cfg(target_os = "linux")]
+pub fn run_socketcan(scenario: &Scenario, interface: &str, options: HilOptions) -> Result<HilReport, HilError> {
+    let bus = rcm_host::can_bus::open_socketcan(interface).map_err(|e| {
+        HilError::Can(format!("{interface}: {e} (is it up? `ip link set {interface} up type can bitrate 500000`)"))
+    })?;
+    let key = options.key.ok_or(HilError::NoKey)?;
+    std::thread::sleep(options.connect_after);
+    drive(scenario, Box::new(RemoteWire::over(bus, REPLY_TIMEOUT, key)), "socketcan", options.mode)
+}
+
+/// SocketCAN is Linux's: elsewhere `--can` says so.
+///
+/// # Errors
+/// Always.
+#[cfg(not(target_os = "linux"))]
+pub fn run_socketcan(_scenario: &Scenario, interface: &str, _options: HilOptions) -> Result<HilReport, HilError> {
+    Err(HilError::Can(format!("{interface}: SocketCAN is only on Linux")))
 }
 
 /// Runs `scenario` against a device holding `key` on an open byte stream whose reads
