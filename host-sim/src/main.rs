@@ -587,6 +587,10 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(cli.command, None | Some(Command::Run(_) | Command::Hil(_))) {
+        // A long run says where it is, once a second, on a terminal's stderr.
+        host_sim::closed_loop::progress::show_on_terminal();
+    }
     let result: Result<(), Failure> = match &cli.command {
         None => run_once(&cli.run),
         Some(Command::Run(args)) => run_once(args),

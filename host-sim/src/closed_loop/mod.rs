@@ -11,9 +11,11 @@
 //! | [`hil`] | host-in-the-loop: a scenario against the firmware binary, under QEMU or on a board |
 //! | [`metrics`] | RCM and path errors against the true pose, statistics |
 //! | [`dice`] | the seeded chances of the link faults |
+//! | [`progress`] | a long run's progress on the terminal |
 
 pub mod dice;
 pub mod hil;
 pub mod metrics;
+pub mod progress;
 pub mod realtime;
 pub mod sim;

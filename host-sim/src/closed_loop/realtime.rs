@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use controller_core::{Phase, Twist};
 use protocol::{DeviceMessage, HostMessage, Mode, PoseMsg, What};
 
+use crate::closed_loop::progress::Progress;
 use crate::closed_loop::sim::{DeviceFigures, Recorder, RunReport, SimError, StepOutcome};
 use crate::plant::robot::Robot;
 use crate::plant::tracker::Tracker;
@@ -72,11 +73,13 @@ pub fn run_free_running(
     let mut last_twist = (Twist::ZERO, Instant::now());
     let mut rebooted = false;
 
+    let mut progress = Progress::for_run();
     'run: while !rec.reached_end {
         let now = started.elapsed().as_secs_f64();
         if now > scenario.max_duration_s {
             break;
         }
+        progress.update(plant_t, scenario.max_duration_s, "free-running", None);
         // The plant up to now, through the tracker's sample instants.
         let mut t = plant_t;
         for t_sample in tracker.due_in(plant_t, now) {
@@ -151,6 +154,7 @@ pub fn run_free_running(
             break;
         }
     }
+    progress.finish();
     if rebooted {
         return Err(SimError::Session(SessionError::DeviceRebooted { what: What::Pose }));
     }

@@ -18,6 +18,7 @@ use protocol::PoseMsg;
 
 use crate::closed_loop::dice::SeededDice;
 use crate::closed_loop::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
+use crate::closed_loop::progress::Progress;
 use crate::plant::robot::{Robot, RobotPose};
 use crate::plant::tracker::{Sample, Tracker};
 use crate::scenarios::names::Named;
@@ -647,6 +648,7 @@ fn run_loop(
     // With a moving R a paused device keeps stepping (the tool stays with R).
     let stepped_in_pause = config.incision.is_some();
     let mut last_phase = Phase::Approach;
+    let mut progress = Progress::for_run();
     for k in 0..max_steps {
         let pose = *robot.pose();
         let t_s = k as f64 * ts;
@@ -706,6 +708,8 @@ fn run_loop(
             }
         };
         last_phase = out.phase;
+        let arc_m = out.arc_length_m.filter(|_| out.phase != Phase::Approach).map(f64::from);
+        progress.update(t_s, scenario.max_duration_s, phase_name(out.phase), arc_m);
         rec.observe(t_s, &out, &pose, Some((&sample, age_s)));
         let progress = match out.phase {
             Phase::Approach => {
@@ -737,6 +741,7 @@ fn run_loop(
         robot.command(&out.twist);
         through_the_period(&mut robot, &mut tracker, scenario, t_s, ts);
     }
+    progress.finish();
     let elapsed = started.elapsed().as_secs_f64();
     let session = stepper.finish();
     let figures = rec.figures(elapsed);
