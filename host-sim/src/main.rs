@@ -103,7 +103,7 @@ fn run_soak(args: &SoakArgs) -> Result<(), Failure> {
         restart_probability: args.event_probability,
         estop_probability: args.event_probability,
     })
-    .map_err(Failure::Check)?;
+    .map_err(|e| Failure::Check(e.to_string()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r).map_err(|e| e.to_string())?);
     } else {
@@ -225,7 +225,7 @@ fn run_faults(args: &FaultsArgs) -> Result<(), Failure> {
             .validate()
             .map_err(|(field, what)| format!("{p} as {field}: {what}"))?;
     }
-    let cells = host_sim::checks::campaign::run(&campaign)?;
+    let cells = host_sim::checks::campaign::run(&campaign).map_err(|e| Failure::Input(e.to_string()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&cells).map_err(|e| e.to_string())?);
     } else {

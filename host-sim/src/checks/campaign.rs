@@ -103,12 +103,37 @@ fn judge(run: &RunReport, reference: &RunReport) -> Verdict {
     Verdict::Stopped(reason)
 }
 
+/// Why the campaign could not judge: its fault-free reference run failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReferenceError {
+    /// The reference run was refused before it started.
+    #[error("{link} seed {seed} without faults: {error}")]
+    Refused {
+        /// The link.
+        link: &'static str,
+        /// The tracker's seed.
+        seed: u64,
+        /// Why.
+        error: SimError,
+    },
+    /// The reference run stopped on a fault.
+    #[error("{link} seed {seed} without faults stopped: {fault}")]
+    Stopped {
+        /// The link.
+        link: &'static str,
+        /// The tracker's seed.
+        seed: u64,
+        /// The fault.
+        fault: String,
+    },
+}
+
 /// Runs the campaign (cells in parallel). Returns every cell, or the reason the
 /// fault-free reference run itself failed.
 ///
 /// # Errors
-/// The reference run's failure: a scenario that fails without faults says nothing.
-pub fn run(c: &Campaign) -> Result<Vec<Cell>, String> {
+/// [`ReferenceError`]: a scenario that fails without faults says nothing.
+pub fn run(c: &Campaign) -> Result<Vec<Cell>, ReferenceError> {
     let mut jobs = Vec::new();
     for &link in &c.links {
         for &h in &c.levels {
@@ -124,13 +149,13 @@ pub fn run(c: &Campaign) -> Result<Vec<Cell>, String> {
         .flat_map(|&link| (1..=c.seeds).into_par_iter().map(move |seed| (link, seed)))
         .map(|(link, seed)| {
             let s = Scenario { seed, link_faults: LinkFaults::NONE, ..c.scenario.clone() };
-            let r = run_with(&s, link).map_err(|e| format!("{} seed {seed} without faults: {e}", link.name()))?;
+            let r = run_with(&s, link).map_err(|e| ReferenceError::Refused { link: link.name(), seed, error: e })?;
             match &r.fault {
-                Some(f) => Err(format!("{} seed {seed} without faults stopped: {f}", link.name())),
+                Some(f) => Err(ReferenceError::Stopped { link: link.name(), seed, fault: f.clone() }),
                 None => Ok(((link.name(), seed), r)),
             }
         })
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, ReferenceError>>()?;
     Ok(jobs
         .par_iter()
         .map(|&(link, h, d)| {

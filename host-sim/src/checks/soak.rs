@@ -105,14 +105,26 @@ struct Device {
     counts: std::rc::Rc<std::cell::Cell<FaultCounts>>,
 }
 
+/// Why the soak could not run (nothing was measured).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SoakError {
+    /// The soak's scenario has a path the simulator refuses.
+    #[error("the soak's path: {0}")]
+    Path(#[from] crate::scenarios::paths::PathSpecError),
+    /// A freshly booted device did not announce itself.
+    #[error("a fresh device did not start a session: {0}")]
+    Boot(SessionError),
+}
+
 /// Runs the soak.
 ///
 /// # Errors
-/// The scenario's path or configuration refused (nothing ran).
-pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
+/// [`SoakError`]: the scenario's path refused, or a fresh device that did not announce
+/// itself (nothing ran).
+pub fn soak(options: &SoakOptions) -> Result<SoakReport, SoakError> {
     let scenario = Scenario::paper().with(None, None, Some(0.005));
     let config = scenario.config;
-    let points: Vec<Vector3<f32>> = scenario.path.points().map_err(|e| e.to_string())?;
+    let points: Vec<Vector3<f32>> = scenario.path.points()?;
     let configure = configure_message(&config, &Supervision::default());
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     let key = loop {
@@ -141,7 +153,7 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, String> {
                 let serial = kind == LinkKind::Serial;
                 let (faulty, counts) =
                     Faulty::new(wire, options.faults, serial, Box::new(SeededDice::new(rng.random())));
-                let mut session = Session::attach_booting(Box::new(faulty)).map_err(|e| e.to_string())?;
+                let mut session = Session::attach_booting(Box::new(faulty)).map_err(SoakError::Boot)?;
                 session.retries = options.faults.retries;
                 // A reboot: the tool was withdrawn by hand, the robot starts over.
                 robot = Robot::with_model(scenario.initial_pose, scenario.robot);

@@ -127,13 +127,29 @@ pub fn per_axis_noise_m(rms_3d_m: f64) -> f32 {
     ((rms_3d_m / 3f64.sqrt()) as f32).max(1e-7)
 }
 
+/// Why a recorded trajectory was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TrajectoryError {
+    /// A line that is not four numbers (nor a header first line).
+    #[error("line {line}: expected t_s,x_m,y_m,z_m, got {text:?}")]
+    Line {
+        /// 1-based.
+        line: usize,
+        /// The line as read, comment removed.
+        text: String,
+    },
+    /// Fewer than two samples.
+    #[error("a trajectory needs at least 2 lines")]
+    TooShort,
+}
+
 /// Reads a recorded trajectory: one `t_s,x_m,y_m,z_m` per line (offsets from R₀, world
 /// frame); a first line that does not parse as numbers is a header only if it has a
 /// letter in it; `#` starts a comment.
 ///
 /// # Errors
 /// The line and what is wrong.
-pub fn parse_trajectory_csv(text: &str) -> Result<Vec<(f64, Vector3<f64>)>, String> {
+pub fn parse_trajectory_csv(text: &str) -> Result<Vec<(f64, Vector3<f64>)>, TrajectoryError> {
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.split('#').next().unwrap_or("").trim();
@@ -144,11 +160,11 @@ pub fn parse_trajectory_csv(text: &str) -> Result<Vec<(f64, Vector3<f64>)>, Stri
         match fields {
             Ok(v) if v.len() == 4 => out.push((v[0], Vector3::new(v[1], v[2], v[3]))),
             Err(_) if out.is_empty() && n == 0 && line.chars().any(char::is_alphabetic) => {}
-            _ => return Err(format!("line {}: expected t_s,x_m,y_m,z_m, got {line:?}", n + 1)),
+            _ => return Err(TrajectoryError::Line { line: n + 1, text: line.to_string() }),
         }
     }
     if out.len() < 2 {
-        return Err("a trajectory needs at least 2 lines".into());
+        return Err(TrajectoryError::TooShort);
     }
     Ok(out)
 }
@@ -175,8 +191,8 @@ mod tests {
         assert!((m.offset_at(0.5).x - 0.001).abs() < 1e-15);
         assert_eq!(m.offset_at(7.0).x, 0.002);
         assert_eq!(m.offset_at(-1.0).x, 0.0);
-        assert!(parse_trajectory_csv("0,0,0\n1,0,0,0\n").unwrap_err().contains("line 1"));
-        assert!(parse_trajectory_csv("0,0,0,0\nbad\n").unwrap_err().contains("line 2"));
+        assert!(parse_trajectory_csv("0,0,0\n1,0,0,0\n").unwrap_err().to_string().contains("line 1"));
+        assert!(parse_trajectory_csv("0,0,0,0\nbad\n").unwrap_err().to_string().contains("line 2"));
         let back = IncisionMotion {
             trajectory: vec![(1.0, Vector3::zeros()), (0.5, Vector3::zeros())],
             ..IncisionMotion::breathing()
