@@ -89,7 +89,7 @@ pub struct RunReport {
     /// go on), if it did.
     pub fault: Option<String>,
     /// Why the run was ended for making no progress, if it was (none for
-    /// [`stall_after_s`](crate::scenario::Scenario::stall_after_s)).
+    /// [`stall_after_s`](crate::scenarios::scenario::Scenario::stall_after_s)).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stalled: Option<String>,
     /// How the run ended: `reached` (the end of the path, or the retraction asked for
@@ -172,7 +172,7 @@ pub enum Outcome {
     Reached,
     /// Out of `max_duration_s` before the end.
     Unfinished,
-    /// No progress for [`stall_after_s`](crate::scenario::Scenario::stall_after_s).
+    /// No progress for [`stall_after_s`](crate::scenarios::scenario::Scenario::stall_after_s).
     Stalled,
     /// The controller or the device refused to go on.
     Fault,
