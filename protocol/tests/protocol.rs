@@ -735,3 +735,12 @@ fn encode_serialized_is_the_cobs_flavour() {
     }
     assert!(encode_serialized(&[1; 250], &mut [0u8; 300]).is_err(), "one COBS block at most");
 }
+
+/// The protocol document names the version and schema hash it describes: a change of
+/// either must come with the document's update.
+#[test]
+fn the_protocol_document_names_this_version_and_schema_hash() {
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/PROTOCOL.md")).unwrap();
+    let line = format!("protocol version {PROTOCOL_VERSION}, schema hash `{SCHEMA_HASH:#018x}`");
+    assert!(doc.contains(&line), "docs/PROTOCOL.md must say: {line}");
+}

@@ -72,7 +72,7 @@ def plain_host(message: HostMessage) -> bytes:
 def sealed_host(key: bytes, counter: int, message: HostMessage) -> bytes:
     """A ``HostFrame::Sealed`` envelope."""
     body = encode_host_message(message)
-    return Writer().u8(SEALED).u64(counter).raw(body).raw(tag(key, HOST_TO_DEVICE, counter, body)).bytes()
+    return Writer().u8(SEALED).u64(counter).raw(body).raw(tag(key, HOST_TO_DEVICE, counter, body)).to_bytes()
 
 
 @dataclass(frozen=True)

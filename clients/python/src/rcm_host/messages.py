@@ -492,7 +492,7 @@ def encode_host_message(message: HostMessage) -> bytes:
     """The postcard bytes of a host message (``protocol::encode`` before framing)."""
     w = Writer().variant(int(what(message)))
     message.encode_fields(w)
-    return w.bytes()
+    return w.to_bytes()
 
 
 def path_crc(points: Sequence[Sequence[float]]) -> int:
@@ -500,7 +500,7 @@ def path_crc(points: Sequence[Sequence[float]]) -> int:
     w = Writer()
     for p in points:
         w.f32_array(p, 3)
-    return crc32(w.bytes())
+    return crc32(w.to_bytes())
 
 
 def path_chunks(points: Sequence[Sequence[float]]) -> list[PathPoints]:
@@ -690,4 +690,4 @@ def encode_device_message(message: DeviceMessage) -> bytes:
         w.variant(10).variant(int(message.trigger)).variant(int(message.action))
     else:  # pragma: no cover
         raise TypeError(type(message))
-    return w.bytes()
+    return w.to_bytes()

@@ -44,7 +44,7 @@ class Writer:
     def __init__(self) -> None:
         self._buf = bytearray()
 
-    def bytes(self) -> bytes:
+    def to_bytes(self) -> bytes:
         """What was written."""
         return bytes(self._buf)
 

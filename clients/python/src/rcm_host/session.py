@@ -187,6 +187,8 @@ class Session:
         while True:
             m = self.receive(max(0.0, deadline - time.monotonic()))
             if m is None:
+                if self.auth.refused and not self.auth.opened:
+                    raise KeyMismatch("every frame from the device failed authentication: it holds another key")
                 raise NoAnswer("no Ready from the device")
             if isinstance(m, Ready):
                 self.ready = m.hello
@@ -213,7 +215,7 @@ class Session:
                     break
                 if isinstance(m, Ready):
                     raise DeviceRebooted(f"the device rebooted during {w.name}")
-                if _ignorable_nack(m):
+                if isinstance(m, Nack) and _ignorable_nack(m):
                     if m.reason.kind == NackKind.REPLAYED:
                         self.auth.skip_past(m.reason["last_counter"])
                     continue
