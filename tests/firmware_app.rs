@@ -456,6 +456,23 @@ fn tracking_lost_holds_then_takes_its_action() {
     }
 }
 
+/// A pose just past R, inserting; then one tilted 0.5° at 1 mm depth (seq 2), whose
+/// RCM error is past a 1 mm limit: its replies. Later poses: [`tilted`].
+fn trip_the_rcm_limit(s: &mut Session) -> Vec<DeviceMessage> {
+    // Tip just short of R, on the axis: insertion begins.
+    let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
+    assert!(r.others.is_empty());
+    assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
+    // 0.5° off at ‖ER‖ = 0.199 m: the axis passes 1.7 mm from R, past the 1 mm limit.
+    s.wire.set_time(200_000);
+    s.wire.exchange(&HostMessage::Pose(tilted(2)))
+}
+
+/// The tilted pose of [`trip_the_rcm_limit`] with sequence number `seq`.
+fn tilted(seq: u32) -> PoseMsg {
+    aligned_pose(seq, u64::from(seq) * 100_000, 1e-3, 0.5f32.to_radians())
+}
+
 /// An RCM error past its limit: the default Hold (reported; zero twists, nothing
 /// lateral), then `Retract` goes out straight along the tool axis; with the action
 /// EStop, a latched Fault.
@@ -464,11 +481,7 @@ fn the_rcm_error_limit_holds_and_allows_only_an_axial_retraction() {
     let sup = Supervision { rcm_fault_limit_m: 1e-3, ..Supervision::default() };
     for kind in LINKS {
         let mut s = open(kind, sup);
-        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
-        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
-        let tilted = |seq: u32| aligned_pose(seq, u64::from(seq) * 100_000, 1e-3, 0.5f32.to_radians());
-        s.wire.set_time(200_000);
-        let replies = s.wire.exchange(&HostMessage::Pose(tilted(2)));
+        let replies = trip_the_rcm_limit(&mut s);
         let hold = DeviceMessage::Failsafe { trigger: Trigger::RcmErrorLimit, action: FailsafeAction::Hold };
         assert!(
             matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == hold && is_zero(t)),
@@ -497,11 +510,7 @@ fn the_rcm_error_limit_with_the_retract_action_withdraws_along_the_axis() {
     };
     for kind in LINKS {
         let mut s = open(kind, sup);
-        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
-        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
-        let tilted = |seq: u32| aligned_pose(seq, u64::from(seq) * 100_000, 1e-3, 0.5f32.to_radians());
-        s.wire.set_time(200_000);
-        let replies = s.wire.exchange(&HostMessage::Pose(tilted(2)));
+        let replies = trip_the_rcm_limit(&mut s);
         let retract = DeviceMessage::Failsafe { trigger: Trigger::RcmErrorLimit, action: FailsafeAction::Retract };
         assert!(
             matches!(replies.as_slice(), [f, DeviceMessage::Twist(t)] if *f == retract && is_zero(t)),
@@ -527,15 +536,7 @@ fn the_rcm_error_limit_trips_fault_with_the_estop_action() {
     };
     for kind in LINKS {
         let mut s = open(kind, sup);
-        // Tip just short of R, on the axis: insertion begins.
-        let r = s.pose(aligned_pose(1, 100_000, -5e-5, 0.0)).unwrap();
-        assert!(r.others.is_empty());
-        assert_eq!(r.telemetry.map(|t| t.phase), Some(protocol::Phase::Insertion));
-        // 0.5° off at ‖ER‖ = 0.199 m: the axis passes 1.7 mm from R, past the 1 mm limit.
-        let replies = {
-            s.wire.set_time(200_000);
-            s.wire.exchange(&HostMessage::Pose(aligned_pose(2, 200_000, 1e-3, 0.5f32.to_radians())))
-        };
+        let replies = trip_the_rcm_limit(&mut s);
         assert!(
             matches!(replies.as_slice(), [DeviceMessage::Failsafe { .. }, DeviceMessage::Fault { code: FaultCode::RcmErrorLimit }, DeviceMessage::Twist(t)] if is_zero(t)),
             "{kind:?} {replies:?}"

@@ -76,12 +76,7 @@ fn a_dropout_with_the_hold_action_holds_then_goes_on() {
         assert!(r.retraction.is_none());
         assert!(r.twist_bits[k(120.1)..k(122.0)].iter().all(zero));
         assert!(!zero(&r.twist_bits[k(122.5)]), "inserting after the gap");
-        assert!(
-            r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4,
-            "{:?} {:?}",
-            r.rcm_error_mm,
-            r.path_error_mm
-        );
+        within_the_uninterrupted_bounds(&r);
     }
 }
 
@@ -141,12 +136,7 @@ fn a_silent_link_with_the_hold_action_goes_on_after() {
         assert!(r.fault.is_none() && r.reached_end, "{link:?}: {:?}", r.fault);
         assert_eq!(r.failsafes, ["121.00 s: LinkSilent -> Hold"], "{link:?}");
         assert!(r.retraction.is_none());
-        assert!(
-            r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4,
-            "{:?} {:?}",
-            r.rcm_error_mm,
-            r.path_error_mm
-        );
+        within_the_uninterrupted_bounds(&r);
     }
 }
 
@@ -221,4 +211,10 @@ fn the_rcm_error_limit_with_the_estop_action_latches_a_fault() {
         assert!(r.fault.as_deref().unwrap_or_default().contains("Fault { code: RcmErrorLimit }"), "{:?}", r.fault);
         assert_eq!(r.twist_bits.len(), tripped_at(&r));
     }
+}
+
+/// The bounds of the uninterrupted paper run (`tests/closed_loop.rs`): an interruption
+/// that ends with the insertion going on costs no accuracy.
+fn within_the_uninterrupted_bounds(r: &host_sim::closed_loop::sim::RunReport) {
+    assert!(r.rcm_error_mm.max <= 1e-4 && r.path_error_mm.rms <= 1e-4, "{:?} {:?}", r.rcm_error_mm, r.path_error_mm);
 }
