@@ -108,13 +108,14 @@ pub fn check_no_new_approach_from_inside(session: &mut rcm_host::session::Sessio
 }
 
 /// With the tip past the end of the path, the run is `Done`, and `Start` is refused
-/// with `TipPastIncision`; poses get zero twists. `session` as for
-/// [`check_no_new_approach_from_inside`].
+/// with `TipPastIncision`; poses get zero twists, each after a `Status` naming `Done`
+/// (no step runs, so no telemetry), and `GetStatus` says `Done` with the tip inside.
+/// `session` as for [`check_no_new_approach_from_inside`].
 ///
 /// # Panics
 /// When the device breaks the rule.
 pub fn check_no_new_approach_from_done(session: &mut rcm_host::session::Session) {
-    use protocol::{HostMessage, NackReason, State, What};
+    use protocol::{DeviceMessage, HostMessage, NackReason, Phase, State, StatusMsg, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     // Along the path in steps shorter than the projection's window, to past its end.
     let mut seq = 0;
@@ -132,18 +133,24 @@ pub fn check_no_new_approach_from_done(session: &mut rcm_host::session::Session)
         Err(rcm_host::session::SessionError::Nack { what: What::Start, reason: NackReason::TipPastIncision })
     );
     assert!(session.wire.state().is_none_or(|s| s == State::Done), "state (unknown on a remote device)");
-    assert!(zero(&session.pose(aligned_pose(seq + 1, u64::from(seq + 1) * 100_000, 25e-3, 0.0)).expect("zero").twist));
+    let r = session.pose(aligned_pose(seq + 1, u64::from(seq + 1) * 100_000, 25e-3, 0.0)).expect("zero");
+    assert!(zero(&r.twist) && r.telemetry.is_none(), "{r:?}");
+    // A pose at rest is not used: the last accepted one is still the end's.
+    let done = StatusMsg { state: State::Done, phase: Phase::Done, tip_inside: true, last_seq: seq };
+    assert_eq!(r.others, [DeviceMessage::Status(done)], "the state with the zero twist at rest");
+    assert_eq!(session.status(), Ok(done));
 }
 
 /// From `Done`, `Retract` withdraws (the twists move the tip back, the telemetry says
 /// `Retraction`) until the tip is the clearance outside R (`Retracted`, zero twists);
-/// then, the tip known to be out, `Start` begins a new approach. `session` as for
+/// then, the tip known to be out (`GetStatus` and the `Status` with each pose at rest say
+/// so), `Start` begins a new approach. `session` as for
 /// [`check_no_new_approach_from_done`], with the default retraction settings.
 ///
 /// # Panics
 /// When the device breaks the rule.
 pub fn check_retraction_lets_a_new_approach_begin(session: &mut rcm_host::session::Session) {
-    use protocol::{HostMessage, Phase, State, What};
+    use protocol::{DeviceMessage, HostMessage, Phase, State, StatusMsg, What};
     let zero = |t: &protocol::TwistMsg| t.v_ee.iter().chain(&t.w_ee).all(|c| *c == 0.0);
     let mut seq = 0;
     let mut depth = 0.0f32;
@@ -176,6 +183,12 @@ pub fn check_retraction_lets_a_new_approach_begin(session: &mut rcm_host::sessio
     assert_eq!(phases.last(), Some(&Some(Phase::Retracted)), "{phases:?}");
     assert!(depth < -5e-3 + 4e-4, "outside by the clearance: depth {depth}");
     assert!(session.wire.state().is_none_or(|s| s == State::Retracted), "state (unknown on a remote device)");
+    let retracted = StatusMsg { state: State::Retracted, phase: Phase::Retracted, tip_inside: false, last_seq: seq };
+    assert_eq!(session.status(), Ok(retracted));
+    seq += 1;
+    let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, depth, 0.0)).expect("twist");
+    assert!(zero(&r.twist) && r.telemetry.is_none(), "{r:?}");
+    assert_eq!(r.others, [DeviceMessage::Status(retracted)], "at rest");
     session.request(&HostMessage::Start, What::Start).expect("a new approach once retracted");
     seq += 1;
     let r = session.pose(aligned_pose(seq, u64::from(seq) * 100_000, -2e-2, 0.0)).expect("twist");

@@ -5,7 +5,7 @@
 use controller_core::Config;
 use host_sim::scenarios::scenario::paper_initial_pose;
 use integration_tests::straight_path;
-use protocol::{DeviceMessage, HELLO, HostMessage, NackReason, PoseMsg, State, TwistMsg, What};
+use protocol::{DeviceMessage, HELLO, HostMessage, NackReason, Phase, PoseMsg, State, StatusMsg, TwistMsg, What};
 use rcm_host::session::{LinkKind, Session, Supervision, configure_message};
 
 fn pose(seq: u32, t_us: u64) -> PoseMsg {
@@ -166,4 +166,77 @@ fn the_documented_defaults_are_the_firmwares() {
     );
     let f = d.failsafe;
     assert_eq!((f.tracking_lost_after_us, f.link_escalate_after_us), (500_000, 2_000_000));
+}
+
+/// "What state the device is in", on demand: `GetStatus` is refused with `NoHello` before
+/// the handshake, then answered `Status` (its only reply) in every state, latched or not,
+/// and changes nothing: the same state, and the pose sequence goes on.
+#[test]
+fn get_status_answers_in_every_state_and_changes_nothing() {
+    let status = |s: &mut Session| s.wire.exchange(&HostMessage::GetStatus);
+    let mut s = Session::connect(LinkKind::Serial).unwrap();
+    assert_eq!(status(&mut s), [DeviceMessage::Nack { what: What::GetStatus, reason: NackReason::NoHello }]);
+    s.request(&HostMessage::Hello(HELLO), What::Hello).unwrap();
+    let named = |s: &mut Session, state: State, last_seq: u32| {
+        let replies = status(s);
+        assert!(
+            matches!(replies.as_slice(), [DeviceMessage::Status(m)] if m.state == state && m.phase == Phase::Approach
+                && !m.tip_inside && m.last_seq == last_seq),
+            "{state:?}: {replies:?}"
+        );
+        assert_eq!(s.wire.state(), Some(state), "unchanged");
+    };
+    named(&mut s, State::Idle, 0);
+    let sup = Supervision::default();
+    s.request(&HostMessage::Configure(configure_message(&Config::default(), &sup)), What::Configure).unwrap();
+    named(&mut s, State::Configured, 0);
+    s.upload(&straight_path(40)).unwrap();
+    named(&mut s, State::Armed, 0);
+    s.request(&HostMessage::Start, What::Start).unwrap();
+    named(&mut s, State::Running, 0);
+    for seq in 1..=2u32 {
+        let t = u64::from(seq) * 100_000;
+        s.pose(pose(seq, t)).unwrap();
+        named(&mut s, State::Running, seq);
+    }
+    // The sequence goes on after it: pose 3 is a step, not a retry or a refusal.
+    let r = s.pose(pose(3, 300_000)).unwrap();
+    assert!(r.telemetry.is_some() && !is_zero(&r.twist), "{r:?}");
+    let _ = s.wire.exchange(&HostMessage::EStop);
+    named(&mut s, State::EStop, 3);
+    assert_eq!(s.status().map(|m| m.state), Ok(State::EStop));
+}
+
+/// "What state the device is in", every period: at rest with a fixed R no step runs and
+/// no telemetry comes, so each pose gets a `Status` and then its zero twist. A host that
+/// asked for telemetry every 1,000 steps, and so missed the step that reached the end,
+/// sees `Done` on the next pose.
+#[test]
+fn at_rest_each_pose_names_the_state_before_its_zero_twist() {
+    let mut s = running(Supervision { telemetry_every: 1_000, ..Supervision::default() });
+    let mut seq = 0u32;
+    let replies = loop {
+        seq += 1;
+        let t = u64::from(seq) * 100_000;
+        s.wire.set_time(t);
+        let replies =
+            s.wire.exchange(&HostMessage::Pose(integration_tests::aligned_pose(seq, t, (seq - 1) as f32 * 4e-4, 0.0)));
+        assert!(!replies.iter().any(|m| matches!(m, DeviceMessage::Telemetry(_))), "{replies:?}");
+        if seq > 1 && matches!(replies.last(), Some(DeviceMessage::Twist(t)) if is_zero(t)) || seq == 100 {
+            break replies;
+        }
+    };
+    assert_eq!(s.wire.state(), Some(State::Done));
+    // The step that reached the end: its zero twist alone (no telemetry was due).
+    assert!(matches!(replies.as_slice(), [DeviceMessage::Twist(_)]), "{replies:?}");
+    // The next pose: the state, then the zero twist.
+    seq += 1;
+    s.wire.set_time(u64::from(seq) * 100_000);
+    let replies = s.wire.exchange(&HostMessage::Pose(pose(seq, u64::from(seq) * 100_000)));
+    // (A pose at rest is not checked or used: `last_seq` stays the end's.)
+    let done = StatusMsg { state: State::Done, phase: Phase::Done, tip_inside: true, last_seq: seq - 1 };
+    assert!(
+        matches!(replies.as_slice(), [DeviceMessage::Status(m), DeviceMessage::Twist(t)] if *m == done && is_zero(t) && t.seq == seq),
+        "{replies:?}"
+    );
 }

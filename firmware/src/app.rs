@@ -44,7 +44,7 @@ use heapless::Vec;
 use nalgebra::Vector3;
 use protocol::{
     DeviceMessage, FailsafeAction, FaultCode, HELLO, HostMessage, Mode, NackReason, PATH_CHUNK, PROTOCOL_VERSION,
-    PathPoints, PoseMsg, SCHEMA_HASH, State, TelemetryMsg, Trigger, TwistMsg, What, path_crc,
+    PathPoints, PoseMsg, SCHEMA_HASH, State, StatusMsg, TelemetryMsg, Trigger, TwistMsg, What, path_crc,
 };
 
 use crate::clock::Clock;
@@ -343,6 +343,17 @@ impl<const N: usize> App<N> {
         }
     }
 
+    /// What `GetStatus` is answered, and what a pose at rest gets before its zero twist.
+    #[inline(never)] // cold, and shared by both
+    fn status(&self) -> DeviceMessage {
+        DeviceMessage::Status(StatusMsg {
+            state: self.state,
+            phase: wire::phase(self.controller.phase()),
+            tip_inside: self.tip_inside,
+            last_seq: self.last_seq.unwrap_or(0),
+        })
+    }
+
     fn latched(&self) -> bool {
         matches!(self.state, State::EStop | State::Fault)
     }
@@ -456,6 +467,7 @@ impl<const N: usize> App<N> {
                 ack(out);
             }
             HostMessage::Heartbeat => ack(out),
+            HostMessage::GetStatus => reply(out, self.status()),
             HostMessage::Shutdown => {
                 // Stops (the host is leaving: `Armed`, not `Paused`); a latch stays latched.
                 if matches!(self.state, State::Running | State::Hold | State::Done | State::Paused) {
@@ -720,11 +732,13 @@ impl<const N: usize> App<N> {
         // fixed R a zero twist.
         let resting = matches!(self.state, State::Done | State::Retracted | State::Paused);
         if resting && !self.moving_incision() {
-            reply_zero(out);
+            // No step runs, so no telemetry: the state goes with each zero twist.
             if self.state == State::Paused {
                 nack(out, NackReason::WrongState { state: self.state });
+            } else if lockstep {
+                reply(out, self.status());
             }
-            return;
+            return reply_zero(out);
         }
         if self.rcm_hold {
             // The RCM error passed its limit: nothing moves until an axial `Retract`.

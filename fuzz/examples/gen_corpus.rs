@@ -13,7 +13,7 @@ use firmware::wire::{Supervision, configure_message};
 use protocol::can::{ClassicFrame, FdFrame, segment};
 use protocol::{
     DEVICE_FRAME_MAX, DeviceMessage, HELLO, HOST_FRAME_MAX, Hello, HostMessage, Mode, NackReason, PathPoints, Phase,
-    PoseMsg, State, TelemetryMsg, TwistMsg, What, encode,
+    PoseMsg, State, StatusMsg, TelemetryMsg, TwistMsg, What, encode,
 };
 use rcm_fuzz::app_ops::{self, CfgOp, Dt, Op, PoseOp, PoseSrc, SeqOp, TimeOp, UploadOp};
 use rcm_fuzz::can_input::{self, CanInput, FrameIn};
@@ -78,6 +78,7 @@ fn host_messages() -> Vec<(&'static str, HostMessage)> {
         ),
         ("shutdown", HostMessage::Shutdown),
         ("retract", HostMessage::Retract),
+        ("get_status", HostMessage::GetStatus),
     ]
 }
 
@@ -103,6 +104,10 @@ fn device_messages() -> Vec<(&'static str, DeviceMessage)> {
                 saturated: true,
                 step_cycles: 12_345,
             }),
+        ),
+        (
+            "status",
+            DeviceMessage::Status(StatusMsg { state: State::Done, phase: Phase::Done, tip_inside: true, last_seq: 4_321 }),
         ),
     ]
 }
@@ -218,6 +223,7 @@ fn app() {
         Op::Reset,
         Op::Start,
         Op::Run(40),
+        Op::GetStatus,
         Op::Start,
         Op::Shutdown,
     ]);

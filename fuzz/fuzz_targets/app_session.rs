@@ -284,6 +284,18 @@ impl Harness {
                     "{what}: {out:?}"
                 );
                 assert!(finals <= 1, "{what}: {finals} Nacks: {out:?}");
+                // At rest with a fixed R (no step, no telemetry) the state goes with the
+                // zero twist; nowhere else is a `Status` sent with a pose.
+                let state = self.app.state();
+                let statuses: Vec<_> = out.iter().filter(|m| matches!(m, DeviceMessage::Status(_))).collect();
+                if matches!(state, State::Done | State::Retracted) && self.app.path().is_some() && finals == 0 {
+                    assert!(
+                        matches!(statuses.as_slice(), [DeviceMessage::Status(s)] if s.state == state),
+                        "{what}: a pose at rest without its Status: {out:?}"
+                    );
+                } else {
+                    assert!(statuses.is_empty(), "{what}: a Status with a pose in {state:?}: {out:?}");
+                }
             }
             HostMessage::Pose(p) => {
                 // Free-running: "an accepted Pose gets no reply; a refused one gets its Nack".
@@ -301,6 +313,15 @@ impl Harness {
                         .skip(1)
                         .all(|m| matches!(m, DeviceMessage::Failsafe { .. } | DeviceMessage::Fault { .. }));
                 assert!(known || out.is_empty() || refused, "{what}: free-running pose replies {out:?}");
+            }
+            // "What state the device is in": `GetStatus` gets exactly its `Status`, naming
+            // the state the device is in (or `NoHello`).
+            HostMessage::GetStatus => {
+                let told = matches!(out.as_slice(), [DeviceMessage::Status(s)] if s.state == self.app.state()
+                    && s.tip_inside == self.app.tip_inside());
+                let refused = !helloed_before
+                    && out.as_slice() == [DeviceMessage::Nack { what: What::GetStatus, reason: NackReason::NoHello }];
+                assert!(told || refused, "{what}: GetStatus replies {out:?}");
             }
             HostMessage::EStop => {
                 assert!(
@@ -582,6 +603,7 @@ impl Harness {
             Op::Reset => drop(self.send(HostMessage::Reset)),
             Op::Heartbeat => drop(self.send(HostMessage::Heartbeat)),
             Op::Shutdown => drop(self.send(HostMessage::Shutdown)),
+            Op::GetStatus => drop(self.send(HostMessage::GetStatus)),
             Op::Pose(p) => self.pose(p),
             Op::Run(n) => {
                 for _ in 0..=(*n % 64) {

@@ -52,6 +52,11 @@ enum Command {
     /// Link keys: make one, or write one as the raw key page a board is provisioned with.
     #[command(subcommand)]
     Key(KeyCommand),
+    /// Be the device: the real firmware, in this process, on a TCP connection to a host
+    /// (for testing a host written in another language without QEMU). It connects, sends
+    /// `Ready`, serves one session with the serial link's framing and ends after the
+    /// host's `Shutdown` or when the host closes the connection.
+    Device(DeviceArgs),
     /// The fault campaign: loss and corruption from 0 to 30 % per direction, many
     /// seeds, serial and CAN; per cell, the runs that ended with the fault-free digest,
     /// that stopped safely (and why), and that moved on bad data (exit status 1 if any).
@@ -140,6 +145,31 @@ fn run_soak(args: &SoakArgs) -> Result<(), Failure> {
         return Err(Failure::Check(format!("{} invariant violations", r.violations)));
     }
     Ok(())
+}
+
+#[derive(Debug, Args)]
+struct DeviceArgs {
+    /// The host to connect to, HOST:PORT (it listens, as for QEMU's UART).
+    #[arg(long, value_name = "HOST:PORT")]
+    connect: String,
+    /// The device's link key: a file holding 64 hexadecimal characters. Else
+    /// `RCM_LINK_KEY`; one of the two is required (the host must hold the same key).
+    #[arg(long, value_name = "FILE")]
+    key_file: Option<std::path::PathBuf>,
+}
+
+fn run_device(args: &DeviceArgs) -> Result<(), Failure> {
+    let key = rcm_host::keys::given_key(args.key_file.as_deref())
+        .map_err(|e| e.to_string())?
+        .ok_or_else(|| format!("the device needs a link key: --key-file FILE or {}", rcm_host::keys::KEY_ENV))?;
+    match rcm_host::device::connect_and_serve(&args.connect, key) {
+        Ok(end) => {
+            eprintln!("device: session ended ({end:?})");
+            Ok(())
+        }
+        Err(e @ rcm_host::device::DeviceError::Connect { .. }) => Err(Failure::Input(e.to_string())),
+        Err(e) => Err(Failure::Fault(e.to_string())),
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -491,9 +521,15 @@ struct RunArgs {
     /// How the controller is reached (default: the scenario's).
     #[arg(long, value_parser = by_name::<LinkKind>())]
     link: Option<LinkKind>,
-    /// Write the time series (CSV), the report (JSON) and the figures (SVG, PNG) here.
+    /// Write the time series (CSV), the poses sent (poses.csv), the report (JSON) and the
+    /// figures (SVG, PNG) here.
     #[arg(long, value_name = "DIR")]
     out: Option<std::path::PathBuf>,
+    /// Write every pose the controller was given, exactly as sent, to this CSV file (as
+    /// `--out`'s poses.csv, without the rest): replayed to a device in lockstep they give
+    /// the run's `twist_digest`.
+    #[arg(long, value_name = "FILE")]
+    poses_out: Option<std::path::PathBuf>,
     #[command(flatten)]
     scenario: ScenarioArgs,
 }
@@ -570,7 +606,7 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).map_err(|e| format!("--out {}: {e}", dir.display()))?;
     }
-    let out = simulate(&scenario, link, args.out.is_some()).map_err(|e| e.to_string())?;
+    let out = simulate(&scenario, link, args.out.is_some() || args.poses_out.is_some()).map_err(|e| e.to_string())?;
     let report = &out.report;
     if args.scenario.json {
         println!("{}", serde_json::to_string_pretty(report).map_err(|e| e.to_string())?);
@@ -581,6 +617,11 @@ fn run_once(args: &RunArgs) -> Result<(), Failure> {
         for f in host_sim::analysis::output::write_run(dir, &out).map_err(|e| e.to_string())? {
             eprintln!("wrote {}", f.display());
         }
+    }
+    if let Some(file) = &args.poses_out {
+        host_sim::analysis::output::write_poses(file, &out.poses)
+            .map_err(|e| Failure::Input(format!("--poses-out {}: {e}", file.display())))?;
+        eprintln!("wrote {} ({} poses)", file.display(), out.poses.len());
     }
     outcome(report, scenario.max_duration_s)
 }
@@ -616,6 +657,7 @@ fn main() -> ExitCode {
         Some(Command::Sweep(args)) => run_sweep(args).map_err(Failure::from),
         Some(Command::Faults(args)) => run_faults(args),
         Some(Command::Key(command)) => run_key(command).map_err(Failure::from),
+        Some(Command::Device(args)) => run_device(args),
         Some(Command::Soak(args)) => run_soak(args),
         Some(Command::Table { json }) => grid()
             .map_err(|e| e.to_string())

@@ -422,3 +422,97 @@ fn hil_over_socketcan_names_a_missing_interface() {
     );
     assert!(out.stdout.is_empty());
 }
+
+/// `run --poses-out FILE`: every pose the controller was given, exactly as sent (each
+/// `f32` as the shortest decimal of its `f64`); replayed through the firmware on the
+/// in-process serial link they give the run's `twist_digest`.
+#[test]
+fn the_poses_written_replay_to_the_runs_digest() {
+    use std::hash::Hasher;
+    let dir = temp_dir("poses");
+    let file = dir.join("poses.csv");
+    let out = host_sim(&[
+        "run",
+        "--scenario",
+        "polyline",
+        "--v-tissue",
+        "0.005",
+        "--link",
+        "serial",
+        "--json",
+        "--poses-out",
+        file.to_str().unwrap(),
+    ]);
+    let report = json(&out);
+    let text = std::fs::read_to_string(&file).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap().split(',').collect::<Vec<_>>(), host_sim::analysis::output::POSES_HEADER);
+    let exact = |s: &str| {
+        let x = s.parse::<f64>().unwrap() as f32;
+        assert_eq!(format!("{}", f64::from(x)), s, "not an f32's exact value");
+        x
+    };
+    let poses: Vec<protocol::PoseMsg> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 14, "{l}");
+            assert!(f[10..].iter().all(|c| c.is_empty()), "R is fixed here: {l}");
+            protocol::PoseMsg {
+                seq: f[0].parse().unwrap(),
+                t_us: f[1].parse().unwrap(),
+                age_us: f[2].parse().unwrap(),
+                position_m: [exact(f[3]), exact(f[4]), exact(f[5])],
+                orientation_wxyz: [exact(f[6]), exact(f[7]), exact(f[8]), exact(f[9])],
+                incision: None,
+            }
+        })
+        .collect();
+    assert!(poses.len() > 700, "{}", poses.len());
+    let scenario = host_sim::scenarios::scenario::Scenario::built_in("polyline").unwrap().with(None, None, Some(0.005));
+    let points = scenario.path.points().unwrap();
+    let mut s = rcm_host::session::Session::connect(rcm_host::session::LinkKind::Serial).unwrap();
+    s.open(&rcm_host::session::configure_message(&scenario.config, &scenario.supervision), &points).unwrap();
+    let mut digest = fnv::FnvHasher::default();
+    for p in poses {
+        let r = s.pose(p).unwrap();
+        for c in r.twist.v_ee.iter().chain(&r.twist.w_ee) {
+            digest.write(&c.to_le_bytes());
+        }
+    }
+    assert_eq!(format!("{:016x}", digest.finish()), report["twist_digest"].as_str().unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `host-sim device`: the firmware in its process on a TCP connection to a host that
+/// listens; a session with it (the handshake, `GetStatus`, `Shutdown` and its `Report`),
+/// then exit status 0. Without a key it refuses to start (status 2).
+#[test]
+fn the_device_serves_one_session_on_a_socket() {
+    let no_key = Command::new(env!("CARGO_BIN_EXE_host-sim"))
+        .args(["device", "--connect", "127.0.0.1:9"])
+        .env_remove(rcm_host::keys::KEY_ENV)
+        .output()
+        .unwrap();
+    assert_eq!(no_key.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&no_key.stderr).contains("--key-file"), "{no_key:?}");
+
+    let dir = temp_dir("device");
+    let key = rcm_host::keys::random_key();
+    let key_file = dir.join("device.key");
+    std::fs::write(&key_file, rcm_host::keys::to_hex(&key)).unwrap();
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let mut device = Command::new(env!("CARGO_BIN_EXE_host-sim"))
+        .args(["device", "--connect", &addr, "--key-file", key_file.to_str().unwrap()])
+        .spawn()
+        .unwrap();
+    let (stream, _) = listener.accept().unwrap();
+    stream.set_read_timeout(Some(std::time::Duration::from_millis(20))).unwrap();
+    let wire = rcm_host::remote::RemoteWire::new(stream, std::time::Duration::from_secs(5), key);
+    let mut s = rcm_host::session::Session::attach_booting(Box::new(wire)).unwrap();
+    s.request(&protocol::HostMessage::Hello(protocol::HELLO), protocol::What::Hello).unwrap();
+    assert_eq!(s.status().map(|m| m.state), Ok(protocol::State::Idle));
+    assert!(s.shutdown().is_some(), "a Report after Shutdown");
+    assert_eq!(device.wait().unwrap().code(), Some(0));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -12,6 +12,7 @@
 //! | [`keys`] | the link key (`--key-file`, `RCM_LINK_KEY`, or random) and the host's sealing and opening |
 //! | [`link`] | in-memory serial pipe and CAN bus, and the host's end of each |
 //! | [`remote`] | a device outside this process: a serial port, or QEMU's UART on a socket |
+//! | [`device`] | the in-process firmware as a device on a TCP connection (`host-sim device`), for hosts in other languages |
 //! | [`can_bus`] | a device on a CAN bus: any `embedded-can` controller, Linux SocketCAN |
 //! | [`qemu`] | the firmware binary under QEMU: build or find the ELF, start QEMU, wait for it |
 //! | [`faults`] | link faults as middleware: lost, damaged and duplicated messages in both directions |
@@ -23,6 +24,7 @@
 #![deny(unsafe_code)]
 
 pub mod can_bus;
+pub mod device;
 pub mod faults;
 pub mod keys;
 pub mod link;

@@ -119,6 +119,7 @@ fn is_final(request: &HostMessage, reply: &DeviceMessage) -> bool {
         (HostMessage::Pose(p), DeviceMessage::Twist(t)) => t.seq == p.seq,
         (HostMessage::Pose(_), _) => false,
         (HostMessage::Hello(_), DeviceMessage::HelloAck(_)) => true,
+        (HostMessage::GetStatus, DeviceMessage::Status(_)) => true,
         // Matched by `what`: an unsolicited report never ends the wait for another reply.
         (r, DeviceMessage::Ack { what } | DeviceMessage::Nack { what, .. }) => *what == r.what(),
         _ => false,

@@ -602,6 +602,25 @@ impl Session {
         }
     }
 
+    /// `GetStatus`: the device's state, phase, whether the tip is inside, and the last
+    /// accepted pose's `seq` (it changes nothing on the device).
+    ///
+    /// # Errors
+    /// The `Nack` (`NoHello`), or no `Status` came.
+    pub fn status(&mut self) -> Result<protocol::StatusMsg, SessionError> {
+        self.with_retries(What::GetStatus, |s| {
+            let replies = s.wire.exchange(&HostMessage::GetStatus);
+            rebooted(What::GetStatus, &replies)?;
+            if let Some(status) = replies.iter().find_map(|m| match m {
+                DeviceMessage::Status(status) => Some(*status),
+                _ => None,
+            }) {
+                return Ok(status);
+            }
+            expect_ack(What::GetStatus, &replies).and(Err(SessionError::NoAnswer { what: What::GetStatus }))
+        })
+    }
+
     /// Uploads a path (insertion frame, m) in chunks and commits it.
     ///
     /// # Errors

@@ -36,7 +36,7 @@ use postcard::experimental::max_size::MaxSize;
 use postcard_schema::key::Key;
 
 /// Protocol version: bump it for a change of meaning that keeps the same schema.
-pub const PROTOCOL_VERSION: u16 = 7;
+pub const PROTOCOL_VERSION: u16 = 8;
 
 /// The largest step of `Pose.seq` over the last accepted one that the device takes.
 pub const MAX_SEQ_STEP: u32 = 1_000;

@@ -284,6 +284,9 @@ pub enum HostMessage {
     /// device then reports [`State::Retracted`], and a new `Start` may begin a new
     /// approach.
     Retract,
+    /// Asks for the device's state (since v8): answered `Status` in every state once
+    /// `Hello` succeeded, latched or not, and changes nothing.
+    GetStatus,
 }
 
 impl HostMessage {
@@ -304,6 +307,7 @@ impl HostMessage {
             Self::Heartbeat => What::Heartbeat,
             Self::Shutdown => What::Shutdown,
             Self::Retract => What::Retract,
+            Self::GetStatus => What::GetStatus,
         }
     }
 }
@@ -337,6 +341,8 @@ pub enum What {
     Shutdown,
     /// `Retract`.
     Retract,
+    /// `GetStatus` (since v8; only ever refused with `NoHello`).
+    GetStatus,
 }
 
 /// A configuration field, for [`NackReason::InvalidConfig`].
@@ -637,6 +643,22 @@ pub struct TelemetryMsg {
     pub step_cycles: u32,
 }
 
+/// `Status` (since v8): the device's state, whether or not a control step runs. The
+/// reply to `GetStatus`, and, at rest with a fixed R (`Done`, `Retracted`), sent before
+/// the zero `Twist` of each pose in lockstep, so that a host sees the state every period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize, Schema)]
+pub struct StatusMsg {
+    /// Supervisor state.
+    pub state: State,
+    /// Controller phase (`Approach` until a path has been run).
+    pub phase: Phase,
+    /// The tip has been past R since the last retraction (or boot): `Start` would be
+    /// refused with `TipPastIncision` except to resume a pause.
+    pub tip_inside: bool,
+    /// `seq` of the last accepted pose, 0 if none yet.
+    pub last_seq: u32,
+}
+
 /// Device → host.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize, Schema)]
 pub enum DeviceMessage {
@@ -688,6 +710,8 @@ pub enum DeviceMessage {
         /// What the device does now.
         action: FailsafeAction,
     },
+    /// The device's state (since v8): see [`StatusMsg`].
+    Status(StatusMsg),
 }
 
 /// Durations of one kind measured on the device's own clock, ns.

@@ -11,6 +11,7 @@ import pytest
 from rcm_host import (
     Ack,
     EStop,
+    GetStatus,
     FrameDecoder,
     Hello,
     Nack,
@@ -19,6 +20,7 @@ from rcm_host import (
     Pose,
     Ready,
     Start,
+    Status,
     Telemetry,
     Twist,
     What,
@@ -164,13 +166,23 @@ def test_device_messages_round_trip() -> None:
         Nack(What.POSE, NackReason(NackKind.NOT_UNIT_QUATERNION)),
         Twist(3, 300_000, (0.5, 0.0, -1.0), (0.0, 0.25, 0.0)),
         Telemetry(3, Phase.INSERTION, State.RUNNING, (0.0, 0.0, 0.0), (1.0, 0.5, 0.25), 0.0, 0.0, 0.125, True, 9),
+        Status(State.RETRACTED, Phase.RETRACTED, False, 0),
     ]
     for m in messages:
         assert decode_device_message(encode_device_message(m)) == m
     with pytest.raises(DecodeError):
         decode_device_message(encode_device_message(Ack(What.START)) + b"\x00")  # trailing byte
     with pytest.raises(DecodeError):
-        decode_device_message(b"\x02\x0d")  # What has no 13
+        decode_device_message(b"\x02\x0e")  # What has no 14
+
+
+def test_status_bytes() -> None:
+    """``Status { Done, done, tip_inside, last_seq: 4321 }``: variant 11, the two enums'
+    indices, the bool, the varint."""
+    m = Status(State.DONE, Phase.DONE, True, 4321)
+    assert encode_device_message(m) == bytes([0x0B, 0x05, 0x02, 0x01, 0xE1, 0x21])
+    assert decode_device_message(encode_device_message(m)) == m
+    assert encode_host_message(GetStatus()) == b"\x0d"
 
 
 def test_twist_digest_is_fnv1a64() -> None:

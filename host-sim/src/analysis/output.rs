@@ -74,6 +74,50 @@ pub fn write_timeseries(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     w.flush()
 }
 
+/// The columns of `poses.csv`: every pose the controller was given, as sent. Each `f32`
+/// is written as the shortest decimal of its `f64` value, which reads back (as an
+/// `f64`, then to `f32`) to the very bits; the incision columns are empty when the pose
+/// carried no observation of R.
+pub const POSES_HEADER: [&str; 14] = [
+    "seq",
+    "t_us",
+    "age_us",
+    "position_x_m",
+    "position_y_m",
+    "position_z_m",
+    "orientation_w",
+    "orientation_x",
+    "orientation_y",
+    "orientation_z",
+    "incision_x_m",
+    "incision_y_m",
+    "incision_z_m",
+    "incision_age_us",
+];
+
+/// Writes the poses a run sent (see [`POSES_HEADER`]) as CSV.
+///
+/// # Errors
+/// I/O errors.
+pub fn write_poses(path: &Path, poses: &[protocol::PoseMsg]) -> std::io::Result<()> {
+    let exact = |x: f32| format!("{}", f64::from(x));
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record(POSES_HEADER)?;
+    for p in poses {
+        let mut fields = vec![p.seq.to_string(), p.t_us.to_string(), p.age_us.to_string()];
+        fields.extend(p.position_m.iter().chain(&p.orientation_wxyz).map(|c| exact(*c)));
+        match &p.incision {
+            Some(i) => {
+                fields.extend(i.position_m.iter().map(|c| exact(*c)));
+                fields.push(i.age_us.to_string());
+            }
+            None => fields.extend(std::iter::repeat_n(String::new(), 4)),
+        }
+        w.write_record(&fields)?;
+    }
+    w.flush()
+}
+
 /// Writes everything of a run into `dir` (created if missing); returns the files.
 ///
 /// # Errors
@@ -96,6 +140,9 @@ pub fn write_run(dir: &Path, out: &RunOutput) -> Result<Vec<std::path::PathBuf>,
     };
     write().map_err(|e| WriteError::file(&path_csv, e))?;
     files.push(path_csv);
+    let poses = dir.join("poses.csv");
+    write_poses(&poses, &out.poses).map_err(|e| WriteError::file(&poses, e))?;
+    files.push(poses);
     let json = dir.join("report.json");
     let text = serde_json::to_string_pretty(&out.report).map_err(|e| WriteError::file(&json, e))?;
     std::fs::write(&json, text + "\n").map_err(|e| WriteError::file(&json, e))?;

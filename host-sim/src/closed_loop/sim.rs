@@ -296,10 +296,7 @@ impl Stepper {
                 })
             }
             Self::Link(session) => {
-                let (position_m, orientation_wxyz) = (sample.position_m, sample.orientation_wxyz);
-                let incision =
-                    sample.incision_m.map(|position_m| protocol::IncisionMsg { position_m, age_us: incision_age_us });
-                let msg = PoseMsg { seq, t_us, age_us, position_m, orientation_wxyz, incision };
+                let msg = pose_msg(sample, seq, t_us, age_us, incision_age_us);
                 // A pose or a reply lost or damaged on the link: the session sends the
                 // pose again, and the device answers with the replies it already sent.
                 let reply = session.pose_with_telemetry(msg).map_err(|e| format!("step {seq}: {e}"))?;
@@ -502,6 +499,12 @@ pub fn run_with(scenario: &Scenario, link: LinkKind) -> Result<RunReport, SimErr
     simulate(scenario, link, false).map(|r| r.report)
 }
 
+/// The `Pose` a sample is sent as (over a link; in process the same values are stepped).
+fn pose_msg(sample: &Sample, seq: u32, t_us: u64, age_us: u32, incision_age_us: u32) -> PoseMsg {
+    let incision = sample.incision_m.map(|position_m| protocol::IncisionMsg { position_m, age_us: incision_age_us });
+    PoseMsg { seq, t_us, age_us, position_m: sample.position_m, orientation_wxyz: sample.orientation_wxyz, incision }
+}
+
 /// A run's report and, if asked for, its time series.
 #[derive(Debug, Clone)]
 pub struct RunOutput {
@@ -509,6 +512,10 @@ pub struct RunOutput {
     pub report: RunReport,
     /// One row per control period (empty unless recorded).
     pub rows: Vec<Row>,
+    /// Every pose the controller was given and answered, in order, exactly as sent
+    /// (empty unless recorded): replayed to a device, they give the report's
+    /// `twist_digest` (lockstep twists depend on the poses only).
+    pub poses: Vec<PoseMsg>,
     /// The controller's path points in the world frame, m (empty if insertion never
     /// began: the path is placed when it does).
     pub path_world_m: Vec<Vector3<f64>>,
@@ -642,6 +649,7 @@ fn run_loop(
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
     let mut rec = Recorder::new(scenario, points, record);
+    let mut poses = Vec::new();
 
     let mut stall = StallWatch::new(scenario.stall_after_s);
     let mut paused = false;
@@ -707,6 +715,9 @@ fn run_loop(
                 break;
             }
         };
+        if record {
+            poses.push(pose_msg(&sample, seq, t_us, age_us, incision_age_us));
+        }
         last_phase = out.phase;
         let arc_m = out.arc_length_m.filter(|_| out.phase != Phase::Approach).map(f64::from);
         progress.update(t_s, scenario.max_duration_s, phase_name(out.phase), arc_m);
@@ -747,7 +758,7 @@ fn run_loop(
     let figures = rec.figures(elapsed);
     let (report, rows, path_world_m) =
         rec.finish(link_name, &tracker, fault_counts.map(|c| c.get()).unwrap_or_default());
-    Ok((RunOutput { report, rows, path_world_m }, figures, session))
+    Ok((RunOutput { report, rows, poses, path_world_m }, figures, session))
 }
 
 /// Through one period from `t_s` (`ts` long) under the robot's current command: the

@@ -15,10 +15,10 @@ from .framing import crc32
 from .postcard import DecodeError, Reader, Writer
 
 #: The protocol version this package speaks (``protocol::PROTOCOL_VERSION``).
-PROTOCOL_VERSION = 7
+PROTOCOL_VERSION = 8
 #: The schema hash of the definitions this package was written from
 #: (``protocol::SCHEMA_HASH``; read it from the firmware's ``Ready``).
-SCHEMA_HASH = 0x38B6_1255_9B1E_34B6
+SCHEMA_HASH = 0xBA71_D76C_19DF_F92F
 
 #: Points per ``PathPoints`` chunk.
 PATH_CHUNK = 4
@@ -43,6 +43,7 @@ class What(IntEnum):
     HEARTBEAT = 10
     SHUTDOWN = 11
     RETRACT = 12
+    GET_STATUS = 13
 
 
 class Method(IntEnum):
@@ -463,8 +464,13 @@ class Retract(_Unit):
     pass
 
 
+@dataclass(frozen=True)
+class GetStatus(_Unit):
+    """Asks for the device's state (since v8): answered ``Status``."""
+
+
 HostMessage = Union[Hello, Configure, PathBegin, PathPoints, PathCommit, Start, Stop, EStop, Reset, Pose,
-                    Heartbeat, Shutdown, Retract]
+                    Heartbeat, Shutdown, Retract, GetStatus]
 
 _HOST_INDEX: dict[type, What] = {
     Hello: What.HELLO,
@@ -480,6 +486,7 @@ _HOST_INDEX: dict[type, What] = {
     Heartbeat: What.HEARTBEAT,
     Shutdown: What.SHUTDOWN,
     Retract: What.RETRACT,
+    GetStatus: What.GET_STATUS,
 }
 
 
@@ -603,8 +610,21 @@ class FailsafeTaken:
     action: FailsafeAction
 
 
+@dataclass(frozen=True)
+class Status:
+    """The device's state (since v8): the reply to ``GetStatus``, and, in lockstep at rest
+    with a fixed R (``DONE``, ``RETRACTED``), sent before each pose's zero twist.
+    ``tip_inside``: a new approach would be refused; ``last_seq``: the last accepted pose's
+    (0 if none)."""
+
+    state: State
+    phase: Phase
+    tip_inside: bool
+    last_seq: int
+
+
 DeviceMessage = Union[Ready, HelloAck, Ack, Nack, Twist, Telemetry, Fault, Report, EStopInput, Held,
-                      FailsafeTaken]
+                      FailsafeTaken, Status]
 
 
 def _vec3(r: Reader) -> Vec3:
@@ -643,6 +663,8 @@ def read_device_message(r: Reader) -> DeviceMessage:
         return Held(NackReason.read(r))
     if index == 10:
         return FailsafeTaken(Trigger(_read_enum(r, Trigger)), FailsafeAction(_read_enum(r, FailsafeAction)))
+    if index == 11:
+        return Status(State(_read_enum(r, State)), Phase(_read_enum(r, Phase)), r.boolean(), r.u32())
     raise DecodeError(f"DeviceMessage has no variant {index}")
 
 
@@ -688,6 +710,9 @@ def encode_device_message(message: DeviceMessage) -> bytes:
         message.reason.encode_into(w)
     elif isinstance(message, FailsafeTaken):
         w.variant(10).variant(int(message.trigger)).variant(int(message.action))
+    elif isinstance(message, Status):
+        w.variant(11).variant(int(message.state)).variant(int(message.phase)).boolean(message.tip_inside)
+        w.u32(message.last_seq)
     else:  # pragma: no cover
         raise TypeError(type(message))
     return w.to_bytes()

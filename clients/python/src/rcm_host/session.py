@@ -23,6 +23,7 @@ from .messages import (
     DeviceMessage,
     EStop,
     Fault,
+    GetStatus,
     Heartbeat,
     Hello,
     HelloAck,
@@ -40,6 +41,8 @@ from .messages import (
     Retract,
     Shutdown,
     Start,
+    State,
+    Status,
     Stop,
     Telemetry,
     Twist,
@@ -93,12 +96,27 @@ class LinkClosed(SessionError):
 
 @dataclass
 class PoseReply:
-    """What one pose got: its twist, its telemetry if any, everything else that came
-    (``Nack``, ``Fault``, ``Failsafe``...)."""
+    """What one pose got: its twist, its telemetry if any (a step ran), its ``Status`` if
+    any (at rest with a fixed R: ``DONE`` or ``RETRACTED``, no step), everything else that
+    came (``Nack``, ``Fault``, ``Failsafe``...)."""
 
     twist: Twist
     telemetry: Optional[Telemetry] = None
     others: list[DeviceMessage] = field(default_factory=list)
+    status: Optional[Status] = None
+
+    @property
+    def state(self) -> Optional[State]:
+        """The device's state after this pose, where a reply names it: the telemetry's, the
+        status's, or a ``WrongState`` refusal's."""
+        if self.telemetry is not None:
+            return self.telemetry.state
+        if self.status is not None:
+            return self.status.state
+        nack = self.nack
+        if nack is not None and nack.kind == NackKind.WRONG_STATE:
+            return State(nack["state"])
+        return None
 
     @property
     def nack(self) -> Optional[NackReason]:
@@ -233,6 +251,8 @@ class Session:
             return isinstance(m, Twist) and m.seq == message.seq
         if isinstance(message, Hello) and isinstance(m, HelloAck):
             return True
+        if isinstance(message, GetStatus) and isinstance(m, Status):
+            return True
         return isinstance(m, (Ack, Nack)) and m.what == w
 
     def request(self, message: HostMessage) -> list[DeviceMessage]:
@@ -274,6 +294,13 @@ class Session:
     def heartbeat(self) -> None:
         self.request(Heartbeat())
 
+    def status(self) -> Status:
+        """``GetStatus``: the device's state, phase, whether the tip is inside, and the
+        last accepted pose's ``seq``. Changes nothing on the device."""
+        final = self.request(GetStatus())[-1]
+        assert isinstance(final, Status)
+        return final
+
     def open(self, configure: Configure, points: Sequence[Sequence[float]]) -> None:
         """Hello, Configure, the upload, Start."""
         self.hello()
@@ -287,10 +314,12 @@ class Session:
         twist = replies[-1]
         assert isinstance(twist, Twist)
         telemetry = next((m for m in replies if isinstance(m, Telemetry) and m.seq == pose.seq), None)
-        others = [m for m in replies[:-1] if m is not telemetry and not (isinstance(m, Twist) and m.seq < pose.seq)]
+        status = next((m for m in replies[:-1] if isinstance(m, Status)), None)
+        others = [m for m in replies[:-1]
+                  if m is not telemetry and m is not status and not (isinstance(m, Twist) and m.seq < pose.seq)]
         if pose.seq >= self.next_seq:
             self.next_seq = pose.seq + 1
-        return PoseReply(twist, telemetry, others)
+        return PoseReply(twist, telemetry, others, status)
 
     def step(
         self,

@@ -1,14 +1,14 @@
-"""Against the firmware under QEMU (``mps2-an386``): the handshake's constants, a full
-session to the end of the path, E-stop, refused poses, a wrong schema hash, a wrong
-key."""
+"""Against the firmware, under QEMU (``mps2-an386``) and in ``host-sim device`` (every
+test runs on both; ``conftest.py``): the handshake's constants, a full session to the
+end of the path, the state at rest and on demand, E-stop, refused poses, a wrong schema
+hash, a wrong key, and host-sim's own poses replayed to its digest."""
 
 from __future__ import annotations
 
 import math
 import time
-import os
-import shutil
-from typing import Optional, Sequence
+from pathlib import Path
+from typing import Sequence
 
 import pytest
 
@@ -28,11 +28,12 @@ from rcm_host import (
     Report,
     Session,
     State,
+    Status,
     Twist,
     What,
 )
 from rcm_host.plant import KinematicRobot, TwistDigest, paper_initial_pose
-from rcm_host.qemu import Qemu
+from rcm_host.device import Device
 
 from conftest import WORKSPACE
 
@@ -67,7 +68,7 @@ def test_ready_speaks_this_packages_protocol(session: Session) -> None:
     assert session.hello() == Hello(PROTOCOL_VERSION, SCHEMA_HASH)
 
 
-def test_full_session_to_the_end_of_the_path(session: Session, board: Qemu) -> None:
+def test_full_session_to_the_end_of_the_path(session: Session, board: Device) -> None:
     robot = opened(session)
     digest = TwistDigest()
     t_us = T0_US
@@ -98,15 +99,19 @@ def test_full_session_to_the_end_of_the_path(session: Session, board: Qemu) -> N
     # The tip is 20 mm past R along the tool axis it had when it went in.
     r_ = CONFIG.incision_point_world_m
     assert abs(math.dist(tip, r_) - 0.02) < 2e-4
-    # Done: every twist zero.
+    # Done: every twist zero, and no step runs: each pose gets the state with it.
     after = session.step(t_us, robot.position_m, robot.orientation_wxyz)
-    assert is_zero(after.twist)
+    assert is_zero(after.twist) and after.telemetry is None
+    done = Status(State.DONE, Phase.DONE, True, done_at + 1)
+    assert after.status == done and after.state == State.DONE
+    assert session.status() == done
     session.stop()
-    # Shutdown: Ack, then the Report, then QEMU exits with 0.
+    # Shutdown: Ack, then the Report, then the device exits with 0.
     report = session.shutdown()
     assert isinstance(report, Report)
     assert report.auth_refused == 0 and report.rx_overruns == 0 and report.tx_frames_dropped == 0
-    assert report.pose_to_twist.count > 0
+    if board.name == "QEMU":  # host-sim's device has no board to measure
+        assert report.pose_to_twist.count > 0
     assert board.wait(10.0) == 0
     print(f"{done_at + 1} periods in {time.monotonic() - started:.1f} s, twist digest {digest.hexdigest()}")
 
@@ -129,6 +134,23 @@ def test_estop_latches(session: Session) -> None:
     session.start()
     r = session.step(t_us, robot.position_m, robot.orientation_wxyz)
     assert r.nack is None and not is_zero(r.twist)
+
+
+def test_status_on_demand(session: Session) -> None:
+    """``GetStatus``: refused before ``Hello``, then the state in every state, latched or
+    not, changing nothing."""
+    with pytest.raises(NackError) as e:
+        session.status()
+    assert e.value.what == What.GET_STATUS and e.value.reason.kind == NackKind.NO_HELLO
+    session.hello()
+    assert session.status() == Status(State.IDLE, Phase.APPROACH, False, 0)
+    robot = opened(session)
+    assert session.status() == Status(State.RUNNING, Phase.APPROACH, False, 0)
+    run_periods(session, robot, 3, T0_US)
+    assert session.status() == Status(State.RUNNING, Phase.APPROACH, False, 3)
+    session.estop()
+    assert session.status().state == State.ESTOP
+    assert session.status().state == State.ESTOP
 
 
 def test_estop_as_the_documents_bytes(session: Session) -> None:
@@ -196,7 +218,7 @@ def test_wrong_protocol_version(session: Session) -> None:
     assert e.value.reason["device"] == PROTOCOL_VERSION
 
 
-def test_another_key_is_named(board: Qemu) -> None:
+def test_another_key_is_named(board: Device) -> None:
     other = bytes(b ^ 0x5A for b in board.key)
     s = Session(board.sock, other, reply_timeout_s=0.3, retries=1)
     with pytest.raises(KeyMismatch):
@@ -225,15 +247,7 @@ def test_invalid_config_is_named(session: Session) -> None:
     assert e.value.reason["field"] == ConfigField.BETA
 
 
-def host_sim_binary() -> Optional[str]:
-    given = os.environ.get("RCM_HOST_SIM")
-    if given:
-        return given
-    built = WORKSPACE / "target/release/host-sim"
-    return str(built) if built.is_file() else shutil.which("host-sim")
-
-
-def test_same_twists_as_host_sim(session: Session) -> None:
+def test_same_twists_as_host_sim(session: Session, host_sim: str) -> None:
     """The built-in ``polyline`` scenario at 5 mm/s, closed by this package's plant against
     the QEMU firmware, commands bit for bit the twists host-sim's own closed loop does:
     the same ``twist_digest``. host-sim's conventions, followed here: the start pose is
@@ -246,11 +260,8 @@ def test_same_twists_as_host_sim(session: Session) -> None:
 
     from rcm_host.postcard import f32
 
-    exe = host_sim_binary()
-    if exe is None:
-        pytest.skip("host-sim is not built (cargo build --release -p host-sim, or set RCM_HOST_SIM)")
     v_tissue = 0.005
-    out = subprocess.run([exe, "run", "--scenario", "polyline", "--v-tissue", str(v_tissue), "--json"],
+    out = subprocess.run([host_sim, "run", "--scenario", "polyline", "--v-tissue", str(v_tissue), "--json"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     reference = json.loads(out.stdout)
@@ -274,4 +285,38 @@ def test_same_twists_as_host_sim(session: Session) -> None:
             break
     else:
         pytest.fail("the path did not end")
+    assert digest.hexdigest() == reference["twist_digest"]
+
+
+def test_host_sims_poses_replayed_give_its_digest(session: Session, host_sim: str, tmp_path: Path) -> None:
+    """The poses ``host-sim run --link serial`` sent (``--poses-out``: every pose as sent,
+    each f32 as the shortest decimal of its f64), replayed to the device as they are,
+    give its ``twist_digest``: lockstep twists depend on the poses alone."""
+    import csv
+    import json
+    import subprocess
+
+    v_tissue = 0.005
+    poses_csv = tmp_path / "poses.csv"
+    out = subprocess.run([host_sim, "run", "--scenario", "polyline", "--v-tissue", str(v_tissue), "--link", "serial",
+                          "--json", "--poses-out", str(poses_csv)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    reference = json.loads(out.stdout)
+    with open(WORKSPACE / "scenarios/polyline.csv") as f:
+        rows = [line for line in f if not line.lstrip().startswith("#")]
+    points = [(float(r["x_m"]), float(r["y_m"]), float(r["z_m"])) for r in csv.DictReader(rows)]
+    session.open(Configure(v_tissue_m_s=v_tissue), points)
+    digest = TwistDigest()
+    with open(poses_csv) as f:
+        poses = list(csv.DictReader(f))
+    assert len(poses) > 100
+    for row in poses:
+        assert row["incision_x_m"] == ""  # R is fixed in this scenario
+        pose = Pose(int(row["seq"]), int(row["t_us"]), int(row["age_us"]),
+                    tuple(float(row[f"position_{c}_m"]) for c in "xyz"),
+                    tuple(float(row[f"orientation_{c}"]) for c in "wxyz"))
+        r = session.pose(pose)
+        assert r.nack is None, r
+        digest.update(r.twist.v_ee, r.twist.w_ee)
+    assert r.telemetry is not None and r.telemetry.phase == Phase.DONE
     assert digest.hexdigest() == reference["twist_digest"]
