@@ -223,7 +223,9 @@ fn app() {
         Op::Reset,
         Op::Start,
         Op::Run(40),
-        Op::GetStatus,
+        // `GetStatus` (no operation of its own, so that the known inputs keep their
+        // meaning): any message, from its bytes.
+        Op::Raw(bytes_of(&HostMessage::GetStatus)),
         Op::Start,
         Op::Shutdown,
     ]);

@@ -603,7 +603,6 @@ impl Harness {
             Op::Reset => drop(self.send(HostMessage::Reset)),
             Op::Heartbeat => drop(self.send(HostMessage::Heartbeat)),
             Op::Shutdown => drop(self.send(HostMessage::Shutdown)),
-            Op::GetStatus => drop(self.send(HostMessage::GetStatus)),
             Op::Pose(p) => self.pose(p),
             Op::Run(n) => {
                 for _ in 0..=(*n % 64) {

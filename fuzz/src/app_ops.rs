@@ -171,8 +171,6 @@ pub enum Op {
     Heartbeat,
     /// `Shutdown`.
     Shutdown,
-    /// `GetStatus`.
-    GetStatus,
     /// A `Pose`.
     Pose(PoseOp),
     /// This many closed-loop periods: the robot's pose (next seq, one period later),
@@ -188,7 +186,7 @@ pub enum Op {
     Raw(Vec<u8>),
 }
 
-const OPS: u8 = 20;
+const OPS: u8 = 19;
 
 fn dt(r: &mut Reader<'_>) -> Dt {
     match r.u8() % 5 {
@@ -312,7 +310,6 @@ pub fn parse(data: &[u8]) -> Vec<Op> {
             15 => Op::Tick(dt(&mut r)),
             16 => Op::EStopInput(r.u8() & 1 != 0),
             17 => Op::Wait(dt(&mut r)),
-            18 => Op::GetStatus,
             _ => {
                 let n = usize::from(r.u8());
                 Op::Raw(r.bytes(n).to_vec())
@@ -457,12 +454,9 @@ pub fn encode(ops: &[Op]) -> Vec<u8> {
                 w.u8(17);
                 write_dt(&mut w, *d);
             }
-            Op::GetStatus => {
-                w.u8(18);
-            }
             Op::Raw(b) => {
                 let n = b.len().min(255);
-                w.u8(19).u8(n as u8).bytes(&b[..n]);
+                w.u8(18).u8(n as u8).bytes(&b[..n]);
             }
         }
     }

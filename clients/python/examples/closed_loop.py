@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Closes the loop between the QEMU firmware and a kinematic plant.
+"""Closes the loop between the firmware (under QEMU, or in ``host-sim device`` with
+``--host-sim``) and a kinematic plant.
 
 Hello, Configure (the paper's defaults but the tissue speed), a path (a 20 mm straight
 line along +y of the insertion frame, or a CSV file of points), Start, then one pose a
@@ -24,6 +25,7 @@ from typing import Optional
 from rcm_host import Configure, Phase, Session
 from rcm_host.plant import TwistDigest, paper_initial_pose
 from rcm_host.postcard import f32
+from rcm_host.device import Device, start_host_sim
 from rcm_host.qemu import start_qemu
 
 DEFAULT_ELF = Path(__file__).resolve().parents[3] / "target/thumbv7em-none-eabihf/release/rcm-mps2-an386"
@@ -44,10 +46,9 @@ def csv_path(path: Path) -> list[Point]:
     return [(float(r["x_m"]), float(r["y_m"]), float(r["z_m"])) for r in csv.DictReader(rows)]
 
 
-def run(elf: Path, config: Configure, points: list[Point], max_periods: int = 20_000) -> int:
-    qemu = start_qemu(elf)
+def run(device: Device, config: Configure, points: list[Point], max_periods: int = 20_000) -> int:
     try:
-        session = Session(qemu.sock, qemu.key)
+        session = Session(device.sock, device.key)
         ready = session.wait_ready()
         print(f"device: protocol v{ready.protocol_version}, schema {ready.schema_hash:#018x}")
         session.open(config, points)
@@ -77,25 +78,27 @@ def run(elf: Path, config: Configure, points: list[Point], max_periods: int = 20
             print("the path did not end", file=sys.stderr)
             return 1
         report = session.shutdown()
-        if report is not None:
+        if report is not None and device.name == "QEMU":
             print(f"board: stack {report.stack_used_bytes}/{report.stack_size_bytes} B, "
                   f"pose→twist mean {report.pose_to_twist.mean_ns / 1e3:.0f} µs (emulated)")
-        status = qemu.wait()
-        print(f"QEMU exited with status {status}")
+        status = device.wait()
+        print(f"{device.name} exited with status {status}")
         return 0 if status == 0 else 1
     finally:
-        qemu.kill()
+        device.kill()
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description="Close the loop with the QEMU firmware.")
+    p = argparse.ArgumentParser(description="Close the loop with the firmware, under QEMU or in host-sim.")
     p.add_argument("--elf", type=Path, default=DEFAULT_ELF, help="the rcm-mps2-an386 firmware ELF")
+    p.add_argument("--host-sim", metavar="EXE", help="no QEMU: the firmware in `EXE device` (host-sim's binary)")
     p.add_argument("--v-tissue", type=float, default=0.002, help="tip speed along the path, m/s")
     p.add_argument("--length", type=float, default=0.02, help="length of the straight path, m")
     p.add_argument("--csv", type=Path, help="the path's points instead (x_m,y_m,z_m; insertion frame)")
     a = p.parse_args()
     points = csv_path(a.csv) if a.csv else line_path(a.length, 0.002)
-    return run(a.elf, Configure(v_tissue_m_s=a.v_tissue), points)
+    device = start_host_sim(a.host_sim) if a.host_sim else start_qemu(a.elf)
+    return run(device, Configure(v_tissue_m_s=a.v_tissue), points)
 
 
 if __name__ == "__main__":
