@@ -107,7 +107,12 @@ fn device_messages() -> Vec<(&'static str, DeviceMessage)> {
         ),
         (
             "status",
-            DeviceMessage::Status(StatusMsg { state: State::Done, phase: Phase::Done, tip_inside: true, last_seq: 4_321 }),
+            DeviceMessage::Status(StatusMsg {
+                state: State::Done,
+                phase: Phase::Done,
+                tip_inside: true,
+                last_seq: 4_321,
+            }),
         ),
     ]
 }

@@ -252,6 +252,7 @@ impl Harness {
         let what = Ctx { step: self.step, label: "message", msg: Some(&msg), now: self.now };
         let lockstep = self.lockstep();
         let helloed_before = self.helloed;
+        let state_before = self.app.state();
         let mut out = Outbox::new();
         self.clock.now_us = self.now;
         self.app.handle(&msg, self.now, &mut self.clock, &mut out);
@@ -285,15 +286,20 @@ impl Harness {
                 );
                 assert!(finals <= 1, "{what}: {finals} Nacks: {out:?}");
                 // At rest with a fixed R (no step, no telemetry) the state goes with the
-                // zero twist; nowhere else is a `Status` sent with a pose.
+                // zero twist; nowhere else is a `Status` sent with a pose. (At rest
+                // before the pose: the step that reaches the end, or the clearance,
+                // sends none.)
                 let state = self.app.state();
                 let statuses: Vec<_> = out.iter().filter(|m| matches!(m, DeviceMessage::Status(_))).collect();
-                if matches!(state, State::Done | State::Retracted) && self.app.path().is_some() && finals == 0 {
+                // (A retry of the last pose may get its first replies again, as they were.)
+                let retry = self.last_pose == Some(*p);
+                let at_rest = matches!(state_before, State::Done | State::Retracted) && finals == 0;
+                if at_rest && !retry {
                     assert!(
                         matches!(statuses.as_slice(), [DeviceMessage::Status(s)] if s.state == state),
                         "{what}: a pose at rest without its Status: {out:?}"
                     );
-                } else {
+                } else if !retry {
                     assert!(statuses.is_empty(), "{what}: a Status with a pose in {state:?}: {out:?}");
                 }
             }
