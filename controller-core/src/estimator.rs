@@ -324,10 +324,13 @@ impl PoseEstimator {
             self.last_accepted_us = t_us;
         }
         self.last_measured_at_us = estimate.measured_at_us;
-        if self.history.is_full()
-            && let Some(oldest) = self.history.pop_front()
-        {
-            self.before_history_ee = oldest.twist_ee;
+        if self.history.is_full() {
+            // Copied from the slot, then popped: a copy of the popped value was a
+            // `memmove` (LLVM could not tell the slot from the field), 1.5 KB of flash.
+            if let Some(oldest) = self.history.front() {
+                self.before_history_ee = oldest.twist_ee;
+            }
+            let _ = self.history.pop_front();
         }
         // Cannot fail: a slot was just freed if there was none.
         let _ = self.history.push_back(Knot { t_us, pose: estimate.pose, twist_ee, executed_ee: estimate.executed_ee });

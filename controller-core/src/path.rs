@@ -245,7 +245,11 @@ impl<const N: usize> Path<N> {
             self.segments.push(seg).map_err(|_| PathError::CapacityExceeded { len: points.len(), capacity: N })?;
             s += length_m;
         }
-        self.end = points.last().copied().unwrap_or(self.end);
+        // Not `points.last().copied().unwrap_or(self.end)`: that copied `self.end` onto
+        // itself or a point, a `memmove` in the firmware.
+        if let Some(last) = points.last() {
+            self.end = *last;
+        }
         self.length_m = s;
         self.shape = PathShape::Polyline;
         self.index_origin();
