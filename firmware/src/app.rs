@@ -124,6 +124,9 @@ pub struct App<const N: usize> {
     last_t_us: Option<u64>,
     last_rx_us: Option<u64>,
     latest: Option<LatestPose>,
+    /// A lockstep pose [`App::on_pose`] accepted, for [`App::handle_pose`] to control on
+    /// once `on_pose`'s frame is off the stack (it was under the control step's).
+    accepted: Option<(Measurement, Supervision)>,
     steps: u32,
     shutdown: bool,
     /// The hardware E-stop input's level as last seen.
@@ -237,6 +240,7 @@ impl<const N: usize> App<N> {
             last_t_us: None,
             last_rx_us: None,
             latest: None,
+            accepted: None,
             steps: 0,
             shutdown: false,
             estop_input: false,
@@ -387,6 +391,30 @@ impl<const N: usize> App<N> {
             return;
         }
         self.last_reply = None;
+        match message {
+            HostMessage::Pose(p) if self.helloed => self.handle_pose(p, now_us, clock, out),
+            _ => self.handle_other(message, now_us, clock, out),
+        }
+    }
+
+    /// A pose, after `Hello`: the control step and its replies, cached. Apart from
+    /// [`App::handle_other`], so that the frame under the control step is this one's,
+    /// not that of every other message's handling.
+    #[inline(never)]
+    fn handle_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
+        self.on_pose(p, now_us, out);
+        if let Some((m, sup)) = self.accepted.take() {
+            self.control(&m, sup, clock, out);
+        }
+        twist_last(out);
+        let cached =
+            self.last_reply.insert(CachedReply { pose: *p, replies: Outbox::new(), state: self.state, at_us: now_us });
+        copy_replies(&mut cached.replies, out);
+    }
+
+    /// Every message but a pose after `Hello` (and its cached replies).
+    #[inline(never)]
+    fn handle_other<C: Clock>(&mut self, message: &HostMessage, now_us: u64, clock: &mut C, out: &mut Outbox) {
         let w = message.what();
         let nack = |out: &mut Outbox, reason| {
             reply(out, DeviceMessage::Nack { what: w, reason });
@@ -476,17 +504,7 @@ impl<const N: usize> App<N> {
                 }
                 ack(out);
             }
-            HostMessage::Pose(p) => {
-                self.on_pose(p, now_us, clock, out);
-                twist_last(out);
-                let cached = self.last_reply.insert(CachedReply {
-                    pose: *p,
-                    replies: Outbox::new(),
-                    state: self.state,
-                    at_us: now_us,
-                });
-                copy_replies(&mut cached.replies, out);
-            }
+            HostMessage::Pose(p) => self.handle_pose(p, now_us, clock, out),
             _ if self.latched() => nack(out, NackReason::Latched),
             HostMessage::Retract => match self.on_retract() {
                 Ok(()) => ack(out),
@@ -702,7 +720,10 @@ impl<const N: usize> App<N> {
         Ok(())
     }
 
-    fn on_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
+    /// Checks a pose; a lockstep one to control on is left in `accepted`. Not inlined:
+    /// its frame (the checks, the pose built) is off the stack during the step.
+    #[inline(never)]
+    fn on_pose(&mut self, p: &PoseMsg, now_us: u64, out: &mut Outbox) {
         let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
         let reply_zero = |out: &mut Outbox| {
             if lockstep {
@@ -802,7 +823,7 @@ impl<const N: usize> App<N> {
         if lockstep {
             self.last_t_us = Some(p.t_us);
             let m = Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us, incision };
-            self.control(&m, sup, clock, out);
+            self.accepted = Some((m, sup));
         } else {
             self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us, incision });
         }
