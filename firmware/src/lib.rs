@@ -118,6 +118,9 @@ pub struct Firmware<L, C, E, M, S, const N: usize = PATH_CAPACITY> {
     /// The replies to what is being handled (here, not on the stack: the control step
     /// runs below the frames that would hold them).
     out: Outbox,
+    /// The frame being handled, received in place (here, not on the stack, for the
+    /// same reason: 116 bytes of `poll`'s frame were under the control step).
+    frame: HostFrame,
 }
 
 impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize> Firmware<L, C, E, M, S, N> {
@@ -148,6 +151,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
             auth: Authenticator::new(None, 1),
             auth_refused: 0,
             out: Outbox::new(),
+            frame: HostFrame::Plain(HostMessage::EStop),
         }
     }
 
@@ -218,15 +222,15 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
     fn handle_messages(&mut self) -> Result<(), L::Error> {
         loop {
             let now = self.clock.now_us();
-            let mut frame = HostFrame::Plain(HostMessage::EStop);
-            if !receive(&mut self.link, now, &mut frame)? {
+            if !receive(&mut self.link, now, &mut self.frame)? {
                 return Ok(());
             }
             let was_controlling = self.controlling();
             self.out.clear();
             // Whatever it opens to is the message in the envelope (an `EStop` in any).
-            let message = frame.message();
-            match open_host(&mut self.auth, &frame) {
+            let message = self.frame.message();
+            let is_pose = matches!(message, HostMessage::Pose(_));
+            match open_host(&mut self.auth, &self.frame) {
                 Ok(()) => self.app.handle(message, now, &mut self.clock, &mut self.out),
                 Err(e) => {
                     // Not a message from the host: one `Nack`, nothing else, and it
@@ -241,8 +245,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
                 }
             }
             self.on_state_change(was_controlling, now);
-            let lockstep_pose = matches!(message, HostMessage::Pose(_))
-                && self.app.supervision().is_none_or(|s| s.mode == Mode::Lockstep);
+            let lockstep_pose = is_pose && self.app.supervision().is_none_or(|s| s.mode == Mode::Lockstep);
             self.send_out()?;
             if lockstep_pose && self.out.iter().any(|m| matches!(m, DeviceMessage::Twist(_))) {
                 self.pose_replies = self.pose_replies.wrapping_add(1);
