@@ -125,8 +125,14 @@ impl Twist {
 
     /// Whether every component is finite.
     #[must_use]
+    #[expect(clippy::eq_op, reason = "c - c on purpose: +0 when c is finite, NaN when not")]
     pub fn is_finite(&self) -> bool {
-        self.v_ee.iter().chain(self.w_ee.iter()).all(|c| c.is_finite())
+        // `c − c` is +0 for a finite `c` and NaN for ±∞ or NaN, and a sum of such terms
+        // is 0 exactly when none is NaN: the same answer as `c.is_finite()` for each, in
+        // 11 operations and one compare, branch-free (the iterator chain was ~38
+        // instructions of the control step).
+        let d = |v: &Vector3<f32>| (v.x - v.x) + (v.y - v.y) + (v.z - v.z);
+        d(&self.v_ee) + d(&self.w_ee) == 0.0
     }
 
     /// Sum of two twists.
@@ -248,6 +254,34 @@ impl core::fmt::Display for PoseError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn twist_is_finite_is_every_component_finite() {
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            -3.0e38,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            1e-45,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        // Every special value in every slot, the others finite, and some pairs.
+        for (k, &x) in specials.iter().enumerate() {
+            for slot in 0..6 {
+                let mut c = [0.25_f32, -1.0, 3.0e30, 7.0, -0.0, 1e-40];
+                c[slot] = x;
+                c[(slot + 1 + k) % 6] = specials[(k * 5 + slot) % specials.len()];
+                let t = Twist { v_ee: Vector3::new(c[0], c[1], c[2]), w_ee: Vector3::new(c[3], c[4], c[5]) };
+                assert_eq!(t.is_finite(), c.iter().all(|v| v.is_finite()), "{c:?}");
+            }
+        }
+    }
 
     #[test]
     fn skew_is_cross_product() {
