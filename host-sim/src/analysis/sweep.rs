@@ -10,6 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use controller_core::controller::followed_shape;
 use indicatif::{ProgressBar, ProgressStyle};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -18,7 +19,8 @@ use rayon::prelude::*;
 
 use crate::analysis::error::WriteError;
 use crate::analysis::plots::{Figure, render, viridis};
-use crate::closed_loop::sim::{RunReport, SimError, simulate_with_points};
+use crate::closed_loop::metrics::PathShapes;
+use crate::closed_loop::sim::{Measures, RunReport, SimError, path_shapes, simulate_measuring};
 use crate::scenarios::paths::PathSpecError;
 use crate::scenarios::scenario::Scenario;
 
@@ -401,12 +403,14 @@ pub fn sweep(base: &Scenario, x: &Axis, y: &Axis, metric: Metric, progress: bool
             .progress_chars("=> "),
     );
     let started = Instant::now();
-    // No parameter moves the path: it is made (built and checked) once for every run.
+    // No parameter moves the path: it is made (built and checked) once for every run,
+    // and so is what the metrics measure against (for the shape the base follows).
     let points = base.path.points();
+    let shapes = points.as_deref().ok().map(|p| (followed_shape(&base.config), path_shapes(base, p)));
     let cells: Vec<Cell> = jobs
         .par_iter()
         .map(|&(xv, yv)| {
-            let cell = run_cell(base, points.as_deref(), x.param, xv, y.param, yv, metric);
+            let cell = run_cell(base, points.as_deref(), shapes.as_ref(), x.param, xv, y.param, yv, metric);
             bar.inc(1);
             cell
         })
@@ -417,9 +421,14 @@ pub fn sweep(base: &Scenario, x: &Axis, y: &Axis, metric: Metric, progress: bool
     SweepResult { x: x.clone(), y: y.clone(), metric, cells, wall_s, steps }
 }
 
+/// The metrics' path prepared for runs that follow `PathShape`.
+type Prepared = (controller_core::PathShape, PathShapes);
+
+#[allow(clippy::too_many_arguments)]
 fn run_cell(
     base: &Scenario,
     points: Result<&[nalgebra::Vector3<f32>], &PathSpecError>,
+    prepared: Option<&Prepared>,
     px: Param,
     xv: f64,
     py: Param,
@@ -431,13 +440,19 @@ fn run_cell(
     if let Err(e) = px.apply(&mut s, xv).and_then(|()| py.apply(&mut s, yv)) {
         return cell(f64::NAN, Status::Invalid(e.to_string()), 0);
     }
+    // A cell reads only its metric and what its status needs (below): the run computes
+    // those only. The prepared path serves if the run follows the shape it was made for.
+    let measures =
+        Measures { all: false, continuous: metric == Metric::PathTrueRms, twist_change: metric == Metric::TwistChange };
+    let shapes = prepared.filter(|(shape, _)| *shape == followed_shape(&s.config)).map(|(_, p)| p);
     let run = match points {
-        Ok(points) => simulate_with_points(&s, s.link, false, points).map(|o| o.report),
+        Ok(points) => simulate_measuring(&s, s.link, false, points, shapes, measures).map(|o| o.report),
         Err(e) => Err(SimError::Path(e.clone())),
     };
     match run {
         Err(e) => cell(f64::NAN, Status::Invalid(e.to_string()), 0),
         Ok(r) => {
+            // Only these fields of the report are read (see `measures`).
             let steps = r.approach_steps + r.insertion_steps;
             let grew = r.rcm_error_mm.max.max(r.path_error_mm.max);
             let status = match (&r.fault, r.reached_end) {

@@ -8,7 +8,8 @@
 //!   helix the polyline samples (it adds the chord error `Δs²/(8·radius)`), to a user
 //!   polyline itself, or to the densely sampled smooth curve through waypoints.
 
-use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -184,8 +185,27 @@ fn distance_sq_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) 
 /// (An earlier version skipped runs along the path with the triangle inequality and the
 /// arc length, `|p − q| ≥ |p − P_j| − arc(P_j, q)`: exact too, but on the paper's helix,
 /// whose turns are 2 mm apart and 31 mm long, it made some 35 short jumps per query.)
-#[derive(Debug, Clone)]
+///
+/// The prepared geometry is shared (an [`Arc`]): a clone is cheap and has its own hint,
+/// so the many runs of a sweep prepare it once.
+#[derive(Debug)]
 pub struct Polyline {
+    shared: Arc<Prepared>,
+    /// The nearest segment of the last query. Atomic only so that a prepared path can be
+    /// shared by a sweep's threads, each run cloning it (`Relaxed`: it is a hint; the
+    /// answer is the same whatever segment the search starts from).
+    hint: AtomicUsize,
+}
+
+impl Clone for Polyline {
+    fn clone(&self) -> Self {
+        Self { shared: Arc::clone(&self.shared), hint: AtomicUsize::new(self.hint.load(Ordering::Relaxed)) }
+    }
+}
+
+/// What [`Polyline`] prepares once for every query.
+#[derive(Debug)]
+struct Prepared {
     points: Vec<Vector3<f64>>,
     /// Per segment: its start `a`, `d = b − a` and `|d|²`.
     segments: Vec<Segment>,
@@ -194,8 +214,6 @@ pub struct Polyline {
     levels: Vec<Vec<Aabb>>,
     /// `max |P_i|₁`, m: with `|p|₁`, the scale of the rounding errors.
     extent: f64,
-    /// The nearest segment of the last query.
-    hint: Cell<usize>,
 }
 
 /// Segments per leaf of the box tree.
@@ -308,49 +326,49 @@ impl Polyline {
             }
         }
         let extent = points.iter().map(|p| p.abs().sum()).fold(0.0, f64::max);
-        Self { points, segments, levels, extent, hint: Cell::new(0) }
+        Self { shared: Arc::new(Prepared { points, segments, levels, extent }), hint: AtomicUsize::new(0) }
     }
 
     /// The points, m.
     #[must_use]
     pub fn points(&self) -> &[Vector3<f64>] {
-        &self.points
+        &self.shared.points
     }
 
     /// Distance from `p` to the nearest segment, m (infinite with fewer than two
     /// points): the global search's answer, bit for bit (see [`Polyline`]).
     #[must_use]
     pub fn distance(&self, p: &Vector3<f64>) -> f64 {
-        if self.segments.is_empty() {
+        if self.shared.segments.is_empty() {
             return f64::INFINITY;
         }
-        let k = self.hint.get().min(self.segments.len() - 1);
-        let margin = (self.extent + p.abs().sum()) * MARGIN_PER_M;
+        let k = self.hint.load(Ordering::Relaxed).min(self.shared.segments.len() - 1);
+        let margin = (self.shared.extent + p.abs().sum()) * MARGIN_PER_M;
         let mut best = Best { sq: f64::INFINITY, segment: k, skip_sq: f64::INFINITY, margin };
         let mut node = k / LEAF;
         self.leaf(p, node, &mut best);
-        for level in 0..self.levels.len() - 1 {
+        for level in 0..self.shared.levels.len() - 1 {
             let sibling = node ^ 1;
-            if sibling < self.levels[level].len() {
+            if sibling < self.shared.levels[level].len() {
                 self.search(p, level, sibling, &mut best);
             }
             node /= 2;
         }
-        self.hint.set(best.segment);
+        self.hint.store(best.segment, Ordering::Relaxed);
         best.sq.sqrt()
     }
 
     #[inline]
     fn leaf(&self, p: &Vector3<f64>, i: usize, best: &mut Best) {
         let first = LEAF * i;
-        for (s, seg) in self.segments[first..(first + LEAF).min(self.segments.len())].iter().enumerate() {
+        for (s, seg) in self.shared.segments[first..(first + LEAF).min(self.shared.segments.len())].iter().enumerate() {
             best.take(seg.distance_sq(p), first + s);
         }
     }
 
     fn search(&self, p: &Vector3<f64>, level: usize, i: usize, best: &mut Best) {
         // `>=` is false for a NaN: a NaN point or bound skips nothing.
-        if self.levels[level][i].distance_sq(p) >= best.skip_sq {
+        if self.shared.levels[level][i].distance_sq(p) >= best.skip_sq {
             return;
         }
         if level == 0 {
@@ -358,7 +376,7 @@ impl Polyline {
             return;
         }
         self.search(p, level - 1, 2 * i, best);
-        if 2 * i + 1 < self.levels[level - 1].len() {
+        if 2 * i + 1 < self.shared.levels[level - 1].len() {
             self.search(p, level - 1, 2 * i + 1, best);
         }
     }
@@ -367,7 +385,7 @@ impl Polyline {
     /// and benchmarks).
     #[must_use]
     pub fn distance_global(&self, p: &Vector3<f64>) -> f64 {
-        self.points.windows(2).map(|w| distance_to_segment(p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
+        self.shared.points.windows(2).map(|w| distance_to_segment(p, &w[0], &w[1])).fold(f64::INFINITY, f64::min)
     }
 }
 
@@ -388,6 +406,28 @@ enum Curve {
     Polyline(Polyline),
 }
 
+/// The parts of a [`PathTruth`] that do not depend on where the path is placed: the
+/// sampled polyline (insertion frame) and the continuous curve, prepared for queries.
+/// A clone is cheap (the prepared polylines are shared): the runs of a sweep, which all
+/// follow the same path, prepare it once.
+#[derive(Debug, Clone)]
+pub struct PathShapes {
+    polyline_insertion: Polyline,
+    curve: Curve,
+}
+
+impl PathShapes {
+    /// `points` are the controller's path points (insertion frame, f32).
+    #[must_use]
+    pub fn new(points: impl Iterator<Item = Vector3<f32>>, spec: Continuous) -> Self {
+        let curve = match spec {
+            Continuous::LineHelix(s) => Curve::LineHelix(f64::from(s.line_length_m), Helix::new(&s)),
+            Continuous::Polyline(points) => Curve::Polyline(Polyline::new(points)),
+        };
+        Self { polyline_insertion: Polyline::new(points.map(|p| p.cast()).collect()), curve }
+    }
+}
+
 /// The desired path in the world, as the metrics see it: the sampled polyline the
 /// controller follows and the continuous curve it samples, both placed by the
 /// insertion frame (origin R, world ← insertion rotation `frame`).
@@ -401,6 +441,17 @@ pub struct PathTruth {
     curve: Curve,
 }
 
+/// One tip against a [`PathTruth`], m (see [`PathTruth::errors`]).
+#[derive(Debug, Clone, Copy)]
+pub struct TipErrors {
+    /// [`PathTruth::depth`].
+    pub depth: f64,
+    /// [`PathTruth::distance_sampled`].
+    pub sampled: f64,
+    /// The point in the insertion frame.
+    insertion: Vector3<f64>,
+}
+
 impl PathTruth {
     /// `points` are the controller's path points (insertion frame, f32).
     #[must_use]
@@ -410,17 +461,29 @@ impl PathTruth {
         points: impl Iterator<Item = Vector3<f32>>,
         spec: Continuous,
     ) -> Self {
-        let curve = match spec {
-            Continuous::LineHelix(s) => Curve::LineHelix(f64::from(s.line_length_m), Helix::new(&s)),
-            Continuous::Polyline(points) => Curve::Polyline(Polyline::new(points)),
-        };
-        Self {
-            origin,
-            frame,
-            frame_t: frame.transpose(),
-            polyline_insertion: Polyline::new(points.map(|p| p.cast()).collect()),
-            curve,
-        }
+        Self::placed(origin, frame, PathShapes::new(points, spec))
+    }
+
+    /// `shapes` placed at `origin` with the rotation `frame` (world ← insertion).
+    #[must_use]
+    pub fn placed(origin: Vector3<f64>, frame: Matrix3<f64>, shapes: PathShapes) -> Self {
+        let PathShapes { polyline_insertion, curve } = shapes;
+        Self { origin, frame, frame_t: frame.transpose(), polyline_insertion, curve }
+    }
+
+    /// The depth of a world point and its distance to the sampled polyline, with the
+    /// point taken to the insertion frame once: the bits of [`PathTruth::depth`] and
+    /// [`PathTruth::distance_sampled`] (the same operations on the same point).
+    #[must_use]
+    pub fn errors(&self, p_world: &Vector3<f64>) -> TipErrors {
+        let p = self.to_insertion(p_world);
+        TipErrors { depth: p.y, sampled: self.polyline_insertion.distance(&p), insertion: p }
+    }
+
+    /// [`PathTruth::distance_continuous`] of the point of `errors` (its bits).
+    #[must_use]
+    pub fn distance_continuous_of(&self, errors: &TipErrors) -> f64 {
+        self.distance_continuous_insertion(&errors.insertion)
     }
 
     /// The controller's path points in the world frame, m.
@@ -452,6 +515,12 @@ impl PathTruth {
     #[must_use]
     pub fn distance_continuous(&self, p_world: &Vector3<f64>) -> f64 {
         let p = self.to_insertion(p_world);
+        self.distance_continuous_insertion(&p)
+    }
+
+    /// [`PathTruth::distance_continuous`] of a point already in the insertion frame.
+    fn distance_continuous_insertion(&self, p: &Vector3<f64>) -> f64 {
+        let p = *p;
         match &self.curve {
             Curve::LineHelix(d_line, helix) => {
                 let line = distance_to_segment(&p, &Vector3::zeros(), &Vector3::new(0.0, *d_line, 0.0));

@@ -17,7 +17,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use protocol::PoseMsg;
 
 use crate::closed_loop::dice::SeededDice;
-use crate::closed_loop::metrics::{Continuous, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
+use crate::closed_loop::metrics::{Continuous, PathShapes, PathTruth, Stats, Summary, TwistChange, TwistChangeMax};
 use crate::closed_loop::progress::Progress;
 use crate::plant::robot::{Robot, RobotPose};
 use crate::plant::tracker::{Sample, Tracker};
@@ -567,6 +567,19 @@ pub(crate) fn simulate_with_points(
     record: bool,
     points: &[Vector3<f32>],
 ) -> Result<RunOutput, SimError> {
+    simulate_measuring(scenario, link, record, points, None, Measures::ALL)
+}
+
+/// As [`simulate_with_points`], computing `measures` only, against `shapes` if given
+/// (`path_shapes(scenario, points)`, prepared once for many runs).
+pub(crate) fn simulate_measuring(
+    scenario: &Scenario,
+    link: LinkKind,
+    record: bool,
+    points: &[Vector3<f32>],
+    shapes: Option<&PathShapes>,
+    measures: Measures,
+) -> Result<RunOutput, SimError> {
     let config = scenario.config;
     let path = controller_core::Path::<PATH_CAPACITY>::from_points(points)
         .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
@@ -578,7 +591,8 @@ pub(crate) fn simulate_with_points(
                 .map_err(SimError::Session)?,
         )),
     };
-    run_loop(scenario, stepper, link.name(), points, record).map(|(out, _, _)| out)
+    let shapes = shapes.cloned().unwrap_or_else(|| path_shapes(scenario, points));
+    run_loop(scenario, stepper, link.name(), points, record, shapes, measures).map(|(out, _, _)| out)
 }
 
 /// Runs a scenario against a device already wired to `session` (the firmware binary
@@ -597,7 +611,9 @@ pub fn run_on_device(
     let path = controller_core::Path::<PATH_CAPACITY>::from_points(&points)
         .map_err(|e| SimError::Path(PathSpecError::Path(e)))?;
     Controller::check(&scenario.config, &path).map_err(SimError::Controller)?;
-    let (out, figures, session) = run_loop(scenario, Stepper::Link(Box::new(session)), link_name, &points, false)?;
+    let shapes = path_shapes(scenario, &points);
+    let (out, figures, session) =
+        run_loop(scenario, Stepper::Link(Box::new(session)), link_name, &points, false, shapes, Measures::ALL)?;
     match session {
         Some(s) => Ok((out.report, figures, s)),
         None => Err(SimError::Session(SessionError::NoAnswer { what: protocol::What::Stop })),
@@ -610,6 +626,8 @@ fn run_loop(
     link_name: &'static str,
     points: &[Vector3<f32>],
     record: bool,
+    shapes: PathShapes,
+    measures: Measures,
 ) -> Result<(RunOutput, DeviceFigures, Option<Session>), SimError> {
     let config = scenario.config;
     // The link's faults, between host and device from the first `Hello` on (the boot's
@@ -648,7 +666,7 @@ fn run_loop(
     let incision_extra_us = scenario.incision_extra_age_us();
     let ts = f64::from(config.period_s);
     let max_steps = (scenario.max_duration_s / ts).ceil() as u64;
-    let mut rec = Recorder::new(scenario, points, record);
+    let mut rec = Recorder::with(scenario, shapes, record, measures);
     let mut poses = Vec::new();
 
     let mut stall = StallWatch::new(scenario.stall_after_s);
@@ -791,9 +809,10 @@ pub(crate) struct Recorder {
     /// R − R₀ when the ground truth's frame was fixed (insertion began), m.
     truth_offset: Vector3<f64>,
     tool: f64,
-    points: Vec<Vector3<f32>>,
-    continuous: Continuous,
+    /// The path the metrics measure against, until insertion places it ([`PathTruth`]).
+    shapes: Option<PathShapes>,
     record: bool,
+    measures: Measures,
     digest: FnvHasher,
     twist_bits: Vec<[u32; 6]>,
     approach_steps: u64,
@@ -825,6 +844,12 @@ pub(crate) struct Recorder {
 
 impl Recorder {
     pub(crate) fn new(scenario: &Scenario, points: &[Vector3<f32>], record: bool) -> Self {
+        Self::with(scenario, path_shapes(scenario, points), record, Measures::ALL)
+    }
+
+    /// As [`Recorder::new`], with the path already prepared (`path_shapes(scenario,
+    /// points)`), computing `measures` only.
+    pub(crate) fn with(scenario: &Scenario, shapes: PathShapes, record: bool, measures: Measures) -> Self {
         let config = scenario.config;
         Self {
             scenario_name: scenario.name.clone(),
@@ -837,12 +862,9 @@ impl Recorder {
             incision_motion: scenario.incision_motion.clone(),
             truth_offset: Vector3::zeros(),
             tool: f64::from(config.tool_length_m),
-            points: followed_points(&config, points),
-            continuous: match scenario.path.line_helix() {
-                Some(p) => Continuous::LineHelix(p),
-                None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
-            },
+            shapes: Some(shapes),
             record,
+            measures,
             digest: FnvHasher::default(),
             twist_bits: Vec::new(),
             approach_steps: 0,
@@ -872,24 +894,31 @@ impl Recorder {
     /// One period at `t_s`: its outcome, the true pose then, and the measurement the
     /// controller was given with its age (s), if the host knows which one it was.
     pub(crate) fn observe(&mut self, t_s: f64, out: &StepOutcome, pose: &RobotPose, measured: Option<(&Sample, f64)>) {
-        for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
-            self.digest.write(&c.to_le_bytes());
-        }
+        let all = self.measures.all;
         let (v, w) = (out.twist.v_ee, out.twist.w_ee);
-        self.twist_bits.push([v.x, v.y, v.z, w.x, w.y, w.z].map(f32::to_bits));
-        self.saturated_steps += u64::from(out.saturated);
-        self.twist_change.push(v.into(), w.into(), out.phase == Phase::Insertion);
-        match out.phase {
-            Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
-            Phase::Insertion | Phase::Retraction => self.cycles_ins.push(f64::from(out.step_cycles)),
-            Phase::Done | Phase::Retracted => {}
+        if all {
+            for c in out.twist.v_ee.iter().chain(out.twist.w_ee.iter()) {
+                self.digest.write(&c.to_le_bytes());
+            }
+            self.twist_bits.push([v.x, v.y, v.z, w.x, w.y, w.z].map(f32::to_bits));
+            match out.phase {
+                Phase::Approach => self.cycles_app.push(f64::from(out.step_cycles)),
+                Phase::Insertion | Phase::Retraction => self.cycles_ins.push(f64::from(out.step_cycles)),
+                Phase::Done | Phase::Retracted => {}
+            }
         }
-        let measured = measured.map(|(sample, age_s)| {
+        self.saturated_steps += u64::from(out.saturated);
+        if self.measures.twist_change {
+            self.twist_change.push(v.into(), w.into(), out.phase == Phase::Insertion);
+        }
+        let measured = measured.filter(|_| all || self.record).map(|(sample, age_s)| {
             let position = Vector3::from(sample.position_m).cast::<f64>();
             let [qw, qx, qy, qz] = sample.orientation_wxyz.map(f64::from);
-            let orientation = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
-            self.meas_pos.push((position - pose.position_world_m).norm());
-            self.meas_rot.push(orientation.angle_to(&pose.orientation_world));
+            if all {
+                let orientation = UnitQuaternion::new_normalize(nalgebra::Quaternion::new(qw, qx, qy, qz));
+                self.meas_pos.push((position - pose.position_world_m).norm());
+                self.meas_rot.push(orientation.angle_to(&pose.orientation_world));
+            }
             (position, [qw, qx, qy, qz], age_s)
         });
         // Against the true R at this instant; the path moves with it (a frame that
@@ -903,26 +932,32 @@ impl Recorder {
         match out.phase {
             Phase::Approach => {
                 self.approach_steps += 1;
-                self.app_rcm.push(rcm_m);
-                self.app_tip.push((tip - r).norm());
+                if all {
+                    self.app_rcm.push(rcm_m);
+                    self.app_tip.push((tip - r).norm());
+                }
             }
             Phase::Insertion => {
                 self.insertion_steps += 1;
-                let (points, continuous) = (&self.points, &self.continuous);
                 if self.truth.is_none() {
                     self.truth_offset = r_offset;
                 }
+                let shapes = &mut self.shapes;
                 let truth = self.truth.get_or_insert_with(|| {
-                    PathTruth::new(r, pose.rotation(), points.iter().copied(), continuous.clone())
+                    let shapes = shapes.take().unwrap_or_else(|| unreachable!("the path is placed once"));
+                    PathTruth::placed(r, pose.rotation(), shapes)
                 });
                 // The tip where it would be had R not moved since the frame was fixed.
                 let tip = tip - (r_offset - self.truth_offset);
-                let d = truth.distance_sampled(&tip);
-                path_error_m = d;
-                if truth.depth(&tip) > 0.0 {
+                // Depth and distance with the tip taken to the insertion frame once.
+                let e = truth.errors(&tip);
+                path_error_m = e.sampled;
+                if e.depth > 0.0 {
                     self.rcm.push(rcm_m);
-                    self.path_err.push(d);
-                    self.path_true.push(truth.distance_continuous(&tip));
+                    self.path_err.push(e.sampled);
+                    if self.measures.continuous {
+                        self.path_true.push(truth.distance_continuous_of(&e));
+                    }
                 }
             }
             Phase::Done => self.reached_end = true,
@@ -1008,6 +1043,7 @@ impl Recorder {
         tracker: &Tracker,
         link_faults: FaultCounts,
     ) -> (RunReport, Vec<Row>, Vec<Vector3<f64>>) {
+        let all = self.measures.all;
         let report = RunReport {
             scenario: self.scenario_name,
             method: self.method.name(),
@@ -1032,7 +1068,7 @@ impl Recorder {
             tracker_samples_lost: tracker.lost,
             tracker_outliers: tracker.outliers,
             link_faults,
-            twist_digest: format!("{:016x}", self.digest.finish()),
+            twist_digest: if all { format!("{:016x}", self.digest.finish()) } else { String::new() },
             twist_bits: self.twist_bits,
             outcome: Outcome::of(
                 self.reached_end,
@@ -1048,6 +1084,38 @@ impl Recorder {
         let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
         (report, self.rows, path_world_m)
     }
+}
+
+/// Which of a [`RunReport`]'s measures a run computes. [`run`] and [`simulate`] compute
+/// them all. A sweep reads only its metric and what a cell's status needs (the RCM and
+/// path-error statistics, the steps, whether the end was reached, the fault), so it
+/// skips the rest, some two thirds of the metrics' cost per period: a field not computed
+/// keeps its empty value (zero summaries, an empty digest, no twist bits). What is
+/// computed is computed by the same operations, so it has the same bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Measures {
+    /// Everything else: the digest and bits of the commanded twists, the measured
+    /// against the true pose, the approach's errors, the step costs.
+    pub all: bool,
+    /// The tip's error to the continuous curve (`path_error_true_mm`).
+    pub continuous: bool,
+    /// The command smoothness (`twist_change_max`).
+    pub twist_change: bool,
+}
+
+impl Measures {
+    /// The whole report.
+    pub(crate) const ALL: Self = Self { all: true, continuous: true, twist_change: true };
+}
+
+/// The path a run's metrics measure against ([`PathShapes`]): the points the controller
+/// follows ([`followed_points`]) and the continuous curve of the scenario's path.
+pub(crate) fn path_shapes(scenario: &Scenario, points: &[Vector3<f32>]) -> PathShapes {
+    let continuous = match scenario.path.line_helix() {
+        Some(p) => Continuous::LineHelix(p),
+        None => Continuous::Polyline(scenario.path.continuous().unwrap_or_default()),
+    };
+    PathShapes::new(followed_points(&scenario.config, points).into_iter(), continuous)
 }
 
 /// Sub-samples per segment of a smooth path for the metrics: the chord error of the
