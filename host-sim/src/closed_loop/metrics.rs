@@ -157,9 +157,9 @@ fn distance_sq_to_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) 
 ///
 /// The segments are grouped in leaves of [`LEAF`] consecutive segments, under a binary
 /// tree of axis-aligned bounding boxes (each node the union of two). A query first
-/// evaluates the leaf of the previous answer (the hint), comparing squared distances:
-/// the tip moves little from one period to the next, so this is nearly always the answer
-/// already. It then proves it, or finds a nearer segment, by climbing from that leaf to
+/// evaluates the leaf of the hint, comparing squared distances: the previous answer,
+/// moved on as far as it moved the time before (the tip goes along the path at a nearly
+/// steady speed), so this is nearly always the answer already. It then proves it, or finds a nearer segment, by climbing from that leaf to
 /// the root and searching each sibling subtree on the way: a subtree is skipped when the
 /// distance from the point to its box is at least the best distance found so far plus a
 /// margin; a leaf that is not skipped has its segments evaluated. One square root at the
@@ -195,11 +195,14 @@ pub struct Polyline {
     /// shared by a sweep's threads, each run cloning it (`Relaxed`: it is a hint; the
     /// answer is the same whatever segment the search starts from).
     hint: AtomicUsize,
+    /// The nearest segment of the query before it.
+    previous: AtomicUsize,
 }
 
 impl Clone for Polyline {
     fn clone(&self) -> Self {
-        Self { shared: Arc::clone(&self.shared), hint: AtomicUsize::new(self.hint.load(Ordering::Relaxed)) }
+        let load = |a: &AtomicUsize| AtomicUsize::new(a.load(Ordering::Relaxed));
+        Self { shared: Arc::clone(&self.shared), hint: load(&self.hint), previous: load(&self.previous) }
     }
 }
 
@@ -326,7 +329,11 @@ impl Polyline {
             }
         }
         let extent = points.iter().map(|p| p.abs().sum()).fold(0.0, f64::max);
-        Self { shared: Arc::new(Prepared { points, segments, levels, extent }), hint: AtomicUsize::new(0) }
+        Self {
+            shared: Arc::new(Prepared { points, segments, levels, extent }),
+            hint: AtomicUsize::new(0),
+            previous: AtomicUsize::new(0),
+        }
     }
 
     /// The points, m.
@@ -342,7 +349,14 @@ impl Polyline {
         if self.shared.segments.is_empty() {
             return f64::INFINITY;
         }
-        let k = self.hint.load(Ordering::Relaxed).min(self.shared.segments.len() - 1);
+        let n = self.shared.segments.len();
+        let last = self.hint.load(Ordering::Relaxed).min(n - 1);
+        let previous = self.previous.load(Ordering::Relaxed).min(n - 1);
+        // Start from the last answer moved on as far as it moved the time before: a tip
+        // going along the path at a steady speed passes several segments per period, and
+        // a start near the answer makes the best distance small at once, so that the
+        // climb below skips nearly every subtree. Any start gives the same answer.
+        let k = (2 * last).saturating_sub(previous).min(n - 1);
         let margin = (self.shared.extent + p.abs().sum()) * MARGIN_PER_M;
         let mut best = Best { sq: f64::INFINITY, segment: k, skip_sq: f64::INFINITY, margin };
         let mut node = k / LEAF;
@@ -354,6 +368,7 @@ impl Polyline {
             }
             node /= 2;
         }
+        self.previous.store(last, Ordering::Relaxed);
         self.hint.store(best.segment, Ordering::Relaxed);
         best.sq.sqrt()
     }

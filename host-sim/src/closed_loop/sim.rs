@@ -1081,7 +1081,9 @@ impl Recorder {
             retraction: self.retraction.map(|r| RetractionReport { rcm_error_mm: self.retract_rcm.summary(1e3), ..r }),
             failsafes: self.failsafes,
         };
-        let path_world_m = self.truth.map(|t| t.path_world()).unwrap_or_default();
+        // The path in the world (every point of the dense curve placed): for plots and
+        // the CSV, not in a sweep's cells.
+        let path_world_m = self.truth.filter(|_| all || self.record).map(|t| t.path_world()).unwrap_or_default();
         (report, self.rows, path_world_m)
     }
 }
@@ -1090,8 +1092,9 @@ impl Recorder {
 /// them all. A sweep reads only its metric and what a cell's status needs (the RCM and
 /// path-error statistics, the steps, whether the end was reached, the fault), so it
 /// skips the rest, some two thirds of the metrics' cost per period: a field not computed
-/// keeps its empty value (zero summaries, an empty digest, no twist bits). What is
-/// computed is computed by the same operations, so it has the same bits.
+/// keeps its empty value (zero summaries, an empty digest, no twist bits, and no
+/// `path_world_m` unless recorded). What is computed is computed by the same operations,
+/// so it has the same bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Measures {
     /// Everything else: the digest and bits of the commanded twists, the measured
