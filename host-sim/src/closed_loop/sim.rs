@@ -1173,6 +1173,46 @@ mod tests {
         }
     }
 
+    /// What a sweep's cell computes (its metric and status, against a path prepared once)
+    /// has the bits of the whole report, on the default scenario and a noisy tracker,
+    /// at several tissue speeds.
+    #[test]
+    fn a_sweep_cell_measures_what_a_full_run_reports() {
+        for name in ["paper", "noisy-tracker"] {
+            let base = Scenario::built_in(name).unwrap();
+            let points = base.path.points().unwrap();
+            let shapes = path_shapes(&base, &points);
+            for v in [0.0005, 0.004, 0.01] {
+                let mut s = base.clone();
+                s.config.v_tissue_m_s = v;
+                let full = simulate_with_points(&s, LinkKind::Direct, false, &points).unwrap().report;
+                for (continuous, twist_change) in [(false, false), (true, false), (false, true)] {
+                    let measures = Measures { all: false, continuous, twist_change };
+                    let cell = simulate_measuring(&s, LinkKind::Direct, false, &points, Some(&shapes), measures)
+                        .unwrap()
+                        .report;
+                    let bits = |m: &Summary| [m.mean, m.std, m.rms, m.max].map(f64::to_bits);
+                    assert_eq!(
+                        (cell.approach_steps, cell.insertion_steps),
+                        (full.approach_steps, full.insertion_steps)
+                    );
+                    assert_eq!(
+                        (cell.reached_end, &cell.fault, cell.outcome),
+                        (full.reached_end, &full.fault, full.outcome)
+                    );
+                    assert_eq!(bits(&cell.rcm_error_mm), bits(&full.rcm_error_mm), "{name} {v}");
+                    assert_eq!(bits(&cell.path_error_mm), bits(&full.path_error_mm), "{name} {v}");
+                    if continuous {
+                        assert_eq!(bits(&cell.path_error_true_mm), bits(&full.path_error_true_mm), "{name} {v}");
+                    }
+                    if twist_change {
+                        assert_eq!(cell.twist_change_max, full.twist_change_max, "{name} {v}");
+                    }
+                }
+            }
+        }
+    }
+
     /// The twist change counts only pairs of consecutive insertion periods: not the
     /// approach, not the phase switch (its predecessor is an approach period), not Done.
     #[test]
