@@ -516,6 +516,9 @@ impl<const N: usize> App<N> {
                 }
                 ack(out);
             }
+            // Not reached: after `Hello` `handle` sends a pose to `handle_pose`, and before
+            // it a pose is answered above. (As `HostMessage::Pose(_) => {}`, with `clock`
+            // dropped, LLVM inlined differently: 64 B more stack on `noisy-tracker`.)
             HostMessage::Pose(p) => self.handle_pose(p, now_us, clock, out),
             _ if self.latched() => nack(out, NackReason::Latched),
             HostMessage::Retract => match self.on_retract() {

@@ -617,7 +617,9 @@ impl Session {
             }) {
                 return Ok(status);
             }
-            expect_ack(What::GetStatus, &replies).and(Err(SessionError::NoAnswer { what: What::GetStatus }))
+            // No `Status`: its `Nack` if one came (`expect_ack` returns it), else no answer.
+            expect_ack(What::GetStatus, &replies)?;
+            Err(SessionError::NoAnswer { what: What::GetStatus })
         })
     }
 
