@@ -192,6 +192,7 @@ impl Field {
     }
 
     /// `Err(OutOfRange)` unless `value` lies in [`Field::range`].
+    #[inline] // compiled with the checks that call it (`Config::checked`)
     fn check_range(self, value: f32) -> Result<(), ConfigError> {
         let (min, max) = self.range();
         if value >= min && value <= max { Ok(()) } else { Err(ConfigError::OutOfRange { field: self, min, max }) }
@@ -336,7 +337,17 @@ impl Config {
     ///
     /// # Errors
     /// The first [`ConfigError`] found, in field order.
+    #[inline] // compiled where it is called: see `checked`
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.checked::<true>()
+    }
+
+    /// [`Config::validate`]. Run once per configuration, so compiled for size in the
+    /// firmware: generic (in nothing), it is compiled in the crate that instantiates it
+    /// (the caller of the `#[inline]` [`Config::validate`]) at that crate's optimisation
+    /// level, and not inlined, so that there is one copy for all its callers.
+    #[inline(never)]
+    fn checked<const AT_CALLER: bool>(&self) -> Result<(), ConfigError> {
         let scalars = [
             (Field::Lambda, self.lambda_per_s),
             (Field::Gamma, self.gamma),
@@ -352,15 +363,17 @@ impl Config {
             (Field::RetractClearance, self.retract_clearance_m),
             (Field::ResumeTolerance, self.resume_tolerance_m),
         ];
-        for (field, value) in scalars {
+        for &(field, value) in &scalars {
             if !value.is_finite() {
                 return Err(ConfigError::NonFinite { field });
             }
         }
-        if !self.incision_point_world_m.iter().all(|c| c.is_finite()) {
+        let r = &self.incision_point_world_m;
+        let incision_point = [r.x, r.y, r.z];
+        if !incision_point.iter().all(|c| c.is_finite()) {
             return Err(ConfigError::NonFinite { field: Field::IncisionPoint });
         }
-        for (field, value) in scalars {
+        for &(field, value) in &scalars {
             match field {
                 Field::Beta => {}
                 Field::MinLeverArm | Field::RetractClearance if value < 0.0 => {
@@ -376,8 +389,8 @@ impl Config {
         for (field, value) in scalars.iter().filter(|(f, _)| *f != Field::Beta) {
             field.check_range(*value)?;
         }
-        for c in self.incision_point_world_m.iter() {
-            Field::IncisionPoint.check_range(*c)?;
+        for &c in &incision_point {
+            Field::IncisionPoint.check_range(c)?;
         }
         let limit = 2.0 / self.period_s;
         if !(self.beta_per_s < 0.0 && self.beta_per_s > -limit) {
@@ -415,13 +428,19 @@ impl IncisionConfig {
     ///
     /// # Errors
     /// The first [`ConfigError`] found, in field order.
+    #[inline] // compiled where it is called, as [`Config::validate`]
     pub fn validate(&self, period_s: f32) -> Result<(), ConfigError> {
+        self.checked::<true>(period_s)
+    }
+
+    /// [`IncisionConfig::validate`], compiled where it is called, as [`Config::validate`].
+    fn checked<const AT_CALLER: bool>(&self, period_s: f32) -> Result<(), ConfigError> {
         let fields = [
             (Field::IncisionNoise, self.observation_noise_m),
             (Field::IncisionJerk, self.jerk_rms_m_s3),
             (Field::IncisionMaxPrediction, self.max_prediction_s),
         ];
-        for (field, value) in fields {
+        for &(field, value) in &fields {
             if !value.is_finite() {
                 return Err(ConfigError::NonFinite { field });
             }
@@ -432,7 +451,7 @@ impl IncisionConfig {
         if self.max_prediction_s < period_s {
             return Err(ConfigError::ShorterThanPeriod { field: Field::IncisionMaxPrediction });
         }
-        for (field, value) in fields {
+        for &(field, value) in &fields {
             field.check_range(value)?;
         }
         Ok(())
@@ -444,7 +463,13 @@ impl EstimatorConfig {
     ///
     /// # Errors
     /// The first [`ConfigError`] found, in field order.
+    #[inline] // compiled where it is called, as [`Config::validate`]
     pub fn validate(&self, period_s: f32) -> Result<(), ConfigError> {
+        self.checked::<true>(period_s)
+    }
+
+    /// [`EstimatorConfig::validate`], compiled where it is called, as [`Config::validate`].
+    fn checked<const AT_CALLER: bool>(&self, period_s: f32) -> Result<(), ConfigError> {
         let fields = [
             (Field::EstimatorGain, self.gain),
             (Field::EstimatorGatePosition, self.gate_position_m),
@@ -453,7 +478,7 @@ impl EstimatorConfig {
             (Field::EstimatorRobotLatency, self.robot_latency_s),
             (Field::EstimatorRobotLag, self.robot_lag_s),
         ];
-        for (field, value) in fields {
+        for &(field, value) in &fields {
             if !value.is_finite() {
                 return Err(ConfigError::NonFinite { field });
             }

@@ -770,7 +770,15 @@ const WINDOW_BEHIND_ADAPTIVE: usize = 2;
 /// 2, so an insertion step measures 5 segments instead of 13: a smaller window is also
 /// less likely to jump to a nearby branch of the path (erratum 17).
 #[must_use]
+#[inline] // compiled where it is called (once per load), as `Config::validate`
 pub fn window_ahead(config: &Config, shortest_inner_segment_m: f32) -> usize {
+    window_ahead_at_caller::<true>(config, shortest_inner_segment_m)
+}
+
+/// [`window_ahead`], generic in nothing so that it is compiled in the crate that calls
+/// [`window_ahead`] (for size in the firmware), and not inlined there.
+#[inline(never)]
+fn window_ahead_at_caller<const AT_CALLER: bool>(config: &Config, shortest_inner_segment_m: f32) -> usize {
     let per_period = config.v_tissue_m_s * config.period_s / shortest_inner_segment_m;
     if !(per_period.is_finite() && per_period >= 0.0) {
         return WINDOW_AHEAD;

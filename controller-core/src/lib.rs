@@ -20,7 +20,7 @@
 //! | [`estimator`] | the pose estimator: prediction by the commanded twist, gated correction |
 //! | [`config`] | gains, period, geometry, limits, and their validation |
 //! | [`controller`] | Algorithm 1 as a state machine |
-//! | [`compiled`] | the firmware capacity's control step, compiled (and optimised) here |
+//! | [`compiled`] | the firmware capacity's control step (and path index), compiled (and optimised) here |
 //! | [`math`] | square root (the FPU's on the target), comparisons without panic branches |
 //! | [`trig`] | `f32` sine and cosine for the angles used (no software `f64`) |
 //!

@@ -196,10 +196,11 @@ impl<const N: usize> Path<N> {
         if points.len() > N {
             return Err(PathError::CapacityExceeded { len: points.len(), capacity: N });
         }
-        if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        if let Some(index) = points.iter().position(|p| !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite())) {
             return Err(PathError::NonFinitePoint { index });
         }
-        if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.abs() <= MAX_COORDINATE_M)) {
+        let within = |c: f32| c.abs() <= MAX_COORDINATE_M;
+        if let Some(index) = points.iter().position(|p| !(within(p.x) && within(p.y) && within(p.z))) {
             return Err(PathError::PointOutOfRange { index });
         }
         let segments = points.len() - 1;
@@ -283,25 +284,28 @@ impl<const N: usize> Path<N> {
         for k in 0..count {
             let point = |i: usize| self.segments.get(i).map_or(self.end, |s| s.start);
             let Some(seg) = self.segments.get(k) else { continue };
-            let chord = point(k + 1) - seg.start;
+            let (p0, p1) = (seg.start, point(k + 1));
+            let chord = p1 - p0;
             let (a, b, d) = match shape {
                 PathShape::Polyline => (chord, Vector3::zeros(), Vector3::zeros()),
                 PathShape::Smooth => {
-                    // Point i is smooth if it has both neighbours and the chords turn
-                    // there by less than the corner angle.
-                    let smooth = |i: usize| i >= 1 && i < count && !is_corner(&point(i - 1), &point(i), &point(i + 1));
-                    let (p0, p1) = (seg.start, point(k + 1));
-                    let m0 = if smooth(k) {
-                        catmull_rom_tangent(&point(k - 1), &p0, &p1, true)
-                    } else if smooth(k + 1) {
-                        one_sided_tangent(&p0, &p1, &point(k + 2))
+                    // The neighbours (`prev` is only used when k ≥ 1), and whether the
+                    // segment's ends are smooth: a point is smooth if it has both
+                    // neighbours and the chords turn there by less than the corner angle.
+                    let (prev, next) = (point(k.wrapping_sub(1)), point(k + 2));
+                    let smooth_start = k >= 1 && !is_corner(&prev, &p0, &p1);
+                    let smooth_end = k + 1 < count && !is_corner(&p0, &p1, &next);
+                    let m0 = if smooth_start {
+                        catmull_rom_tangent(&prev, &p0, &p1, true)
+                    } else if smooth_end {
+                        one_sided_tangent(&p0, &p1, &next)
                     } else {
                         chord
                     };
-                    let m1 = if smooth(k + 1) {
-                        catmull_rom_tangent(&p0, &p1, &point(k + 2), false)
-                    } else if smooth(k) {
-                        -one_sided_tangent(&p1, &p0, &point(k - 1))
+                    let m1 = if smooth_end {
+                        catmull_rom_tangent(&p0, &p1, &next, false)
+                    } else if smooth_start {
+                        -one_sided_tangent(&p1, &p0, &prev)
                     } else {
                         chord
                     };
@@ -327,8 +331,15 @@ impl<const N: usize> Path<N> {
     }
 
     /// Finds the segment nearest R and the clearance of the segments outside its
-    /// window (see [`Path::project_from_origin`]). Once per load: O(N).
+    /// window (see [`Path::project_from_origin`]). Once per load: O(N). For the
+    /// firmware's capacity through the copy compiled in this crate
+    /// ([`crate::compiled`]), which calls the step's own search and projection.
     fn index_origin(&mut self) {
+        crate::compiled::index_origin(self);
+    }
+
+    /// [`Path::index_origin`], compiled where it is instantiated.
+    pub(crate) fn index_origin_here(&mut self) {
         let origin = Vector3::zeros();
         self.nearest_origin = self.project_global(&origin).segment;
         let (lo, hi) = self.window(self.nearest_origin);
@@ -737,6 +748,7 @@ impl Segment {
 }
 
 /// Whether the chords `p0 → p1 → p2` turn at `p1` by more than [`CORNER_ANGLE_RAD`].
+#[inline] // compiled with `Path::reshape`, its only caller: for size in the firmware
 fn is_corner(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>) -> bool {
     let (c0, c1) = (p1 - p0, p2 - p1);
     !(c0.dot(&c1) >= CORNER_COSINE * c0.hw_norm() * c1.hw_norm())
@@ -747,6 +759,7 @@ fn is_corner(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>) -> bool {
 /// (`outgoing`: `p1 → p2`) or before it (`p0 → p1`). With knot intervals `dᵢ = ‖Δᵢ‖^½`,
 /// the derivative in the knot parameter is `Δ₀/d₀ − (p2 − p0)/(d₀ + d₁) + Δ₁/d₁`; it is
 /// scaled by the segment's interval.
+#[inline] // compiled with `Path::reshape`, its only caller: for size in the firmware
 fn catmull_rom_tangent(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>, outgoing: bool) -> Vector3<f32> {
     let (c0, c1) = (p1 - p0, p2 - p1);
     let (d0, d1) = (crate::math::sqrtf(c0.hw_norm()), crate::math::sqrtf(c1.hw_norm()));
@@ -759,6 +772,7 @@ fn catmull_rom_tangent(p0: &Vector3<f32>, p1: &Vector3<f32>, p2: &Vector3<f32>, 
 /// `Δ₁ (h₁ + h₂)/h₂ − (p3 − p1) h₁²/((h₁ + h₂) h₂)`. Second-order, where the chord
 /// alone is off by half the turn per segment (3e-3 mm on the first helix segment of
 /// the default path).
+#[inline] // compiled with `Path::reshape`, its only caller: for size in the firmware
 fn one_sided_tangent(p1: &Vector3<f32>, p2: &Vector3<f32>, p3: &Vector3<f32>) -> Vector3<f32> {
     let c1 = p2 - p1;
     let (h1, h2) = (c1.hw_norm(), (p3 - p2).hw_norm());
@@ -768,6 +782,7 @@ fn one_sided_tangent(p1: &Vector3<f32>, p2: &Vector3<f32>, p3: &Vector3<f32>) ->
 /// Arc length of `c(u) = a u + b u² + d u³` from `u0` to `u1`, m: 3-point
 /// Gauss–Legendre on ‖c'‖ (exact for the chord; ‖c'‖ of a segment 1/10 of a radius
 /// long varies by parts in 10⁴, which the rule integrates far below f32 rounding).
+#[inline] // compiled with `Path::reshape`, its only caller: for size in the firmware
 fn arc_length(a: &Vector3<f32>, b: &Vector3<f32>, d: &Vector3<f32>, u0: f32, u1: f32) -> f32 {
     const NODES: [(f32, f32); 3] = [(0.0, 8.0 / 9.0), (-0.774_596_7, 5.0 / 9.0), (0.774_596_7, 5.0 / 9.0)];
     let (half, mid) = (0.5 * (u1 - u0), 0.5 * (u1 + u0));
