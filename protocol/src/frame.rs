@@ -122,17 +122,20 @@ pub struct FrameDecoder<T, const B: usize> {
     buf: [u8; B],
     len: usize,
     overflow: bool,
+    /// Bytes at the start of `buf` of the body of the message last returned; 0 once
+    /// another byte is fed.
+    body_len: usize,
     stats: DecoderStats,
     _message: PhantomData<fn() -> T>,
 }
 
-impl<T: DeserializeOwned + Serialize, const B: usize> Default for FrameDecoder<T, B> {
+impl<T: DeserializeOwned, const B: usize> Default for FrameDecoder<T, B> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
+impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
     /// An empty decoder.
     #[must_use]
     pub const fn new() -> Self {
@@ -140,6 +143,7 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
             buf: [0; B],
             len: 0,
             overflow: false,
+            body_len: 0,
             stats: DecoderStats { frames: 0, cobs_errors: 0, crc_errors: 0, decode_errors: 0, oversize: 0 },
             _message: PhantomData,
         }
@@ -151,9 +155,19 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         self.stats
     }
 
+    /// The bytes the message that the last [`FrameDecoder::feed`] returned was decoded
+    /// from: its canonical postcard encoding (the frame's CRC and COBS taken off),
+    /// empty when the last byte fed returned no message. The tag of a sealed frame is
+    /// checked over them ([`crate::Authenticator::open_host_received`]).
+    #[must_use]
+    pub fn body(&self) -> &[u8] {
+        self.buf.get(..self.body_len).unwrap_or(&[])
+    }
+
     /// Feeds one byte; returns a message or a dropped frame's error when `byte` ends a
     /// frame. An empty frame (two delimiters in a row) returns nothing.
     pub fn feed(&mut self, byte: u8) -> Option<Result<T, FrameError>> {
+        self.body_len = 0;
         if byte != 0 {
             match self.buf.get_mut(self.len) {
                 Some(slot) if !self.overflow => {
@@ -201,7 +215,9 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         if crc32(body) != u32::from_le_bytes(crc_bytes) {
             return Err(FrameError::Crc);
         }
-        decode_canonical(body).ok_or(FrameError::Decode)
+        let message = decode_canonical(body).ok_or(FrameError::Decode)?;
+        self.body_len = body_len;
+        Ok(message)
     }
 }
 
@@ -235,15 +251,12 @@ fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
 }
 
 /// A message from exactly `bytes` in its canonical encoding: every byte used, and
-/// encoding the message again gives the same bytes (so an overlong varint, which
-/// postcard would read, is refused). One strictness for every link.
-pub fn decode_canonical<T: DeserializeOwned + Serialize>(bytes: &[u8]) -> Option<T> {
-    let (message, []) = postcard::take_from_bytes::<T>(bytes).ok()? else {
-        return None;
-    };
-    let mut again = [0u8; crate::can::MESSAGE_BUF];
-    let n = crate::to_slice_len(&message, &mut again)?;
-    (again.get(..n)? == bytes).then_some(message)
+/// encoding the message again would give the same bytes (so an overlong varint, which
+/// postcard would read, is refused). One strictness for every link, serial and CAN,
+/// host and device. Read by [`crate::strict`]'s deserialiser, which refuses what is not
+/// canonical as it reads, so a device needs no serialiser of the messages it receives.
+pub fn decode_canonical<T: DeserializeOwned>(bytes: &[u8]) -> Option<T> {
+    crate::strict::decode(bytes)
 }
 
 /// CRC-32 of path points, each coordinate as its little-endian f32 bytes, in order:

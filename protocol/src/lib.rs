@@ -27,6 +27,7 @@ mod blake2s;
 pub mod can;
 pub mod frame;
 pub mod messages;
+mod strict;
 
 pub use auth::{AuthError, Authenticator, DeviceFrame, HostFrame, KeyError, LinkKey};
 pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, encode_serialized, path_crc};
