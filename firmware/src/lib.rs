@@ -79,12 +79,13 @@ fn receive<L: Link>(link: &mut L, now_us: u64, frame: &mut HostFrame) -> Result<
     })
 }
 
-/// Whether `frame` opens ([`Authenticator::open_host`]). The message it opens to is
-/// always `frame.message()` (the one in the envelope, an `EStop` included), so only
-/// whether it opens is kept.
+/// Whether `frame`, received as `body`, opens ([`Authenticator::open_host_received`]:
+/// the tag is checked over the bytes received, so the firmware has no serialiser of the
+/// host's messages). The message it opens to is always `frame.message()` (the one in
+/// the envelope, an `EStop` included), so only whether it opens is kept.
 #[inline(never)]
-fn open_host(auth: &mut Authenticator, frame: &HostFrame) -> Result<(), AuthError> {
-    auth.open_host(frame).map(|_| ())
+fn open_host(auth: &mut Authenticator, frame: &HostFrame, body: &[u8]) -> Result<(), AuthError> {
+    auth.open_host_received(frame, body).map(|_| ())
 }
 
 /// Seals `message` with the link key (plain without one) and sends it. Not inlined: the
@@ -230,7 +231,7 @@ impl<L: Link, C: Clock, E: InputPin, M: OutputPin, S: OutputPin, const N: usize>
             // Whatever it opens to is the message in the envelope (an `EStop` in any).
             let message = self.frame.message();
             let is_pose = matches!(message, HostMessage::Pose(_));
-            match open_host(&mut self.auth, &self.frame) {
+            match open_host(&mut self.auth, &self.frame, self.link.body()) {
                 Ok(()) => self.app.handle(message, now, &mut self.clock, &mut self.out),
                 Err(e) => {
                     // Not a message from the host: one `Nack`, nothing else, and it

@@ -33,6 +33,12 @@ pub trait Link {
     /// # Errors
     /// The transport's error.
     fn receive(&mut self, now_us: u64) -> Result<Option<HostFrame>, Self::Error>;
+    /// The bytes the frame that the last [`Link::receive`] returned was decoded from,
+    /// its canonical postcard encoding (`postcard(frame)`), until the next `receive`:
+    /// the firmware checks a sealed frame's tag over them
+    /// ([`protocol::Authenticator::open_host_received`]) instead of encoding the frame
+    /// again. Empty after a `receive` that returned nothing.
+    fn body(&self) -> &[u8];
     /// Sends one envelope.
     ///
     /// # Errors
@@ -90,6 +96,10 @@ impl<T: embedded_io::Read + embedded_io::ReadReady + embedded_io::Write> Link fo
         }
     }
 
+    fn body(&self) -> &[u8] {
+        self.decoder.body()
+    }
+
     fn send(&mut self, envelope: Envelope<'_>) -> Result<(), Self::Error> {
         let mut buf = [0u8; DEVICE_FRAME_MAX];
         // Cannot fail: the buffer is sized from MaxSize.
@@ -145,6 +155,10 @@ impl<T: embedded_can::nb::Can> Link for CanLink<T> {
                 return Ok(Some(m));
             }
         }
+    }
+
+    fn body(&self) -> &[u8] {
+        self.reassembler.body()
     }
 
     fn send(&mut self, envelope: Envelope<'_>) -> Result<(), Self::Error> {

@@ -235,19 +235,16 @@ fn with_bytes<M: Serialize, R>(message: &M, f: impl FnOnce(&[u8]) -> R) -> Optio
     buf.get(..n).map(f)
 }
 
-/// `postcard(message)` of a sealed host frame, taken out of `postcard(frame)`: after the
-/// variant (one byte) and the counter's varint, before the tag. The same bytes as
-/// [`with_bytes`] of the message; this way a device serialises host messages only
-/// through `HostFrame`'s serialiser, which its frame decoder needs anyway (to check that
-/// a frame is in its canonical encoding), and carries one copy of it, not two.
-fn with_sealed_message_bytes<R>(frame: &HostFrame, counter: u64, f: impl FnOnce(&[u8]) -> R) -> Option<R> {
-    let mut buf = [0u8; HostFrame::POSTCARD_MAX_SIZE];
-    let n = crate::to_slice_len(frame, &mut buf)?;
-    let bytes = buf.get(..n)?;
+/// `postcard(message)` of a sealed host frame, taken out of `body`, the frame's own
+/// canonical encoding (`postcard(frame)`): after the variant (one byte) and the
+/// counter's varint, before the tag. The same bytes as [`with_bytes`] of the message,
+/// because a canonical encoding is the one postcard writes; this way a device checks a
+/// tag over the bytes it received and needs no serialiser of the host's messages.
+fn sealed_message_bytes(body: &[u8], counter: u64) -> Option<&[u8]> {
     // A u64 varint: 7 bits a byte, at least one byte.
     let counter_len = (u64::BITS - (counter | 1).leading_zeros()).div_ceil(7) as usize;
-    let end = bytes.len().checked_sub(TAG_LEN)?;
-    bytes.get(1 + counter_len..end).map(f)
+    let end = body.len().checked_sub(TAG_LEN)?;
+    body.get(1 + counter_len..end)
 }
 
 /// One side's end of an authenticated link: the key (if any), the counter of the next
@@ -384,20 +381,40 @@ impl Authenticator {
         Ok(())
     }
 
-    /// Opens a host frame on the device. `Plain(EStop)` is taken without a tag.
+    /// Opens a host frame. `Plain(EStop)` is taken without a tag. The frame is
+    /// encoded again to check its tag; a device, which has the bytes it received, uses
+    /// [`Authenticator::open_host_received`] instead (the same result).
     ///
     /// # Errors
     /// [`AuthError`]; the counter is then unchanged.
     pub fn open_host(&mut self, frame: &HostFrame) -> Result<HostMessage, AuthError> {
+        let mut buf = [0u8; HostFrame::POSTCARD_MAX_SIZE];
+        // Cannot fail (the buffer is sized from MaxSize); if it did, no tag would match.
+        let n = crate::to_slice_len(frame, &mut buf).unwrap_or(0);
+        self.open_host_received(frame, buf.get(..n).unwrap_or(&[]))
+    }
+
+    /// Opens a host frame on the device: [`Authenticator::open_host`] of `frame`, with
+    /// `body` the bytes it was decoded from by [`crate::frame::decode_canonical`] (as
+    /// every link decodes). Those are `postcard(frame)`, since only a canonical
+    /// encoding decodes: the tag is checked over the message's bytes in them, so nothing
+    /// is encoded again. `Plain(EStop)` is taken without a tag.
+    ///
+    /// `body` must be the bytes `frame` came from: the tag is checked over `body`, and
+    /// the message returned is `frame`'s. (A link hands both over together:
+    /// [`crate::FrameDecoder::body`], [`crate::can::Reassembler::body`].)
+    ///
+    /// # Errors
+    /// [`AuthError`]; the counter is then unchanged.
+    pub fn open_host_received(&mut self, frame: &HostFrame, body: &[u8]) -> Result<HostMessage, AuthError> {
         match frame {
             HostFrame::Plain(HostMessage::EStop) => Ok(HostMessage::EStop),
             HostFrame::Plain(_) if self.key.is_none() => Err(AuthError::NoKey),
             HostFrame::Plain(_) => Err(AuthError::Unauthenticated),
             HostFrame::Sealed(s) => {
                 let accepted = self.accept(s.counter, false, |key| {
-                    with_sealed_message_bytes(frame, s.counter, |b| {
-                        key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag)
-                    })
+                    sealed_message_bytes(body, s.counter)
+                        .map(|b| key.verify(HOST_TO_DEVICE, None, s.counter, b, &s.tag))
                 });
                 match (accepted, s.message) {
                     // Anyone may stop the robot, whatever the envelope says.

@@ -310,6 +310,10 @@ struct Slot {
 #[derive(Debug, Clone)]
 pub struct Reassembler<M, const S: usize = 4> {
     slots: heapless::Vec<Slot, S>,
+    /// The body of the message last returned (its first `body_len` bytes; 0 once
+    /// another frame is pushed): [`Reassembler::body`].
+    body: [u8; MESSAGE_BUF],
+    body_len: usize,
     stats: CanStats,
     _message: core::marker::PhantomData<fn() -> M>,
 }
@@ -326,6 +330,8 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
     pub const fn new() -> Self {
         Self {
             slots: heapless::Vec::new(),
+            body: [0; MESSAGE_BUF],
+            body_len: 0,
             stats: CanStats { messages: 0, sequence_errors: 0, timeouts: 0, crc_errors: 0, other_errors: 0 },
             _message: core::marker::PhantomData,
         }
@@ -344,9 +350,19 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
         self.stats.timeouts += u32::try_from(before - self.slots.len()).unwrap_or(u32::MAX);
     }
 
+    /// The bytes the message that the last [`Reassembler::push`] returned was decoded
+    /// from: its canonical postcard encoding (the CRC taken off), empty when the last
+    /// frame pushed completed no message. The tag of a sealed frame is checked over
+    /// them ([`crate::Authenticator::open_host_received`]).
+    #[must_use]
+    pub fn body(&self) -> &[u8] {
+        self.body.get(..self.body_len).unwrap_or(&[])
+    }
+
     /// Takes one frame received at `now_us`; returns a message when one completes, or
     /// the reason a frame or a message was dropped.
     pub fn push<F: Frame>(&mut self, frame: &F, now_us: u64) -> Option<Result<M, CanError>> {
+        self.body_len = 0;
         let result = self.push_inner(frame, now_us)?;
         match &result {
             Ok(_) => self.stats.messages += 1,
@@ -356,6 +372,20 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
             Err(_) => self.stats.other_errors += 1,
         }
         Some(result)
+    }
+
+    /// The message in `bytes`, on identifier `id`; its bytes kept for [`Reassembler::body`].
+    fn decode_checked(&mut self, bytes: &[u8], id: u16) -> Result<M, CanError> {
+        let message: M = crate::frame::decode_canonical(bytes).ok_or(CanError::Decode)?;
+        if message.can_id() != id {
+            return Err(CanError::IdMismatch);
+        }
+        // Always fits: `bytes` is a frame's data or a slot's buffer, at most `MESSAGE_BUF`.
+        if let Some(kept) = self.body.get_mut(..bytes.len()) {
+            kept.copy_from_slice(bytes);
+            self.body_len = bytes.len();
+        }
+        Ok(message)
     }
 
     /// `swap_remove` of the slot for `id`, by a swap of two distinct slots and a pop
@@ -398,7 +428,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 if aborted {
                     self.stats.sequence_errors += 1;
                 }
-                Some(decode_checked(bytes, id))
+                Some(self.decode_checked(bytes, id))
             }
             1 => {
                 let aborted = self.take_slot(id).is_some();
@@ -456,7 +486,7 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
                 if crate::frame::crc32(body) != crc {
                     return Some(Err(CanError::Crc));
                 }
-                Some(decode_checked(body, id))
+                Some(self.decode_checked(body, id))
             }
             _ => Some(Err(CanError::Malformed)),
         }
@@ -467,9 +497,4 @@ impl<M: CanMessage, const S: usize> Reassembler<M, S> {
 /// (classic) or the smallest CAN FD length that holds them, padded with zeros.
 fn exactly_filled(data: &[u8], used: usize) -> bool {
     data.len() == padded_len(used, data.len() > 8) && data.get(used..).is_some_and(|pad| pad.iter().all(|b| *b == 0))
-}
-
-fn decode_checked<M: CanMessage>(bytes: &[u8], id: u16) -> Result<M, CanError> {
-    let message: M = crate::frame::decode_canonical(bytes).ok_or(CanError::Decode)?;
-    if message.can_id() == id { Ok(message) } else { Err(CanError::IdMismatch) }
 }

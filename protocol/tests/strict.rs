@@ -1,11 +1,15 @@
 //! The strict decoder (`frame::decode_canonical`, which reads postcard's format itself
 //! and refuses a non-canonical encoding as it reads) against the decoder it replaced,
 //! kept here as the oracle: `postcard::take_from_bytes`, then the message encoded again
-//! and compared with the bytes.
+//! and compared with the bytes. And the tag checked over the bytes received
+//! (`Authenticator::open_host_received`) against the tag checked over the frame encoded
+//! again (`Authenticator::open_host`).
 //!
 //! Values are compared by their postcard bytes, not with `==`: a NaN is a value here.
 
-use protocol::auth::{SealedDevice, SealedHost};
+use embedded_can::Frame;
+use protocol::auth::{SealedDevice, SealedHost, TAG_LEN};
+use protocol::can::{ClassicFrame, FdFrame, Reassembler, segment};
 use protocol::frame::decode_canonical;
 use protocol::*;
 use serde::Serialize;
@@ -402,4 +406,110 @@ fn each_kind_of_non_canonical_encoding_is_refused() {
     assert!(agree::<HostMessage>(&pose));
     *pose.last_mut().unwrap() = 2;
     assert!(!agree::<HostMessage>(&pose));
+}
+
+/// What opened, by its bytes (a NaN is not `==` to itself).
+fn opened(result: Result<HostMessage, AuthError>) -> Result<Vec<u8>, AuthError> {
+    result.map(|m| bytes_of(&m))
+}
+
+/// Host frames through both links' decoders and the authenticator: the tag checked over
+/// the bytes received opens exactly what the tag checked over the frame encoded again
+/// opens (good tags, bad tags, replays, reordering, plain frames, `EStop` in every
+/// envelope), with the same counters after each.
+#[test]
+fn a_tag_over_the_received_bytes_opens_exactly_what_it_did() {
+    let key = LinkKey::from_bytes([7; 32]).unwrap();
+    let mut r = Rng(0xD1B5_4A32_D192_ED03);
+    let mut host = Authenticator::new(Some(key.clone()), 1_000);
+    let mut stranger = Authenticator::new(Some(LinkKey::from_bytes([8; 32]).unwrap()), 1_000);
+    // The same device three times: re-encoding (serial), received bytes over serial,
+    // received bytes over CAN (classic and FD alternately); and without a key.
+    let mut old = Authenticator::new(Some(key.clone()), 1);
+    let mut serial = Authenticator::new(Some(key.clone()), 1);
+    let mut can = Authenticator::new(Some(key), 1);
+    let mut unkeyed_old = Authenticator::new(None, 1);
+    let mut unkeyed_new = Authenticator::new(None, 1);
+    let mut decoder = FrameDecoder::<HostFrame, HOST_FRAME_MAX>::new();
+    let mut reassembler = Reassembler::<HostFrame>::new();
+    let mut sent: Vec<HostFrame> = Vec::new();
+    let (mut opens, mut refusals) = (0, 0);
+    for i in 0..6_000u64 {
+        let v = r.below(HOST_VARIANTS);
+        let message = host_message(&mut r, v);
+        let frame = match r.below(8) {
+            // A replay or a reordered frame.
+            0 if !sent.is_empty() => sent[r.below(sent.len() as u64) as usize],
+            1 => HostFrame::Plain(message),
+            2 => stranger.seal_host(message),
+            3 => {
+                let mut f = host.seal_host(message);
+                if let HostFrame::Sealed(s) = &mut f {
+                    match r.below(3) {
+                        0 => s.tag[r.below(TAG_LEN as u64) as usize] ^= 1 << r.below(8),
+                        1 => s.counter = s.counter.wrapping_add(1 + r.below(3)),
+                        _ => {
+                            let v = r.below(HOST_VARIANTS);
+                            s.message = host_message(&mut r, v);
+                        }
+                    }
+                }
+                f
+            }
+            _ => host.seal_host(message),
+        };
+        sent.push(frame);
+        let expected = opened(old.open_host(&frame));
+        assert_eq!(
+            opened(unkeyed_new.open_host_received(&frame, &bytes_of(&frame))),
+            opened(unkeyed_old.open_host(&frame))
+        );
+
+        let mut buf = [0u8; 256];
+        let n = encode(&frame, &mut buf).unwrap();
+        let got: Vec<_> = buf[..n].iter().filter_map(|&b| decoder.feed(b)).collect();
+        assert_eq!(got.len(), 1);
+        let received = got[0].unwrap();
+        assert_eq!(bytes_of(&received), bytes_of(&frame));
+        assert_eq!(decoder.body(), bytes_of(&frame));
+        assert_eq!(opened(serial.open_host_received(&received, decoder.body())), expected, "{frame:?}");
+
+        let results: Vec<_> = if i % 2 == 0 {
+            segment::<HostFrame, ClassicFrame>(&frame, 8)
+                .unwrap()
+                .iter()
+                .filter_map(|f| reassembler.push(f, i))
+                .collect()
+        } else {
+            segment::<HostFrame, FdFrame>(&frame, 64).unwrap().iter().filter_map(|f| reassembler.push(f, i)).collect()
+        };
+        assert_eq!(results.len(), 1);
+        let received = results[0].unwrap();
+        assert_eq!(reassembler.body(), bytes_of(&frame));
+        assert_eq!(opened(can.open_host_received(&received, reassembler.body())), expected, "{frame:?}");
+        assert_eq!((serial.last_received(), can.last_received()), (old.last_received(), old.last_received()));
+        if expected.is_ok() {
+            opens += 1;
+        } else {
+            refusals += 1;
+        }
+    }
+    assert!(opens > 1_000 && refusals > 1_000, "{opens} opened, {refusals} refused");
+    // Bytes no longer there: a byte fed (or a frame pushed) that gives no message.
+    let _ = decoder.feed(1);
+    assert_eq!(decoder.body(), &[] as &[u8]);
+    let _ = reassembler.push(&ClassicFrame::new(embedded_can::StandardId::new(0x123).unwrap(), &[0]).unwrap(), 0);
+    assert_eq!(reassembler.body(), &[] as &[u8]);
+    // A sealed frame checked against bytes that are not its own does not open; an
+    // `EStop` opens in any envelope.
+    let mut device = Authenticator::new(Some(LinkKey::from_bytes([7; 32]).unwrap()), 1);
+    let f = host.seal_host(HostMessage::Start);
+    assert_eq!(device.open_host_received(&f, &[]), Err(AuthError::Unauthenticated));
+    assert_eq!(
+        device.open_host_received(&f, &bytes_of(&host.seal_host(HostMessage::Stop))),
+        Err(AuthError::Unauthenticated)
+    );
+    let e = host.seal_host(HostMessage::EStop);
+    assert_eq!(device.open_host_received(&e, &[]), Ok(HostMessage::EStop));
+    assert_eq!(device.open_host_received(&f, &bytes_of(&f)), Ok(HostMessage::Start));
 }
