@@ -28,6 +28,7 @@ pub mod can;
 pub mod frame;
 pub mod messages;
 mod strict;
+mod writer;
 
 pub use auth::{AuthError, Authenticator, DeviceFrame, HostFrame, KeyError, LinkKey};
 pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, encode_serialized, path_crc};
@@ -46,12 +47,13 @@ pub const MAX_SEQ_STEP: u32 = 1_000;
 /// otherwise make every later one "not after" it.
 pub const MAX_FIRST_T_US: u64 = 1 << 53;
 
-/// `postcard::to_slice`, returning the length; never inlined, so that each message
-/// type's serialiser is in a firmware once, however many places serialise it (inlined,
-/// each of them carried a copy of the whole serialiser: kilobytes).
+/// `postcard::to_slice`, returning the length, written by [`writer`] (the same bytes,
+/// no panic path); never inlined, so that each message type's serialiser is in a
+/// firmware once, however many places serialise it (inlined, each of them carried a
+/// copy of the whole serialiser: kilobytes).
 #[inline(never)]
 pub(crate) fn to_slice_len<T: serde::Serialize + ?Sized>(value: &T, buf: &mut [u8]) -> Option<usize> {
-    postcard::to_slice(value, buf).ok().map(|bytes| bytes.len())
+    writer::to_slice_len(value, buf)
 }
 
 /// Hash of the wire's definitions (both directions, envelopes and messages), computed

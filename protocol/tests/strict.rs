@@ -513,3 +513,29 @@ fn a_tag_over_the_received_bytes_opens_exactly_what_it_did() {
     assert_eq!(device.open_host_received(&e, &[]), Ok(HostMessage::EStop));
     assert_eq!(device.open_host_received(&f, &bytes_of(&f)), Ok(HostMessage::Start));
 }
+
+/// What the device sends (`seal_device_into`, the protocol's own writer) is postcard's
+/// encoding of the envelope `seal_device` makes, for every variant, sealed and plain;
+/// and a host's `seal_host`, opened through `open_host` (which encodes the frame with
+/// the same writer), opens.
+#[test]
+fn the_device_writes_postcards_bytes() {
+    let mut r = Rng(0x8CB9_2BA7_2F3D_8DD7);
+    let key = LinkKey::from_bytes([3; 32]).unwrap();
+    let (mut by_value, mut in_place) =
+        (Authenticator::new(Some(key.clone()), 1), Authenticator::new(Some(key.clone()), 1));
+    let (mut plain_value, mut plain_place) = (Authenticator::new(None, 1), Authenticator::new(None, 1));
+    let (mut host, mut device) = (Authenticator::new(Some(key.clone()), 10), Authenticator::new(Some(key), 1));
+    for i in 0..20_000 {
+        let m = device_message(&mut r, i % DEVICE_VARIANTS);
+        let mut buf = [0u8; DEVICE_ENVELOPE_MAX];
+        assert_eq!(in_place.seal_device_into(&m, &mut buf).unwrap(), bytes_of(&by_value.seal_device(m)), "{m:?}");
+        assert_eq!(plain_place.seal_device_into(&m, &mut buf).unwrap(), bytes_of(&plain_value.seal_device(m)), "{m:?}");
+        // Too small a buffer: nothing written, the counter unchanged.
+        let n = bytes_of(&by_value.seal_device(m)).len();
+        assert_eq!(in_place.seal_device_into(&m, &mut buf[..n - 1]), None);
+        assert_eq!(in_place.seal_device_into(&m, &mut buf).map(<[u8]>::len), Some(n));
+        let h = host_message(&mut r, i % HOST_VARIANTS);
+        assert_eq!(opened(device.open_host(&host.seal_host(h))), Ok(bytes_of(&h)), "{h:?}");
+    }
+}
