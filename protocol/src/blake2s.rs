@@ -118,10 +118,11 @@ fn g<const A: usize, const B: usize, const C: usize, const D: usize>(v: &mut [u3
 /// The compression function `F`.
 fn compress(h: &mut [u32; 8], block: &[u8; BLOCK], t: u64, last: bool) {
     let mut m = [0u32; 16];
-    for (w, b) in m.iter_mut().zip(block.chunks_exact(4)) {
-        let mut word = [0u8; 4];
-        word.copy_from_slice(b);
-        *w = u32::from_le_bytes(word);
+    // `as_chunks`, not `chunks_exact` and `copy_from_slice`: each word's 4 bytes are an
+    // array, so there is no length check (whose panic message brought `core::fmt`'s
+    // integer formatting into a firmware).
+    for (w, b) in m.iter_mut().zip(block.as_chunks::<4>().0) {
+        *w = u32::from_le_bytes(*b);
     }
     let mut v = [0u32; 16];
     v[..8].copy_from_slice(h);
