@@ -6,7 +6,8 @@
 //! Encoding uses postcard's flavours: the CRC flavour wraps the COBS flavour, so the
 //! CRC bytes are COBS-encoded too. Decoding reverses it: bytes accumulate until a
 //! `0x00`, the frame is COBS-decoded in place, then the CRC is checked and the message
-//! deserialised. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
+//! deserialised, strictly: only its canonical encoding ([`decode_canonical`]); its
+//! bytes stay readable ([`FrameDecoder::body`]) for the tag check. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
 //! polynomial 0xEDB88320, check value 0xCBF43926).
 //!
 //! [`FrameDecoder`] is the untrusted-input boundary: it takes bytes in any chunking,
@@ -253,8 +254,9 @@ fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
 /// A message from exactly `bytes` in its canonical encoding: every byte used, and
 /// encoding the message again would give the same bytes (so an overlong varint, which
 /// postcard would read, is refused). One strictness for every link, serial and CAN,
-/// host and device. Read by [`crate::strict`]'s deserialiser, which refuses what is not
-/// canonical as it reads, so a device needs no serialiser of the messages it receives.
+/// host and device. Read by the protocol's own deserialiser (`strict.rs`), which
+/// refuses what is not canonical as it reads, so a device needs no serialiser of the
+/// messages it receives.
 pub fn decode_canonical<T: DeserializeOwned>(bytes: &[u8]) -> Option<T> {
     crate::strict::decode(bytes)
 }

@@ -11,6 +11,11 @@
 //! | [`can`] | classic CAN and CAN FD: identifiers, segmentation, reassembly |
 //! | [`auth`] | the envelopes on the wire: keyed BLAKE2s tags, counters, plain `EStop` |
 //!
+//! postcard's format is read by the protocol's own strict deserialiser (`strict.rs`:
+//! only a message's canonical encoding, no overlong varint, every byte used) and
+//! written by its own writer (`writer.rs`: postcard's bytes, no panic path), so a
+//! firmware links no serialiser of the messages it receives and no `core::fmt`.
+//!
 //! The handshake: the host sends `Hello { protocol_version, schema_hash }`; a device
 //! whose [`PROTOCOL_VERSION`] or [`SCHEMA_HASH`] differs answers `Nack` with
 //! `ProtocolVersionMismatch` or `SchemaMismatch` and refuses everything else, so a
