@@ -57,18 +57,32 @@ fn check<T: DeserializeOwned + Serialize + MaxSize + PartialEq + core::fmt::Debu
 }
 
 /// Nothing the fuzzer writes opens with a key it does not know, but an `EStop` (taken in
-/// any envelope); nothing panics on the way.
+/// any envelope); nothing panics on the way. The device's way, the tag checked over the
+/// bytes received (`open_host_received`), opens exactly what `open_host` (the frame
+/// encoded again) opens, with the key the seed corpus is sealed with too.
 fn check_auth(data: &[u8]) {
     let Some(frame) = protocol::frame::decode_canonical::<HostFrame>(data) else { return };
     // Not the key the seed corpus is sealed with (0x5a…): the fuzzer does not know it.
     let Ok(key) = LinkKey::from_bytes([0xa5; 32]) else { return };
     let mut device = Authenticator::new(Some(key.clone()), 1);
-    if let Ok(m) = device.open_host(&frame) {
+    let opened = device.open_host_received(&frame, data);
+    if let Ok(m) = opened {
         assert_eq!(m, HostMessage::EStop, "{frame:?} opened without the key");
     }
+    assert_eq!(
+        opened.map(|m| bytes_of(&m)),
+        Authenticator::new(Some(key.clone()), 1).open_host(&frame).map(|m| bytes_of(&m))
+    );
     let mut unkeyed = Authenticator::new(None, 1);
-    if let Ok(m) = unkeyed.open_host(&frame) {
+    let opened = unkeyed.open_host_received(&frame, data);
+    if let Ok(m) = opened {
         assert_eq!(m, HostMessage::EStop, "{frame:?} opened on a device with no key");
+    }
+    assert_eq!(opened.map(|m| bytes_of(&m)), Authenticator::new(None, 1).open_host(&frame).map(|m| bytes_of(&m)));
+    if let Ok(seed_key) = LinkKey::from_bytes([0x5a; 32]) {
+        let received = Authenticator::new(Some(seed_key.clone()), 1).open_host_received(&frame, data);
+        let encoded = Authenticator::new(Some(seed_key), 1).open_host(&frame);
+        assert_eq!(received.map(|m| bytes_of(&m)), encoded.map(|m| bytes_of(&m)), "{frame:?}");
     }
     if let Some(d) = protocol::frame::decode_canonical::<DeviceFrame>(data) {
         let mut host = Authenticator::new(Some(key), 1);
