@@ -6,7 +6,8 @@
 //! Encoding uses postcard's flavours: the CRC flavour wraps the COBS flavour, so the
 //! CRC bytes are COBS-encoded too. Decoding reverses it: bytes accumulate until a
 //! `0x00`, the frame is COBS-decoded in place, then the CRC is checked and the message
-//! deserialised. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
+//! deserialised, strictly: only its canonical encoding ([`decode_canonical`]); its
+//! bytes stay readable ([`FrameDecoder::body`]) for the tag check. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
 //! polynomial 0xEDB88320, check value 0xCBF43926).
 //!
 //! [`FrameDecoder`] is the untrusted-input boundary: it takes bytes in any chunking,
@@ -122,17 +123,20 @@ pub struct FrameDecoder<T, const B: usize> {
     buf: [u8; B],
     len: usize,
     overflow: bool,
+    /// Bytes at the start of `buf` of the body of the message last returned; 0 once
+    /// another byte is fed.
+    body_len: usize,
     stats: DecoderStats,
     _message: PhantomData<fn() -> T>,
 }
 
-impl<T: DeserializeOwned + Serialize, const B: usize> Default for FrameDecoder<T, B> {
+impl<T: DeserializeOwned, const B: usize> Default for FrameDecoder<T, B> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
+impl<T: DeserializeOwned, const B: usize> FrameDecoder<T, B> {
     /// An empty decoder.
     #[must_use]
     pub const fn new() -> Self {
@@ -140,6 +144,7 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
             buf: [0; B],
             len: 0,
             overflow: false,
+            body_len: 0,
             stats: DecoderStats { frames: 0, cobs_errors: 0, crc_errors: 0, decode_errors: 0, oversize: 0 },
             _message: PhantomData,
         }
@@ -151,9 +156,19 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         self.stats
     }
 
+    /// The bytes the message that the last [`FrameDecoder::feed`] returned was decoded
+    /// from: its canonical postcard encoding (the frame's CRC and COBS taken off),
+    /// empty when the last byte fed returned no message. The tag of a sealed frame is
+    /// checked over them ([`crate::Authenticator::open_host_received`]).
+    #[must_use]
+    pub fn body(&self) -> &[u8] {
+        self.buf.get(..self.body_len).unwrap_or(&[])
+    }
+
     /// Feeds one byte; returns a message or a dropped frame's error when `byte` ends a
     /// frame. An empty frame (two delimiters in a row) returns nothing.
     pub fn feed(&mut self, byte: u8) -> Option<Result<T, FrameError>> {
+        self.body_len = 0;
         if byte != 0 {
             match self.buf.get_mut(self.len) {
                 Some(slot) if !self.overflow => {
@@ -201,7 +216,9 @@ impl<T: DeserializeOwned + Serialize, const B: usize> FrameDecoder<T, B> {
         if crc32(body) != u32::from_le_bytes(crc_bytes) {
             return Err(FrameError::Crc);
         }
-        decode_canonical(body).ok_or(FrameError::Decode)
+        let message = decode_canonical(body).ok_or(FrameError::Decode)?;
+        self.body_len = body_len;
+        Ok(message)
     }
 }
 
@@ -235,15 +252,13 @@ fn cobs_decode_in_place(buf: &mut [u8]) -> Option<usize> {
 }
 
 /// A message from exactly `bytes` in its canonical encoding: every byte used, and
-/// encoding the message again gives the same bytes (so an overlong varint, which
-/// postcard would read, is refused). One strictness for every link.
-pub fn decode_canonical<T: DeserializeOwned + Serialize>(bytes: &[u8]) -> Option<T> {
-    let (message, []) = postcard::take_from_bytes::<T>(bytes).ok()? else {
-        return None;
-    };
-    let mut again = [0u8; crate::can::MESSAGE_BUF];
-    let n = crate::to_slice_len(&message, &mut again)?;
-    (again.get(..n)? == bytes).then_some(message)
+/// encoding the message again would give the same bytes (so an overlong varint, which
+/// postcard would read, is refused). One strictness for every link, serial and CAN,
+/// host and device. Read by the protocol's own deserialiser (`strict.rs`), which
+/// refuses what is not canonical as it reads, so a device needs no serialiser of the
+/// messages it receives.
+pub fn decode_canonical<T: DeserializeOwned>(bytes: &[u8]) -> Option<T> {
+    crate::strict::decode(bytes)
 }
 
 /// CRC-32 of path points, each coordinate as its little-endian f32 bytes, in order:

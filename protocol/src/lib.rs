@@ -11,6 +11,11 @@
 //! | [`can`] | classic CAN and CAN FD: identifiers, segmentation, reassembly |
 //! | [`auth`] | the envelopes on the wire: keyed BLAKE2s tags, counters, plain `EStop` |
 //!
+//! postcard's format is read by the protocol's own strict deserialiser (`strict.rs`:
+//! only a message's canonical encoding, no overlong varint, every byte used) and
+//! written by its own writer (`writer.rs`: postcard's bytes, no panic path), so a
+//! firmware links no serialiser of the messages it receives and no `core::fmt`.
+//!
 //! The handshake: the host sends `Hello { protocol_version, schema_hash }`; a device
 //! whose [`PROTOCOL_VERSION`] or [`SCHEMA_HASH`] differs answers `Nack` with
 //! `ProtocolVersionMismatch` or `SchemaMismatch` and refuses everything else, so a
@@ -27,6 +32,8 @@ mod blake2s;
 pub mod can;
 pub mod frame;
 pub mod messages;
+mod strict;
+mod writer;
 
 pub use auth::{AuthError, Authenticator, DeviceFrame, HostFrame, KeyError, LinkKey};
 pub use frame::{DecoderStats, FrameDecoder, FrameError, encode, encode_serialized, path_crc};
@@ -45,12 +52,13 @@ pub const MAX_SEQ_STEP: u32 = 1_000;
 /// otherwise make every later one "not after" it.
 pub const MAX_FIRST_T_US: u64 = 1 << 53;
 
-/// `postcard::to_slice`, returning the length; never inlined, so that each message
-/// type's serialiser is in a firmware once, however many places serialise it (inlined,
-/// each of them carried a copy of the whole serialiser: kilobytes).
+/// `postcard::to_slice`, returning the length, written by [`writer`] (the same bytes,
+/// no panic path); never inlined, so that each message type's serialiser is in a
+/// firmware once, however many places serialise it (inlined, each of them carried a
+/// copy of the whole serialiser: kilobytes).
 #[inline(never)]
 pub(crate) fn to_slice_len<T: serde::Serialize + ?Sized>(value: &T, buf: &mut [u8]) -> Option<usize> {
-    postcard::to_slice(value, buf).ok().map(|bytes| bytes.len())
+    writer::to_slice_len(value, buf)
 }
 
 /// Hash of the wire's definitions (both directions, envelopes and messages), computed
