@@ -582,12 +582,15 @@ impl<const N: usize> Controller<N> {
             frame = rot;
             hint = 0;
         }
-        let twist = match phase {
+        // The twist, and whether it is still to be carried with R: carried once, below,
+        // not in each arm (one copy of `carried` in the step, not four: about 200 B of
+        // flash; the same twists).
+        let (twist, to_carry) = match phase {
             Phase::Approach => {
                 let t2 = approach_twist(&er, &tr, c.lambda_per_s, c.gamma);
-                carried(alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)), carry_ee)
+                (alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)), true)
             }
-            Phase::Done | Phase::Retracted => carried(Twist::ZERO, carry_ee),
+            Phase::Done | Phase::Retracted => (Twist::ZERO, true),
             Phase::Retraction => {
                 if !withdrawing {
                     // Back along the path: the precise increment towards `s − v·Ts`.
@@ -612,12 +615,12 @@ impl<const N: usize> Controller<N> {
                         let (twist, slowed) =
                             precise_insertion_twist(c, &aim_point(&tr, floor_m), carry_m.as_ref(), &step_ee)?;
                         telemetry.saturated = slowed;
-                        twist
+                        (twist, false)
                     } else {
-                        Twist::ZERO
+                        (Twist::ZERO, false)
                     }
                 } else {
-                    Twist::ZERO
+                    (Twist::ZERO, false)
                 }
             }
             Phase::Insertion => {
@@ -645,17 +648,14 @@ impl<const N: usize> Controller<N> {
                 let v_tissue_m_s = if self.paused { 0.0 } else { c.v_tissue_m_s };
                 if proj.arc_length_m >= self.path.length_m() - c.phase_switch_tolerance_m {
                     phase = Phase::Done;
-                    carried(Twist::ZERO, carry_ee)
+                    (Twist::ZERO, true)
                 } else {
                     match c.method {
                         Method::Paper => {
                             let cmd = tip_command(&proj, c.beta_per_s, v_tissue_m_s);
                             let v_tip_ee = rot.transpose() * (frame * cmd.tip_velocity);
                             let t2 = insertion_twist(&v_tip_ee, &tr, c.tool_length_m, c.min_lever_arm_m);
-                            carried(
-                                alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)),
-                                carry_ee,
-                            )
+                            (alignment_twist(&u, c.lambda_per_s).add(&NullSpace::new(&er).project(&t2)), true)
                         }
                         Method::Precise => {
                             // Only what is above the measurement's rounding is corrected,
@@ -673,12 +673,13 @@ impl<const N: usize> Controller<N> {
                             let carry_m = carry_ee.map(|v| v * c.period_s);
                             let (twist, slowed) = precise_insertion_twist(c, &tr_aim, carry_m.as_ref(), &step_ee)?;
                             telemetry.saturated = slowed;
-                            twist
+                            (twist, false)
                         }
                     }
                 }
             }
         };
+        let twist = if to_carry { carried(twist, carry_ee) } else { twist };
         // Along the tool axis (E frame −y) until the tip is the clearance outside R:
         // `tr.y` is how far R is ahead of the tip along the axis. The tip's step is
         // axial, and the precise increment re-aims the axis through R above the
@@ -733,22 +734,20 @@ fn withdrawal_twist(
     axial_only: bool,
 ) -> Result<(Twist, bool, bool), StepError> {
     let left_m = c.retract_clearance_m - tr.y;
-    if left_m <= 0.0 {
-        return Ok((carried(Twist::ZERO, carry_ee), false, true));
-    }
-    if axial_only {
+    // Out (a zero twist), or the axial-only step: carried with R in one place.
+    let (twist, out) = if left_m <= 0.0 {
+        (Twist::ZERO, true)
+    } else if axial_only {
         let v = crate::math::min(c.retract_speed_m_s, left_m / c.period_s);
-        return Ok((
-            carried(Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }, carry_ee),
-            false,
-            false,
-        ));
-    }
-    let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
-    let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
-    let carry_m = carry_ee.map(|v| v * c.period_s);
-    let (twist, slowed) = precise_insertion_twist(c, &aim_point(tr, floor_m), carry_m.as_ref(), &step_ee)?;
-    Ok((twist, slowed, false))
+        (Twist { v_ee: Vector3::new(0.0, -v, 0.0), w_ee: Vector3::zeros() }, false)
+    } else {
+        let step_m = crate::math::min(c.retract_speed_m_s * c.period_s, left_m);
+        let step_ee = |scale: f32| Vector3::new(0.0, -step_m * scale, 0.0);
+        let carry_m = carry_ee.map(|v| v * c.period_s);
+        let (twist, slowed) = precise_insertion_twist(c, &aim_point(tr, floor_m), carry_m.as_ref(), &step_ee)?;
+        return Ok((twist, slowed, false));
+    };
+    Ok((carried(twist, carry_ee), false, out))
 }
 
 /// `twist` carried with R ([`Twist::carried`]) when R moves (`carry_ee`, E frame, m/s),
