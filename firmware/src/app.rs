@@ -220,6 +220,60 @@ fn twist_last(out: &mut Outbox) {
     }
 }
 
+/// A `Configure`'s `f32`s, those of an absent estimator or incision motion as zeros.
+#[inline(never)]
+fn configure_floats(c: &protocol::Configure) -> [f32; 26] {
+    let e = c.estimator.map_or([0.0; 6], |e| {
+        [e.gain, e.gate_position_m, e.gate_rotation_rad, e.max_prediction_s, e.robot_latency_s, e.robot_lag_s]
+    });
+    let i = c.incision.map_or([0.0; 3], |i| [i.observation_noise_m, i.jerk_rms_m_s3, i.max_prediction_s]);
+    let [x, y, z] = c.incision_point_world_m;
+    let ([e0, e1, e2, e3, e4, e5], [i0, i1, i2]) = (e, i);
+    [
+        c.lambda_per_s,
+        c.gamma,
+        c.beta_per_s,
+        c.v_tissue_m_s,
+        c.period_s,
+        c.tool_length_m,
+        x,
+        y,
+        z,
+        c.phase_switch_tolerance_m,
+        c.max_linear_speed_m_s,
+        c.max_angular_speed_rad_s,
+        c.min_lever_arm_m,
+        c.rcm_fault_limit_m,
+        c.retract_speed_m_s,
+        c.retract_clearance_m,
+        c.resume_tolerance_m,
+        e0,
+        e1,
+        e2,
+        e3,
+        e4,
+        e5,
+        i0,
+        i1,
+        i2,
+    ]
+}
+
+/// `a == b` (the derived `PartialEq`: IEEE equality of each `f32`), in a loop over the
+/// `f32`s rather than a compare and branch for each (602 B inlined in `handle_other`).
+fn same_configure(a: &protocol::Configure, b: &protocol::Configure) -> bool {
+    configure_floats(a).iter().zip(&configure_floats(b)).all(|(x, y)| x == y)
+        && a.method == b.method
+        && a.pose_timeout_us == b.pose_timeout_us
+        && a.link_timeout_us == b.link_timeout_us
+        && a.mode == b.mode
+        && a.telemetry_every == b.telemetry_every
+        && a.estimator.is_some() == b.estimator.is_some()
+        && a.path_shape == b.path_shape
+        && a.failsafe == b.failsafe
+        && a.incision.map(|i| i.predict) == b.incision.map(|i| i.predict)
+}
+
 fn twist_msg(seq: u32, t_us: u64, t: &Twist) -> DeviceMessage {
     DeviceMessage::Twist(TwistMsg { seq, t_us, v_ee: t.v_ee.into(), w_ee: t.w_ee.into() })
 }
@@ -533,7 +587,8 @@ impl<const N: usize> App<N> {
             // A repeated `Configure`, `PathPoints` or `PathCommit` (its `Ack` was lost):
             // acknowledged again, nothing changes.
             HostMessage::Configure(c)
-                if self.last_configure == Some(*c) && matches!(self.state, State::Configured | State::Armed) =>
+                if self.last_configure.as_ref().is_some_and(|l| same_configure(l, c))
+                    && matches!(self.state, State::Configured | State::Armed) =>
             {
                 ack(out)
             }
@@ -1090,5 +1145,111 @@ impl<const N: usize> App<N> {
             }
         }
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::same_configure;
+    use protocol::{Configure, EstimatorMsg, Failsafe, IncisionMotionMsg, Method, Mode, PathShape};
+
+    fn base() -> Configure {
+        Configure {
+            method: Method::Precise,
+            lambda_per_s: 0.3,
+            gamma: 0.3,
+            beta_per_s: -1.0,
+            v_tissue_m_s: 0.001,
+            period_s: 0.1,
+            tool_length_m: 0.2,
+            incision_point_world_m: [0.45, 0.05, 0.1],
+            phase_switch_tolerance_m: 1e-4,
+            max_linear_speed_m_s: 0.1,
+            max_angular_speed_rad_s: 1.0,
+            min_lever_arm_m: 1e-4,
+            rcm_fault_limit_m: 1e-3,
+            pose_timeout_us: 200_000,
+            link_timeout_us: 1_000_000,
+            mode: Mode::Lockstep,
+            telemetry_every: 3,
+            estimator: None,
+            path_shape: PathShape::Smooth,
+            retract_speed_m_s: 0.002,
+            retract_clearance_m: 0.005,
+            resume_tolerance_m: 5e-4,
+            failsafe: Failsafe::DEFAULT,
+            incision: None,
+        }
+    }
+
+    const ESTIMATOR: EstimatorMsg = EstimatorMsg {
+        gain: 0.5,
+        gate_position_m: 0.01,
+        gate_rotation_rad: 0.1,
+        max_prediction_s: 0.5,
+        robot_latency_s: 0.0,
+        robot_lag_s: 0.0,
+    };
+    const INCISION: IncisionMotionMsg =
+        IncisionMotionMsg { observation_noise_m: 1e-4, jerk_rms_m_s3: 1.0, max_prediction_s: 0.5, predict: true };
+
+    /// Every field changed alone, to each of a few values (±0, NaN, ∞, another), on
+    /// either side: the same answer as the derived `PartialEq`.
+    #[test]
+    fn same_configure_is_the_derived_equality() {
+        type Set = fn(&mut Configure, f32);
+        let sets: [Set; 37] = [
+            |c, v| c.lambda_per_s = v,
+            |c, v| c.gamma = v,
+            |c, v| c.beta_per_s = v,
+            |c, v| c.v_tissue_m_s = v,
+            |c, v| c.period_s = v,
+            |c, v| c.tool_length_m = v,
+            |c, v| c.incision_point_world_m[0] = v,
+            |c, v| c.incision_point_world_m[1] = v,
+            |c, v| c.incision_point_world_m[2] = v,
+            |c, v| c.phase_switch_tolerance_m = v,
+            |c, v| c.max_linear_speed_m_s = v,
+            |c, v| c.max_angular_speed_rad_s = v,
+            |c, v| c.min_lever_arm_m = v,
+            |c, v| c.rcm_fault_limit_m = v,
+            |c, v| c.retract_speed_m_s = v,
+            |c, v| c.retract_clearance_m = v,
+            |c, v| c.resume_tolerance_m = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).gain = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).gate_position_m = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).gate_rotation_rad = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).max_prediction_s = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).robot_latency_s = v,
+            |c, v| c.estimator.get_or_insert(ESTIMATOR).robot_lag_s = v,
+            |c, v| c.incision.get_or_insert(INCISION).observation_noise_m = v,
+            |c, v| c.incision.get_or_insert(INCISION).jerk_rms_m_s3 = v,
+            |c, v| c.incision.get_or_insert(INCISION).max_prediction_s = v,
+            |c, v| c.incision.get_or_insert(INCISION).predict = v > 0.0,
+            |c, v| c.estimator = (v > 0.0).then_some(ESTIMATOR),
+            |c, v| c.incision = (v > 0.0).then_some(INCISION),
+            |c, v| c.method = if v > 0.0 { Method::Paper } else { Method::Precise },
+            |c, v| c.mode = if v > 0.0 { Mode::FreeRunning } else { Mode::Lockstep },
+            |c, v| c.path_shape = if v > 0.0 { PathShape::Polyline } else { PathShape::Smooth },
+            |c, v| c.pose_timeout_us = v.to_bits(),
+            |c, v| c.link_timeout_us = v.to_bits(),
+            |c, v| c.telemetry_every = v.to_bits() as u16,
+            |c, v| c.failsafe.tracking_lost_after_us = v.to_bits(),
+            |c, v| c.failsafe.link_escalate_after_us = v.to_bits(),
+        ];
+        let values = [0.0, -0.0, f32::NAN, f32::INFINITY, 1.0, 0.3];
+        let starts = [base(), Configure { estimator: Some(ESTIMATOR), incision: Some(INCISION), ..base() }];
+        for start in starts {
+            assert!(same_configure(&start, &start));
+            for (k, set) in sets.iter().enumerate() {
+                for (&u, &v) in values.iter().flat_map(|u| values.iter().map(move |v| (u, v))) {
+                    let (mut a, mut b) = (start, start);
+                    set(&mut a, u);
+                    set(&mut b, v);
+                    assert_eq!(same_configure(&a, &b), a == b, "field {k}, {u} against {v}");
+                    assert_eq!(same_configure(&b, &a), b == a, "field {k}, {v} against {u}");
+                }
+            }
+        }
     }
 }
