@@ -120,6 +120,7 @@ pub fn path_error(e: PathError) -> NackReason {
 ///
 /// # Errors
 /// The `Nack` reason naming the first bad field.
+#[inline(never)]
 pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
     let config = Config {
         method: match c.method {
