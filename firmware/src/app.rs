@@ -422,6 +422,7 @@ impl<const N: usize> App<N> {
         self.controller.config().incision.is_some()
     }
 
+    #[inline(never)]
     fn at_rest_state(&self) -> State {
         if self.armed {
             State::Armed
