@@ -422,7 +422,7 @@ impl<const N: usize> App<N> {
         self.controller.config().incision.is_some()
     }
 
-    #[inline(never)]
+    #[inline(never)] // inlined at its four callers, 32 B more
     fn at_rest_state(&self) -> State {
         if self.armed {
             State::Armed

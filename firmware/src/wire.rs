@@ -120,7 +120,7 @@ pub fn path_error(e: PathError) -> NackReason {
 ///
 /// # Errors
 /// The `Nack` reason naming the first bad field.
-#[inline(never)]
+#[inline(never)] // inlined into `App::on_configure`, 76 B more there (copies of the `Config`)
 pub fn configure(c: &Configure) -> Result<(Config, Supervision), NackReason> {
     let config = Config {
         method: match c.method {
