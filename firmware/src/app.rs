@@ -221,32 +221,69 @@ fn twist_last(out: &mut Outbox) {
 }
 
 /// A `Configure`'s `f32`s, those of an absent estimator or incision motion as zeros.
+/// Its fields are named one by one (no `..`), so that a field added to `Configure`
+/// does not compile here until [`same_configure`] compares it too.
 #[inline(never)]
 fn configure_floats(c: &protocol::Configure) -> [f32; 26] {
-    let e = c.estimator.map_or([0.0; 6], |e| {
-        [e.gain, e.gate_position_m, e.gate_rotation_rad, e.max_prediction_s, e.robot_latency_s, e.robot_lag_s]
+    let protocol::Configure {
+        method: _,
+        lambda_per_s,
+        gamma,
+        beta_per_s,
+        v_tissue_m_s,
+        period_s,
+        tool_length_m,
+        incision_point_world_m: [x, y, z],
+        phase_switch_tolerance_m,
+        max_linear_speed_m_s,
+        max_angular_speed_rad_s,
+        min_lever_arm_m,
+        rcm_fault_limit_m,
+        pose_timeout_us: _,
+        link_timeout_us: _,
+        mode: _,
+        telemetry_every: _,
+        estimator,
+        path_shape: _,
+        retract_speed_m_s,
+        retract_clearance_m,
+        resume_tolerance_m,
+        failsafe: _,
+        incision,
+    } = c;
+    let [e0, e1, e2, e3, e4, e5] = estimator.as_ref().map_or([0.0; 6], |e| {
+        let protocol::EstimatorMsg {
+            gain,
+            gate_position_m,
+            gate_rotation_rad,
+            max_prediction_s,
+            robot_latency_s,
+            robot_lag_s,
+        } = e;
+        [*gain, *gate_position_m, *gate_rotation_rad, *max_prediction_s, *robot_latency_s, *robot_lag_s]
     });
-    let i = c.incision.map_or([0.0; 3], |i| [i.observation_noise_m, i.jerk_rms_m_s3, i.max_prediction_s]);
-    let [x, y, z] = c.incision_point_world_m;
-    let ([e0, e1, e2, e3, e4, e5], [i0, i1, i2]) = (e, i);
+    let [i0, i1, i2] = incision.as_ref().map_or([0.0; 3], |i| {
+        let protocol::IncisionMotionMsg { observation_noise_m, jerk_rms_m_s3, max_prediction_s, predict: _ } = i;
+        [*observation_noise_m, *jerk_rms_m_s3, *max_prediction_s]
+    });
     [
-        c.lambda_per_s,
-        c.gamma,
-        c.beta_per_s,
-        c.v_tissue_m_s,
-        c.period_s,
-        c.tool_length_m,
-        x,
-        y,
-        z,
-        c.phase_switch_tolerance_m,
-        c.max_linear_speed_m_s,
-        c.max_angular_speed_rad_s,
-        c.min_lever_arm_m,
-        c.rcm_fault_limit_m,
-        c.retract_speed_m_s,
-        c.retract_clearance_m,
-        c.resume_tolerance_m,
+        *lambda_per_s,
+        *gamma,
+        *beta_per_s,
+        *v_tissue_m_s,
+        *period_s,
+        *tool_length_m,
+        *x,
+        *y,
+        *z,
+        *phase_switch_tolerance_m,
+        *max_linear_speed_m_s,
+        *max_angular_speed_rad_s,
+        *min_lever_arm_m,
+        *rcm_fault_limit_m,
+        *retract_speed_m_s,
+        *retract_clearance_m,
+        *resume_tolerance_m,
         e0,
         e1,
         e2,

@@ -7,8 +7,9 @@
 //! CRC bytes are COBS-encoded too. Decoding reverses it: bytes accumulate until a
 //! `0x00`, the frame is COBS-decoded in place, then the CRC is checked and the message
 //! deserialised, strictly: only its canonical encoding ([`decode_canonical`]); its
-//! bytes stay readable ([`FrameDecoder::body`]) for the tag check. The CRC is CRC-32/ISO-HDLC (the common "CRC-32": reflected
-//! polynomial 0xEDB88320, check value 0xCBF43926).
+//! bytes stay readable ([`FrameDecoder::body`]) for the tag check. The CRC is
+//! CRC-32/ISO-HDLC (the common "CRC-32": reflected polynomial 0xEDB88320, check value
+//! 0xCBF43926).
 //!
 //! [`FrameDecoder`] is the untrusted-input boundary: it takes bytes in any chunking,
 //! returns whole messages, resynchronises at the next delimiter after garbage, a bad
