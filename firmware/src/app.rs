@@ -940,20 +940,39 @@ impl<const N: usize> App<N> {
     }
 
     /// One control step on an accepted pose: the twist (saturated), a latched Fault if
-    /// the RCM error is past the limit, telemetry when due.
+    /// the RCM error is past the limit, telemetry when due. What follows the step is in
+    /// calls of their own ([`App::stepped`], [`App::refused`]), so that this frame,
+    /// under the step's, holds little more than the step's result.
     fn control<C: Clock>(&mut self, m: &Measurement, sup: Supervision, clock: &mut C, out: &mut Outbox) {
         if !self.armed {
             return;
         }
-        let Measurement { pose, seq, t_us, age_us, incision } = *m;
+        let Measurement { pose, t_us, age_us, incision, .. } = *m;
         let pose = &pose;
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
         let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision.as_ref());
         let step_cycles = clock.cycles().wrapping_sub(c0);
-        let out_step = match result {
-            Ok(o) => o,
-            Err(controller_core::StepError::OffPathToResume { error_m }) => {
+        match &result {
+            Ok(o) => self.stepped(o, m, &sup, step_cycles, clock, out),
+            Err(e) => self.refused(e, m, &sup, clock, out),
+        }
+    }
+
+    /// A step refused (`e`) on `m`: a zero twist, why, and the failsafe
+    /// ladder.
+    #[inline(never)] // off the step's frame
+    fn refused<C: Clock>(
+        &mut self,
+        e: &controller_core::StepError,
+        m: &Measurement,
+        sup: &Supervision,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
+        let (sup, seq, t_us) = (*sup, m.seq, m.t_us);
+        match *e {
+            controller_core::StepError::OffPathToResume { error_m } => {
                 // Too far to resume: stopped again, the reason said. `Retract` goes out
                 // along the axis from here.
                 self.state = State::Armed;
@@ -968,9 +987,8 @@ impl<const N: usize> App<N> {
                         DeviceMessage::Held { reason }
                     },
                 );
-                return;
             }
-            Err(_) => {
+            _ => {
                 let resting = matches!(self.state, State::Done | State::Retracted | State::Paused);
                 if !resting {
                     self.state = State::Hold;
@@ -990,15 +1008,30 @@ impl<const N: usize> App<N> {
                     let now_us = clock.now_us();
                     self.unusable(sup, now_us, out);
                 }
-                return;
             }
-        };
+        }
+    }
+
+    /// A step's output `o` on `m`, whose step took `step_cycles`: the
+    /// twist (saturated), a latched Fault if the RCM error is past the limit, telemetry
+    /// when due.
+    #[inline(never)] // off the step's frame
+    fn stepped<C: Clock>(
+        &mut self,
+        o: &controller_core::Output,
+        m: &Measurement,
+        sup: &Supervision,
+        step_cycles: u32,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
+        let (sup, seq, t_us) = (*sup, m.seq, m.t_us);
+        let out_step = o;
         // A command: the tracking is back; a Hold it caused is over.
         self.unusable_since_us = None;
         if matches!(self.failsafe, Some((FailsafeAction::Hold, Trigger::TrackingLost | Trigger::LinkSilent))) {
             self.failsafe = None;
         }
-        let config = *ctl.config();
         // Before anything can return: a step in insertion means the tip went in, even
         // if that step faults; a retraction that ended means it is out. (A retraction
         // from the approach, the tip never in, is not held to the RCM limit.)
@@ -1045,6 +1078,7 @@ impl<const N: usize> App<N> {
         // Commands executed up to the end, or through the pause: the estimates hold.
         self.carried_at_rest = matches!(self.state, State::Paused | State::Done);
         // The controller saturates already; this is the firmware's own guarantee.
+        let config = self.controller.config();
         let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
         reply(out, twist_msg(seq, t_us, &twist));
         self.steps = self.steps.wrapping_add(1);
