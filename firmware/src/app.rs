@@ -126,7 +126,8 @@ pub struct App<const N: usize> {
     latest: Option<LatestPose>,
     /// A lockstep pose [`App::on_pose`] accepted, for [`App::handle_pose`] to control on
     /// once `on_pose`'s frame is off the stack (it was under the control step's).
-    accepted: Option<(Measurement, Supervision)>,
+    /// (Its supervision is `settings`', which no pose changes.)
+    accepted: Option<Measurement>,
     steps: u32,
     shutdown: bool,
     /// The hardware E-stop input's level as last seen.
@@ -506,8 +507,8 @@ impl<const N: usize> App<N> {
     #[inline(never)]
     fn handle_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.on_pose(p, now_us, out);
-        if let Some((m, sup)) = self.accepted.take() {
-            self.control(&m, sup, clock, out);
+        if let Some(m) = self.accepted.take() {
+            self.control(&m, clock, out);
         }
         twist_last(out);
         let cached =
@@ -933,7 +934,7 @@ impl<const N: usize> App<N> {
         if lockstep {
             self.last_t_us = Some(p.t_us);
             let m = Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us, incision };
-            self.accepted = Some((m, sup));
+            self.accepted = Some(m);
         } else {
             self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us, incision });
         }
@@ -943,34 +944,31 @@ impl<const N: usize> App<N> {
     /// the RCM error is past the limit, telemetry when due. What follows the step is in
     /// calls of their own ([`App::stepped`], [`App::refused`]), so that this frame,
     /// under the step's, holds little more than the step's result.
-    fn control<C: Clock>(&mut self, m: &Measurement, sup: Supervision, clock: &mut C, out: &mut Outbox) {
+    fn control<C: Clock>(&mut self, m: &Measurement, clock: &mut C, out: &mut Outbox) {
         if !self.armed {
             return;
         }
-        let Measurement { pose, t_us, age_us, incision, .. } = *m;
-        let pose = &pose;
+        let Measurement { pose, t_us, age_us, .. } = *m;
+        let (pose, incision) = (&pose, m.incision.as_ref());
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
-        let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision.as_ref());
+        let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision);
         let step_cycles = clock.cycles().wrapping_sub(c0);
         match &result {
-            Ok(o) => self.stepped(o, m, &sup, step_cycles, clock, out),
-            Err(e) => self.refused(e, m, &sup, clock, out),
+            Ok(o) => self.stepped(o, m, step_cycles, clock, out),
+            Err(e) => self.refused(e, m, clock, out),
         }
     }
 
     /// A step refused (`e`) on `m`: a zero twist, why, and the failsafe
     /// ladder.
     #[inline(never)] // off the step's frame
-    fn refused<C: Clock>(
-        &mut self,
-        e: &controller_core::StepError,
-        m: &Measurement,
-        sup: &Supervision,
-        clock: &mut C,
-        out: &mut Outbox,
-    ) {
-        let (sup, seq, t_us) = (*sup, m.seq, m.t_us);
+    fn refused<C: Clock>(&mut self, e: &controller_core::StepError, m: &Measurement, clock: &mut C, out: &mut Outbox) {
+        // (Set: a step runs only once configured.)
+        let Some((_, sup)) = self.settings else {
+            return;
+        };
+        let (seq, t_us) = (m.seq, m.t_us);
         match *e {
             controller_core::StepError::OffPathToResume { error_m } => {
                 // Too far to resume: stopped again, the reason said. `Retract` goes out
@@ -1020,12 +1018,15 @@ impl<const N: usize> App<N> {
         &mut self,
         o: &controller_core::Output,
         m: &Measurement,
-        sup: &Supervision,
         step_cycles: u32,
         clock: &mut C,
         out: &mut Outbox,
     ) {
-        let (sup, seq, t_us) = (*sup, m.seq, m.t_us);
+        // (Set: a step runs only once configured.)
+        let Some((_, sup)) = self.settings else {
+            return;
+        };
+        let (seq, t_us) = (m.seq, m.t_us);
         let out_step = o;
         // A command: the tracking is back; a Hold it caused is over.
         self.unusable_since_us = None;
@@ -1137,7 +1138,7 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, sup, clock, out),
+            Some(m) => self.control(&m, clock, out),
             None => {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
@@ -1157,7 +1158,7 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, sup, clock, out),
+            Some(m) => self.control(&m, clock, out),
             None => reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us),
         }
     }
