@@ -208,6 +208,17 @@ fn shutdown(fw: &mut Board, control_overruns: u32, latency: &Durations) -> ! {
     exit(debug::EXIT_SUCCESS)
 }
 
+/// Starts the firmware with the key page's key. Not inlined: the key's bytes are not in
+/// the main loop's stack frame, which is under every other.
+#[inline(never)]
+fn start(fw: &mut Board) {
+    let key = key_page::read();
+    if key.is_none() {
+        defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
+    }
+    fw.start(key);
+}
+
 #[entry]
 fn main() -> ! {
     let Some(mut core) = cortex_m::Peripherals::take() else { exit(debug::EXIT_FAILURE) };
@@ -218,11 +229,7 @@ fn main() -> ! {
     let fw: &'static mut Board = unsafe { &mut *fw };
     fw.clock_mut().start(&mut core.SYST);
     uart::init();
-    let key = key_page::read();
-    if key.is_none() {
-        defmt::warn!("no link key at {=u32:#x}: only EStop is taken", key_page::ADDRESS as u32);
-    }
-    fw.start(key);
+    start(fw);
     if tip_record::tip_was_inside() {
         defmt::warn!("reset with the tip past the incision point: no new approach until power is cycled");
         fw.assume_tip_inside();
