@@ -507,8 +507,9 @@ impl<const N: usize> App<N> {
     #[inline(never)]
     fn handle_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.on_pose(p, now_us, out);
-        if let Some(m) = self.accepted.take() {
-            self.control(&m, clock, out);
+        if self.accepted.is_some() {
+            self.control(clock, out);
+            self.accepted = None;
         }
         twist_last(out);
         let cached =
@@ -944,31 +945,41 @@ impl<const N: usize> App<N> {
     /// the RCM error is past the limit, telemetry when due. What follows the step is in
     /// calls of their own ([`App::stepped`], [`App::refused`]), so that this frame,
     /// under the step's, holds little more than the step's result.
-    fn control<C: Clock>(&mut self, m: &Measurement, clock: &mut C, out: &mut Outbox) {
+    fn control<C: Clock>(&mut self, clock: &mut C, out: &mut Outbox) {
+        let Some(m) = &self.accepted else {
+            return;
+        };
         if !self.armed {
             return;
         }
-        let Measurement { pose, t_us, age_us, .. } = *m;
-        let (pose, incision) = (&pose, m.incision.as_ref());
+        let (seq, t_us, age_us) = (m.seq, m.t_us, m.age_us);
+        let pose = core::hint::black_box(&m.pose);
+        let incision = core::hint::black_box(m.incision.as_ref());
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
         let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision);
         let step_cycles = clock.cycles().wrapping_sub(c0);
         match &result {
-            Ok(o) => self.stepped(o, m, step_cycles, clock, out),
-            Err(e) => self.refused(e, m, clock, out),
+            Ok(o) => self.stepped(o, seq, t_us, step_cycles, clock, out),
+            Err(e) => self.refused(e, seq, t_us, clock, out),
         }
     }
 
     /// A step refused (`e`) on `m`: a zero twist, why, and the failsafe
     /// ladder.
     #[inline(never)] // off the step's frame
-    fn refused<C: Clock>(&mut self, e: &controller_core::StepError, m: &Measurement, clock: &mut C, out: &mut Outbox) {
+    fn refused<C: Clock>(
+        &mut self,
+        e: &controller_core::StepError,
+        seq: u32,
+        t_us: u64,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
         // (Set: a step runs only once configured.)
         let Some((_, sup)) = self.settings else {
             return;
         };
-        let (seq, t_us) = (m.seq, m.t_us);
         match *e {
             controller_core::StepError::OffPathToResume { error_m } => {
                 // Too far to resume: stopped again, the reason said. `Retract` goes out
@@ -1017,7 +1028,8 @@ impl<const N: usize> App<N> {
     fn stepped<C: Clock>(
         &mut self,
         o: &controller_core::Output,
-        m: &Measurement,
+        seq: u32,
+        t_us: u64,
         step_cycles: u32,
         clock: &mut C,
         out: &mut Outbox,
@@ -1026,7 +1038,6 @@ impl<const N: usize> App<N> {
         let Some((_, sup)) = self.settings else {
             return;
         };
-        let (seq, t_us) = (m.seq, m.t_us);
         let out_step = o;
         // A command: the tracking is back; a Hold it caused is over.
         self.unusable_since_us = None;
@@ -1138,7 +1149,11 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, clock, out),
+            Some(m) => {
+                self.accepted = Some(m);
+                self.control(clock, out);
+                self.accepted = None;
+            }
             None => {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
@@ -1158,7 +1173,11 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, clock, out),
+            Some(m) => {
+                self.accepted = Some(m);
+                self.control(clock, out);
+                self.accepted = None;
+            }
             None => reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us),
         }
     }
