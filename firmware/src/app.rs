@@ -953,6 +953,11 @@ impl<const N: usize> App<N> {
             return;
         }
         let (seq, t_us, age_us) = (m.seq, m.t_us, m.age_us);
+        // `black_box`: the step reads the pose and R's observation where they are, in
+        // `self.accepted` (no copy in this frame, which is under the step's). Seen
+        // through, fat LTO specialises the step on the firmware static's address: +17
+        // instructions an approach step and a `.text` over 48 KB (49,228 B, mps2-an386;
+        // docs/FIRMWARE.md). The values are the same either way.
         let pose = core::hint::black_box(&m.pose);
         let incision = core::hint::black_box(m.incision.as_ref());
         let ctl = &mut self.controller;
@@ -965,8 +970,8 @@ impl<const N: usize> App<N> {
         }
     }
 
-    /// A step refused (`e`) on `m`: a zero twist, why, and the failsafe
-    /// ladder.
+    /// A step refused (`e`) on the accepted measurement (`seq`, `t_us`): a zero twist,
+    /// why, and the failsafe ladder.
     #[inline(never)] // off the step's frame
     fn refused<C: Clock>(
         &mut self,
@@ -1021,9 +1026,9 @@ impl<const N: usize> App<N> {
         }
     }
 
-    /// A step's output `o` on `m`, whose step took `step_cycles`: the
-    /// twist (saturated), a latched Fault if the RCM error is past the limit, telemetry
-    /// when due.
+    /// A step's output `o` on the accepted measurement (`seq`, `t_us`), the step taking
+    /// `step_cycles`: the twist (saturated), a latched Fault if the RCM error is past the
+    /// limit, telemetry when due.
     #[inline(never)] // off the step's frame
     fn stepped<C: Clock>(
         &mut self,
