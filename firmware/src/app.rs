@@ -126,7 +126,8 @@ pub struct App<const N: usize> {
     latest: Option<LatestPose>,
     /// A lockstep pose [`App::on_pose`] accepted, for [`App::handle_pose`] to control on
     /// once `on_pose`'s frame is off the stack (it was under the control step's).
-    accepted: Option<(Measurement, Supervision)>,
+    /// (Its supervision is `settings`', which no pose changes.)
+    accepted: Option<Measurement>,
     steps: u32,
     shutdown: bool,
     /// The hardware E-stop input's level as last seen.
@@ -506,8 +507,9 @@ impl<const N: usize> App<N> {
     #[inline(never)]
     fn handle_pose<C: Clock>(&mut self, p: &PoseMsg, now_us: u64, clock: &mut C, out: &mut Outbox) {
         self.on_pose(p, now_us, out);
-        if let Some((m, sup)) = self.accepted.take() {
-            self.control(&m, sup, clock, out);
+        if self.accepted.is_some() {
+            self.control(clock, out);
+            self.accepted = None;
         }
         twist_last(out);
         let cached =
@@ -933,27 +935,58 @@ impl<const N: usize> App<N> {
         if lockstep {
             self.last_t_us = Some(p.t_us);
             let m = Measurement { pose, seq: p.seq, t_us: p.t_us, age_us: p.age_us, incision };
-            self.accepted = Some((m, sup));
+            self.accepted = Some(m);
         } else {
             self.latest = Some(LatestPose { pose, seq: p.seq, rx_us: now_us, age_us: p.age_us, incision });
         }
     }
 
     /// One control step on an accepted pose: the twist (saturated), a latched Fault if
-    /// the RCM error is past the limit, telemetry when due.
-    fn control<C: Clock>(&mut self, m: &Measurement, sup: Supervision, clock: &mut C, out: &mut Outbox) {
+    /// the RCM error is past the limit, telemetry when due. What follows the step is in
+    /// calls of their own ([`App::stepped`], [`App::refused`]), so that this frame,
+    /// under the step's, holds little more than the step's result.
+    fn control<C: Clock>(&mut self, clock: &mut C, out: &mut Outbox) {
+        let Some(m) = &self.accepted else {
+            return;
+        };
         if !self.armed {
             return;
         }
-        let Measurement { pose, seq, t_us, age_us, incision } = *m;
-        let pose = &pose;
+        let (seq, t_us, age_us) = (m.seq, m.t_us, m.age_us);
+        // `black_box`: the step reads the pose and R's observation where they are, in
+        // `self.accepted` (no copy in this frame, which is under the step's). Seen
+        // through, fat LTO specialises the step on the firmware static's address: +17
+        // instructions an approach step and a `.text` over 48 KB (49,228 B, mps2-an386;
+        // docs/FIRMWARE.md). The values are the same either way.
+        let pose = core::hint::black_box(&m.pose);
+        let incision = core::hint::black_box(m.incision.as_ref());
         let ctl = &mut self.controller;
         let c0 = clock.cycles();
-        let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision.as_ref());
+        let result = controller_core::compiled::step_observed(ctl, pose, t_us, age_us, incision);
         let step_cycles = clock.cycles().wrapping_sub(c0);
-        let out_step = match result {
-            Ok(o) => o,
-            Err(controller_core::StepError::OffPathToResume { error_m }) => {
+        match &result {
+            Ok(o) => self.stepped(o, seq, t_us, step_cycles, clock, out),
+            Err(e) => self.refused(e, seq, t_us, clock, out),
+        }
+    }
+
+    /// A step refused (`e`) on the accepted measurement (`seq`, `t_us`): a zero twist,
+    /// why, and the failsafe ladder.
+    #[inline(never)] // off the step's frame
+    fn refused<C: Clock>(
+        &mut self,
+        e: &controller_core::StepError,
+        seq: u32,
+        t_us: u64,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
+        // (Set: a step runs only once configured.)
+        let Some((_, sup)) = self.settings else {
+            return;
+        };
+        match *e {
+            controller_core::StepError::OffPathToResume { error_m } => {
                 // Too far to resume: stopped again, the reason said. `Retract` goes out
                 // along the axis from here.
                 self.state = State::Armed;
@@ -968,9 +1001,8 @@ impl<const N: usize> App<N> {
                         DeviceMessage::Held { reason }
                     },
                 );
-                return;
             }
-            Err(_) => {
+            _ => {
                 let resting = matches!(self.state, State::Done | State::Retracted | State::Paused);
                 if !resting {
                     self.state = State::Hold;
@@ -990,15 +1022,33 @@ impl<const N: usize> App<N> {
                     let now_us = clock.now_us();
                     self.unusable(sup, now_us, out);
                 }
-                return;
             }
+        }
+    }
+
+    /// A step's output `o` on the accepted measurement (`seq`, `t_us`), the step taking
+    /// `step_cycles`: the twist (saturated), a latched Fault if the RCM error is past the
+    /// limit, telemetry when due.
+    #[inline(never)] // off the step's frame
+    fn stepped<C: Clock>(
+        &mut self,
+        o: &controller_core::Output,
+        seq: u32,
+        t_us: u64,
+        step_cycles: u32,
+        clock: &mut C,
+        out: &mut Outbox,
+    ) {
+        // (Set: a step runs only once configured.)
+        let Some((_, sup)) = self.settings else {
+            return;
         };
+        let out_step = o;
         // A command: the tracking is back; a Hold it caused is over.
         self.unusable_since_us = None;
         if matches!(self.failsafe, Some((FailsafeAction::Hold, Trigger::TrackingLost | Trigger::LinkSilent))) {
             self.failsafe = None;
         }
-        let config = *ctl.config();
         // Before anything can return: a step in insertion means the tip went in, even
         // if that step faults; a retraction that ended means it is out. (A retraction
         // from the approach, the tip never in, is not held to the RCM limit.)
@@ -1045,6 +1095,7 @@ impl<const N: usize> App<N> {
         // Commands executed up to the end, or through the pause: the estimates hold.
         self.carried_at_rest = matches!(self.state, State::Paused | State::Done);
         // The controller saturates already; this is the firmware's own guarantee.
+        let config = self.controller.config();
         let (twist, _) = out_step.twist_ee.saturated(config.max_linear_speed_m_s, config.max_angular_speed_rad_s);
         reply(out, twist_msg(seq, t_us, &twist));
         self.steps = self.steps.wrapping_add(1);
@@ -1103,7 +1154,11 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, sup, clock, out),
+            Some(m) => {
+                self.accepted = Some(m);
+                self.control(clock, out);
+                self.accepted = None;
+            }
             None => {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
@@ -1123,7 +1178,11 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => self.control(&m, sup, clock, out),
+            Some(m) => {
+                self.accepted = Some(m);
+                self.control(clock, out);
+                self.accepted = None;
+            }
             None => reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us),
         }
     }
