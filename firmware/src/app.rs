@@ -124,8 +124,10 @@ pub struct App<const N: usize> {
     last_t_us: Option<u64>,
     last_rx_us: Option<u64>,
     latest: Option<LatestPose>,
-    /// A lockstep pose [`App::on_pose`] accepted, for [`App::handle_pose`] to control on
-    /// once `on_pose`'s frame is off the stack (it was under the control step's).
+    /// The measurement [`App::control`] steps on: a lockstep pose [`App::on_pose`]
+    /// accepted (stepped once `on_pose`'s frame is off the stack, which was under the
+    /// control step's), or a free-running tick's fresh one ([`App::control_on`]). `None`
+    /// outside those calls: `on_pose` clears it first, and every caller after `control`.
     /// (Its supervision is `settings`', which no pose changes.)
     accepted: Option<Measurement>,
     steps: u32,
@@ -834,6 +836,8 @@ impl<const N: usize> App<N> {
     /// its frame (the checks, the pose built) is off the stack during the step.
     #[inline(never)]
     fn on_pose(&mut self, p: &PoseMsg, now_us: u64, out: &mut Outbox) {
+        // Only a pose accepted below is stepped on (`handle_pose`).
+        self.accepted = None;
         let lockstep = self.settings.is_none_or(|(_, s)| s.mode == Mode::Lockstep);
         let reply_zero = |out: &mut Outbox| {
             if lockstep {
@@ -941,10 +945,20 @@ impl<const N: usize> App<N> {
         }
     }
 
-    /// One control step on an accepted pose: the twist (saturated), a latched Fault if
-    /// the RCM error is past the limit, telemetry when due. What follows the step is in
-    /// calls of their own ([`App::stepped`], [`App::refused`]), so that this frame,
-    /// under the step's, holds little more than the step's result.
+    /// A free-running tick's fresh measurement `m`, stepped on as a lockstep pose is:
+    /// through `self.accepted`, cleared after.
+    fn control_on<C: Clock>(&mut self, m: Measurement, clock: &mut C, out: &mut Outbox) {
+        self.accepted = Some(m);
+        self.control(clock, out);
+        self.accepted = None;
+    }
+
+    /// One control step on `self.accepted` (nothing if it is `None` or no path is
+    /// committed): the twist (saturated), the configured action
+    /// (`failsafe.rcm_error_limit`) if the RCM error is past the limit, telemetry when
+    /// due. What follows the step is in calls of their own ([`App::stepped`],
+    /// [`App::refused`]), so that this frame, under the step's, holds little more than
+    /// the step's result.
     fn control<C: Clock>(&mut self, clock: &mut C, out: &mut Outbox) {
         let Some(m) = &self.accepted else {
             return;
@@ -981,8 +995,9 @@ impl<const N: usize> App<N> {
         clock: &mut C,
         out: &mut Outbox,
     ) {
-        // (Set: a step runs only once configured.)
+        // (Set: a step runs only once configured. If not, still a pose's twist: zero.)
         let Some((_, sup)) = self.settings else {
+            reply_zero_twist(out, seq, t_us);
             return;
         };
         match *e {
@@ -1027,8 +1042,8 @@ impl<const N: usize> App<N> {
     }
 
     /// A step's output `o` on the accepted measurement (`seq`, `t_us`), the step taking
-    /// `step_cycles`: the twist (saturated), a latched Fault if the RCM error is past the
-    /// limit, telemetry when due.
+    /// `step_cycles`: the twist (saturated), the configured action if the RCM error is
+    /// past the limit, telemetry when due.
     #[inline(never)] // off the step's frame
     fn stepped<C: Clock>(
         &mut self,
@@ -1039,8 +1054,9 @@ impl<const N: usize> App<N> {
         clock: &mut C,
         out: &mut Outbox,
     ) {
-        // (Set: a step runs only once configured.)
+        // (Set: a step runs only once configured. If not, still a pose's twist: zero.)
         let Some((_, sup)) = self.settings else {
+            reply_zero_twist(out, seq, t_us);
             return;
         };
         let out_step = o;
@@ -1154,11 +1170,7 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => {
-                self.accepted = Some(m);
-                self.control(clock, out);
-                self.accepted = None;
-            }
+            Some(m) => self.control_on(m, clock, out),
             None => {
                 self.state = State::Hold;
                 reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us);
@@ -1178,11 +1190,7 @@ impl<const N: usize> App<N> {
             return;
         }
         match self.latest.and_then(|l| l.fresh_at(now_us, sup.pose_timeout_us)) {
-            Some(m) => {
-                self.accepted = Some(m);
-                self.control(clock, out);
-                self.accepted = None;
-            }
+            Some(m) => self.control_on(m, clock, out),
             None => reply_zero_twist(out, self.last_seq.unwrap_or(0), now_us),
         }
     }
