@@ -1041,13 +1041,13 @@ impl<const N: usize> App<N> {
         }
     }
 
-    /// A step's output `o` on the accepted measurement (`seq`, `t_us`), the step taking
+    /// A step's output `out_step` on the accepted measurement (`seq`, `t_us`), the step taking
     /// `step_cycles`: the twist (saturated), the configured action if the RCM error is
     /// past the limit, telemetry when due.
     #[inline(never)] // off the step's frame
     fn stepped<C: Clock>(
         &mut self,
-        o: &controller_core::Output,
+        out_step: &controller_core::Output,
         seq: u32,
         t_us: u64,
         step_cycles: u32,
@@ -1059,7 +1059,6 @@ impl<const N: usize> App<N> {
             reply_zero_twist(out, seq, t_us);
             return;
         };
-        let out_step = o;
         // A command: the tracking is back; a Hold it caused is over.
         self.unusable_since_us = None;
         if matches!(self.failsafe, Some((FailsafeAction::Hold, Trigger::TrackingLost | Trigger::LinkSilent))) {
